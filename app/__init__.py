@@ -1,0 +1,3 @@
+"""Speech-Gesture GAN inference service and runtime library."""
+
+__version__ = "0.1.0"

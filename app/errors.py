@@ -1,0 +1,65 @@
+"""One small tree of errors, raised by the libraries and turned into problem+json by the API.
+
+Every error carries the HTTP status it maps to and a stable machine-readable ``code`` so that
+clients can branch on it; the message is written for the user and says what to change.
+"""
+
+from __future__ import annotations
+
+
+class GestureError(Exception):
+    """Base of every error the service reports to a client."""
+
+    status: int = 500
+    code: str = "internal-error"
+    title: str = "Internal error"
+
+    def __init__(self, detail: str, **extra: object) -> None:
+        super().__init__(detail)
+        self.detail = detail
+        # Extra members of the problem document (RFC 9457 allows them), e.g. {"limit": 60}.
+        self.extra = extra
+
+
+class InvalidAudio(GestureError):
+    status = 422
+    code = "invalid-audio"
+    title = "The audio could not be used"
+
+
+class InvalidTranscript(GestureError):
+    status = 422
+    code = "invalid-transcript"
+    title = "The transcript could not be used"
+
+
+class InvalidMotion(GestureError):
+    status = 422
+    code = "invalid-motion"
+    title = "The motion data could not be used"
+
+
+class OverLimit(GestureError):
+    status = 413
+    code = "over-limit"
+    title = "The input is over a limit"
+
+
+class ModelNotFound(GestureError):
+    status = 404
+    code = "model-not-found"
+    title = "No such model"
+
+
+class ModelNotReady(GestureError):
+    status = 503
+    code = "model-not-ready"
+    title = "The model is not ready"
+
+
+class InvalidBundle(GestureError):
+    """A model bundle on disk fails its schema or hash checks; it is not served."""
+
+    status = 500
+    code = "invalid-bundle"
+    title = "The model bundle is invalid"

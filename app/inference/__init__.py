@@ -1,0 +1,1 @@
+"""Model bundles and autoregressive ONNX inference (no FastAPI, no torch)."""

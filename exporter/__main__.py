@@ -1,0 +1,36 @@
+"""`python -m exporter <command>`: one module per command, imported only when it runs."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+COMMANDS = {
+    "synth": "Write a demo corpus in the GENEA layout (speech, transcripts, 60 FPS BVH).",
+    "dataset": "Build aligned 20 FPS features and motion from a GENEA-layout folder.",
+    "train": "Train the speech-gesture GAN on a features folder.",
+    "export": "Export a trained run to a model bundle (ONNX) with a parity check.",
+    "evaluate": "Print acceleration, jerk and RMSE of a bundle against ground truth.",
+    "text-encoder": "Export a Hugging Face BERT-family encoder to ONNX with its tokenizer.",
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    parser = argparse.ArgumentParser(prog="python -m exporter", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    # Only the chosen command's module is imported, so `synth --help` does not pay for torch.
+    chosen = next((a for a in argv if not a.startswith("-")), None)
+    for name, help_text in COMMANDS.items():
+        command_parser = sub.add_parser(name, help=help_text, description=help_text)
+        if name == chosen:
+            module = importlib.import_module(f"exporter.{name.replace('-', '_')}")
+            module.add_arguments(command_parser)
+            command_parser.set_defaults(module=module)
+    args = parser.parse_args(argv)
+    return int(args.module.run(args))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

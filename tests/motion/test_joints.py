@@ -1,0 +1,34 @@
+"""The model's joint list and selecting it by name."""
+
+from __future__ import annotations
+
+import pytest
+
+from app.errors import InvalidMotion
+from app.motion.bvh import Motion
+from app.motion.joints import FPS, UPPER_BODY_JOINTS, select_joints
+
+
+def test_upper_body_joints_are_the_papers_fifteen() -> None:
+    assert len(UPPER_BODY_JOINTS) == 15 and len(set(UPPER_BODY_JOINTS)) == 15
+    assert UPPER_BODY_JOINTS[0] == "Spine" and UPPER_BODY_JOINTS[-1] == "LeftHand"
+
+
+def test_fps_matches_the_audio_side() -> None:
+    audio = pytest.importorskip("app.speech.audio")
+    assert audio.FPS == FPS == 20
+
+
+def test_select_joints_on_genea_skeleton(genea_motion: Motion) -> None:
+    indices = select_joints(genea_motion.skeleton)
+    assert [genea_motion.skeleton.joints[i].name for i in indices] == list(UPPER_BODY_JOINTS)
+
+
+def test_select_joints_names_every_missing_joint(upper_body) -> None:
+    skeleton = upper_body()
+    skeleton.joints[2].name = "Chest"  # Spine1
+    skeleton.joints[11].name = "RHand"  # RightHand
+    skeleton.__post_init__()
+    with pytest.raises(InvalidMotion, match="lacks joint\\(s\\) Spine1, RightHand") as info:
+        select_joints(skeleton)
+    assert info.value.extra["missing"] == ["Spine1", "RightHand"]

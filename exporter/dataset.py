@@ -1,0 +1,217 @@
+"""`python -m exporter dataset DIR --out FEATURES`: aligned 20 FPS training features from a GENEA-layout folder.
+
+Every step calls the service's own code (audio decoding, acoustic frames, transcript parsing, the ONNX text
+encoder, BVH reading, exponential maps), so the model trains on exactly what it will be served.
+
+Output layout (read by `exporter.train` and `exporter.evaluate`):
+    FEATURES/dataset.json      fps, encoder, splits, normalisation statistics, mean pose, clips, skipped
+    FEATURES/skeleton.bvh      the corpus skeleton with one frame of mean channel values (the bundle template)
+    FEATURES/clips/<stem>.npz  float32 text (T, D), mfcc (T, 26), mel (T, 64), prosody (T, 2), motion (T, 45)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import random
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from app.errors import GestureError
+from app.motion.bvh import Motion, read_bvh, write_bvh
+from app.motion.features import motion_features, skeleton_template
+from app.motion.joints import UPPER_BODY_JOINTS
+from app.speech.acoustic import all_audio_frames
+from app.speech.audio import FPS, decode_wav, frame_count
+from app.speech.text import TextEncoder, text_frames
+from app.speech.transcripts import parse_transcript
+
+DEFAULT_TEXT_ENCODER = Path("model_store/text-encoders/all-minilm-l6-v2")
+# Paper, Section III.F: 84 % train (205 min), 7.4 % validation (18 min), 8.6 % test (21 min), by duration.
+SPLIT_FRACTIONS = {"train": 0.84, "validation": 0.074, "test": 0.086}
+MAX_LENGTH_MISMATCH_S = 1.0
+STREAMS = ("text", "mfcc", "mel", "prosody", "motion")
+TRANSCRIPT_SUFFIXES = (".json", ".tsv", ".TextGrid", ".textgrid", ".txt")
+
+
+@dataclass(frozen=True)
+class ClipFiles:
+    stem: str
+    audio: Path
+    motion: Path
+    transcript: Path | None
+
+
+def find_clips(root: Path) -> tuple[list[ClipFiles], list[dict[str, str]], list[dict[str, str]]]:
+    """Match Audio/, Motion/ and Transcripts/ files by stem (GENEA 2020 / Trinity layout).
+
+    The GENEA 2022/23 layout (wav/, bvh/, tsv/) is accepted too. Clips missing audio or motion are
+    skipped, not guessed at; a clip without a transcript is kept with a note (its text is the silence vector).
+    Returns (clips, skipped, notes).
+    """
+    layouts = [("Audio", "Motion", "Transcripts"), ("wav", "bvh", "tsv")]
+    for audio_dir, motion_dir, text_dir in layouts:
+        if (root / audio_dir).is_dir() and (root / motion_dir).is_dir():
+            break
+    else:
+        raise SystemExit(f"{root} has no Audio/ and Motion/ folders (nor wav/ and bvh/): not a GENEA-layout folder")
+    audio = {p.stem: p for p in (root / audio_dir).iterdir() if p.suffix.lower() == ".wav"}
+    motion = {p.stem: p for p in (root / motion_dir).iterdir() if p.suffix.lower() == ".bvh"}
+    texts: dict[str, Path] = {}
+    if (root / text_dir).is_dir():
+        for p in sorted((root / text_dir).iterdir()):
+            if p.suffix in TRANSCRIPT_SUFFIXES:
+                texts.setdefault(p.stem, p)
+    clips, skipped, notes = [], [], []
+    for stem in sorted(audio.keys() | motion.keys()):
+        if stem not in audio or stem not in motion:
+            missing = "audio" if stem not in audio else "motion"
+            skipped.append({"stem": stem, "reason": f"no {missing} file"})
+            continue
+        if stem not in texts:
+            notes.append({"stem": stem, "note": "no transcript: its text features are the silence vector"})
+        clips.append(ClipFiles(stem, audio[stem], motion[stem], texts.get(stem)))
+    return clips, skipped, notes
+
+
+def clip_features(clip: ClipFiles, encoder: TextEncoder) -> tuple[dict[str, np.ndarray], Motion, float]:
+    """All streams of one clip at 20 FPS, cut to a common length; raises ValueError when lengths disagree."""
+    audio = decode_wav(clip.audio)
+    motion = read_bvh(clip.motion)
+    motion_duration = motion.values.shape[0] * motion.frame_time
+    mismatch = abs(audio.duration - motion_duration)
+    if mismatch > MAX_LENGTH_MISMATCH_S:
+        raise ValueError(
+            f"audio is {audio.duration:.2f} s but motion is {motion_duration:.2f} s "
+            f"({mismatch:.2f} s apart, more than {MAX_LENGTH_MISMATCH_S:.0f} s)"
+        )
+    n_audio = frame_count(audio.duration)
+    words = parse_transcript(clip.transcript.read_bytes(), duration=audio.duration).words if clip.transcript else ()
+    streams = {
+        "text": text_frames(words, n_audio, encoder),
+        **all_audio_frames(audio),  # mfcc, mel, prosody from one spectrum
+        "motion": motion_features(motion, UPPER_BODY_JOINTS, FPS),
+    }
+    n = min(len(a) for a in streams.values())
+    return {k: np.ascontiguousarray(v[:n], dtype=np.float32) for k, v in streams.items()}, motion, n / FPS
+
+
+def split_by_duration(durations: dict[str, float], seed: int) -> dict[str, list[str]]:
+    """Assign whole files to splits so each split's share of the total duration is near the paper's.
+
+    Test and validation are filled first from a seeded shuffle; with three or more files each split
+    gets at least one, so a small corpus still has something to validate and test on.
+    """
+    stems = sorted(durations)
+    random.Random(seed).shuffle(stems)
+    total = sum(durations.values())
+    splits: dict[str, list[str]] = {"train": [], "validation": [], "test": []}
+    for name in ("test", "validation"):
+        goal = SPLIT_FRACTIONS[name] * total
+        taken = 0.0
+        while stems and len(stems) > 1 and (taken < goal or (not splits[name] and len(durations) >= 3)):
+            # Stop before overshooting by more than half a file when the goal is nearly met.
+            if splits[name] and taken + durations[stems[0]] / 2 > goal:
+                break
+            stem = stems.pop(0)
+            splits[name].append(stem)
+            taken += durations[stem]
+    splits["train"] = stems
+    return {k: sorted(v) for k, v in splits.items()}
+
+
+def stream_statistics(clips: dict[str, dict[str, np.ndarray]], stems: list[str]) -> dict[str, dict[str, list[float]]]:
+    """Per-dimension mean and std over the training split; motion also gets the scale for the tanh output."""
+    stats: dict[str, dict[str, list[float]]] = {}
+    for stream in STREAMS:
+        data = np.concatenate([clips[s][stream] for s in stems]).astype(np.float64)
+        mean = data.mean(axis=0)
+        std = np.maximum(data.std(axis=0), 1e-6)
+        stats[stream] = {"mean": mean.tolist(), "std": std.tolist()}
+        if stream == "motion":
+            # The generator ends in tanh: normalised poses must lie inside (-1, 1) with some headroom.
+            scale = np.maximum(np.abs(data - mean).max(axis=0) * 1.1, 1e-3)
+            stats[stream]["scale"] = scale.tolist()
+    return stats
+
+
+def build_dataset(root: Path, out: Path, encoder_dir: Path, seed: int = 0, progress: bool = True) -> dict:
+    """Build FEATURES from a GENEA-layout folder; returns the dataset.json document."""
+    encoder = TextEncoder.load(encoder_dir)
+    files, skipped, notes = find_clips(root)
+    (out / "clips").mkdir(parents=True, exist_ok=True)
+    features: dict[str, dict[str, np.ndarray]] = {}
+    durations: dict[str, float] = {}
+    motions: list[Motion] = []
+    for i, clip in enumerate(files, 1):
+        try:
+            streams, motion, duration = clip_features(clip, encoder)
+        except (ValueError, GestureError) as exc:
+            skipped.append({"stem": clip.stem, "reason": str(exc)})
+            print(f"[{i}/{len(files)}] {clip.stem}: skipped: {exc}", file=sys.stderr)
+            continue
+        np.savez(out / "clips" / f"{clip.stem}.npz", **streams)
+        features[clip.stem] = streams
+        durations[clip.stem] = duration
+        # The template needs channel means only: a sixth of the frames is plenty and keeps hours of data small.
+        motions.append(Motion(motion.skeleton, motion.frame_time * 6, motion.values[::6]))
+        if progress:
+            print(f"[{i}/{len(files)}] {clip.stem}: {duration:.1f} s, {len(streams['motion'])} frames", file=sys.stderr)
+    if not features:
+        raise SystemExit(f"no usable clips in {root}: " + "; ".join(f"{s['stem']}: {s['reason']}" for s in skipped))
+    splits = split_by_duration(durations, seed)
+    stats = stream_statistics(features, splits["train"] or sorted(features))
+    (out / "skeleton.bvh").write_text(write_bvh(skeleton_template(motions)))
+    document = {
+        "fps": FPS,
+        "source": str(root),
+        "text_encoder": {"id": encoder.id, "dim": encoder.dim},
+        "streams": {k: int(next(iter(features.values()))[k].shape[1]) for k in STREAMS},
+        "joints": list(UPPER_BODY_JOINTS),
+        "splits": splits,
+        "split_seconds": {k: round(sum(durations[s] for s in v), 2) for k, v in splits.items()},
+        "stats": stats,
+        "mean_pose": stats["motion"]["mean"],
+        "clips": {
+            s: {"frames": int(len(features[s]["motion"])), "duration": round(durations[s], 3),
+                "split": next(k for k, v in splits.items() if s in v)}
+            for s in sorted(features)
+        },
+        "skipped": skipped,
+        "notes": notes,
+    }
+    (out / "dataset.json").write_text(json.dumps(document, indent=1))
+    return document
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("source", type=Path, help="GENEA-layout folder: Audio/*.wav, Motion/*.bvh, Transcripts/*")
+    parser.add_argument("--out", type=Path, required=True, help="features folder to write")
+    parser.add_argument("--text-encoder", type=Path, default=DEFAULT_TEXT_ENCODER,
+                        help=f"exported text encoder folder (default {DEFAULT_TEXT_ENCODER})")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the train/validation/test split")
+
+
+def run(args: argparse.Namespace) -> int:
+    doc = build_dataset(args.source, args.out, args.text_encoder, args.seed)
+    sizes = ", ".join(f"{k} {len(v)} files / {doc['split_seconds'][k] / 60:.1f} min" for k, v in doc["splits"].items())
+    print(f"wrote {len(doc['clips'])} clips to {args.out} ({sizes}); skipped {len(doc['skipped'])}")
+    for item in doc["skipped"]:
+        print(f"  skipped {item['stem']}: {item['reason']}")
+    return 0
+
+
+def audio_stream(clip: Mapping[str, np.ndarray], kind: str) -> np.ndarray:
+    """A clip's audio input for a model's audio kind ("mfcc", "mel+prosody", ...), as audio_frames orders it."""
+    parts = [clip[part] for part in kind.split("+")]
+    return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
+
+
+def audio_statistics(stats: Mapping[str, Mapping[str, list[float]]], kind: str) -> dict[str, list[float]]:
+    """Normalisation statistics of a combined audio kind: its parts' statistics side by side."""
+    parts = kind.split("+")
+    return {key: [v for part in parts for v in stats[part][key]] for key in ("mean", "std")}

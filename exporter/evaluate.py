@@ -1,0 +1,145 @@
+"""`python -m exporter evaluate --model BUNDLE DATA`: the paper's objective table for one or more bundles.
+
+DATA is a features folder written by `exporter dataset` (its test split is used) or a GENEA-layout folder
+(every clip is used, features computed by the bundle itself). Clips are cut into segments of equal length;
+up to ``--samples`` of them are evaluated, each generated from the mean pose with its own seed. Metrics are
+on 3D positions of the 15 driven joints in cm: acceleration, jerk, and RMSE against the ground truth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from app.inference.features import SpeechFeatures
+from app.inference.generator import GestureModel
+from app.motion.bvh import read_bvh
+from app.motion.features import motion_features
+from app.motion.kinematics import feature_positions
+from app.speech.audio import decode_wav
+from app.speech.transcripts import parse_transcript
+from exporter.dataset import audio_stream, find_clips
+from exporter.metrics import acceleration, jerk, rmse, summarise
+
+
+Clip = tuple[str, list[SpeechFeatures], np.ndarray]  # name, speech features per model, true motion (frames, 45)
+
+
+def features_folder_clips(folder: Path, models: list[GestureModel]) -> Iterator[Clip]:
+    """Test-split clips of a features folder, normalised for each model."""
+    document = json.loads((folder / "dataset.json").read_text())
+    for model in models:
+        encoder = model.manifest["text_encoder"]["id"]
+        if model.manifest["features"]["use_text"] and document["text_encoder"]["id"] != encoder:
+            raise SystemExit(
+                f"{folder} was built with text encoder {document['text_encoder']['id']!r}, "
+                f"{model.name} uses {encoder!r}"
+            )
+    for stem in document["splits"].get("test") or sorted(document["clips"]):
+        with np.load(folder / "clips" / f"{stem}.npz") as clip:
+            streams = dict(clip)
+        duration = len(streams["motion"]) / models[0].fps
+        speech = [
+            m.features_from_frames(streams["text"], audio_stream(streams, m.manifest["features"]["audio_kind"]), duration)
+            for m in models
+        ]
+        yield stem, speech, streams["motion"].astype(np.float64)
+
+
+def genea_folder_clips(folder: Path, models: list[GestureModel]) -> Iterator[Clip]:
+    """Every clip of a GENEA-layout folder, with speech features computed by each bundle itself."""
+    clips, _, _ = find_clips(folder)
+    for clip in clips:
+        audio = decode_wav(clip.audio)
+        transcript = parse_transcript(clip.transcript.read_bytes(), duration=audio.duration) if clip.transcript else None
+        speech = [m.speech_features(audio, transcript) for m in models]
+        motion = motion_features(read_bvh(clip.motion))
+        n = min(min(s.frames for s in speech), len(motion))
+        yield clip.stem, [s.cut(0, n) for s in speech], motion[:n]
+
+
+def segments(clips: Iterator[Clip], frames: int, samples: int, seed: int) -> list[Clip]:
+    """Non-overlapping segments of ``frames`` frames; a seeded choice of ``samples`` of them if there are more."""
+    found = []
+    for stem, speech, motion in clips:
+        for start in range(0, len(motion) - frames + 1, frames):
+            cut = [s.cut(start, start + frames) for s in speech]
+            found.append((f"{stem}@{start}", cut, motion[start : start + frames]))
+    if len(found) > samples:
+        chosen = np.random.default_rng(seed).choice(len(found), size=samples, replace=False)
+        found = [found[i] for i in sorted(chosen)]
+    return found
+
+
+def evaluate(models: list[GestureModel], data: Path, samples: int, segment_seconds: float, seed: int) -> dict:
+    """The table as a dict: ground_truth, model, mean_pose, then any further bundles by name."""
+    reference = models[0]
+    source = features_folder_clips if (data / "dataset.json").is_file() else genea_folder_clips
+    frames = int(round(segment_seconds * reference.fps))
+    chosen = segments(source(data, models), frames, samples, seed)
+    if not chosen:
+        raise SystemExit(f"{data} has no clip of at least {segment_seconds} s to evaluate")
+    template, fps = reference.template, reference.fps
+    mean_pose = np.asarray(reference.manifest["mean_pose"], dtype=np.float64)
+    rows: dict[str, dict[str, list[float]]] = {}
+
+    def add(row: str, positions: np.ndarray, truth: np.ndarray) -> None:
+        values = rows.setdefault(row, {"acceleration": [], "jerk": [], "rmse": []})
+        values["acceleration"].append(acceleration(positions, fps))
+        values["jerk"].append(jerk(positions, fps))
+        values["rmse"].append(rmse(positions, truth))
+
+    for i, (_, speech, motion) in enumerate(chosen):
+        truth = feature_positions(motion, template)
+        add("ground_truth", truth, truth)
+        for k, (model, model_speech) in enumerate(zip(models, speech)):
+            generated = model.generate_all(model_speech, seed + i)
+            add("model" if k == 0 else model.name, feature_positions(generated, template), truth)
+        add("mean_pose", feature_positions(np.tile(mean_pose, (len(motion), 1)), template), truth)
+    table: dict = {row: {metric: summarise(v) for metric, v in values.items()} for row, values in rows.items()}
+    table["samples"] = len(chosen)
+    table["segment_seconds"] = segment_seconds
+    return table
+
+
+def format_table(table: dict) -> str:
+    """The paper's layout: one row per model, mean ± std of each metric."""
+    lines = [f"{'':<16}{'Acc. (cm/s²)':>20}{'Jerk (cm/s³)':>22}{'RMSE (cm)':>18}"]
+    for row, values in table.items():
+        if not isinstance(values, dict):
+            continue
+        cells = [f"{values[m]['mean']:.2f} ± {values[m]['std']:.2f}" for m in ("acceleration", "jerk", "rmse")]
+        lines.append(f"{row:<16}{cells[0]:>20}{cells[1]:>22}{cells[2]:>18}")
+    lines.append(f"({table['samples']} samples of {table['segment_seconds']:g} s)")
+    return "\n".join(lines)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("data", type=Path, help="features folder (its test split) or GENEA-layout folder")
+    parser.add_argument("--model", type=Path, action="append", required=True,
+                        help="bundle folder; repeat to compare several bundles (the first is the 'model' row)")
+    parser.add_argument("--samples", type=int, default=50, help="number of segments to evaluate (default 50)")
+    parser.add_argument("--segment-seconds", type=float, default=10.0, help="length of a segment (default 10 s)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the segment choice and the noise")
+    parser.add_argument("--json", type=Path, help="also write the table as JSON here")
+    parser.add_argument("--record", action="store_true",
+                        help="store the table in the first bundle's manifest.json under 'metrics'")
+
+
+def run(args: argparse.Namespace) -> int:
+    models = [GestureModel.load(path) for path in args.model]
+    table = evaluate(models, args.data, args.samples, args.segment_seconds, args.seed)
+    print(format_table(table))
+    if args.json:
+        args.json.write_text(json.dumps(table, indent=1))
+    if args.record:
+        # manifest.json is not among the hashed files, so recording metrics keeps the bundle valid.
+        manifest_path = args.model[0] / "manifest.json"
+        manifest = json.loads(manifest_path.read_text())
+        manifest["metrics"] = {"evaluation": table, "data": str(args.data)}
+        manifest_path.write_text(json.dumps(manifest, indent=1))
+    return 0

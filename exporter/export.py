@@ -1,0 +1,330 @@
+"""`python -m exporter export RUN --out model_store/NAME`: a trained run → a verified ONNX model bundle.
+
+The generator is exported as two graphs (DESIGN §5): ``speech_encoder.onnx`` (the pose-independent part,
+run once per utterance) and ``pose_decoder.onnx`` (FiLM + output layer, run once per frame). The bundle is
+written to a temporary folder beside its destination and moved into place only after the parity check:
+torch's own rollout (``GestureGenerator.generate``) against the runtime's (``GestureModel``, onnxruntime)
+on the same speech, noise and start pose over 600 frames, in denormalised radians. A failed check leaves
+nothing behind and exits non-zero.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+import warnings
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from app.inference.bundle import (
+    BUNDLE_FILES,
+    MANIFEST,
+    POSE_DECODER,
+    SCHEMA_VERSION,
+    SKELETON,
+    SPEECH_ENCODER,
+    TEXT_ENCODER_FILES,
+    hash_files,
+)
+from app.inference.features import SpeechFeatures
+from app.inference.generator import GestureModel, noise_for
+from app.speech.audio import FPS, HOP, SAMPLE_RATE
+from exporter.model import SPEECH_DIM, GestureGenerator, ModelConfig
+
+PARITY_FRAMES = 600  # 30 s at 20 FPS
+PARITY_TOLERANCE = 1e-4  # radians, max abs over all frames and features
+PARITY_SEED = 1234
+OPSET = 17
+N_MFCC = 26
+
+
+@dataclass
+class TrainedRun:
+    """What the exporter needs from a training run folder (everything read in :func:`read_run`)."""
+
+    folder: Path
+    config: ModelConfig
+    state_dict: dict[str, torch.Tensor]
+    dataset: dict[str, Any]  # RUN/stats.json: stats, mean pose, joints, fps, text encoder, split sizes
+    skeleton: Path
+    train_config: dict[str, Any] = field(default_factory=dict)
+    summary: dict[str, Any] = field(default_factory=dict)  # epochs run, losses, ... as the run recorded them
+
+
+def read_run(folder: Path) -> TrainedRun:
+    """Read RUN/ as `exporter train` writes it: checkpoints/last.pt, stats.json, skeleton.bvh.
+
+    last.pt holds "generator" (state dict), "model_config", "train_config", "epoch" and "log" (one row per
+    epoch); stats.json holds fps, joints, text_encoder, stats, mean_pose, split counts and seconds. This is
+    the only place that knows the run folder's layout, so a change in `exporter train` is one edit here.
+    """
+    folder = Path(folder)
+    checkpoint_path = folder / "checkpoints" / "last.pt"
+    if not checkpoint_path.is_file():
+        raise SystemExit(f"{checkpoint_path} not found: is {folder} a run folder written by `exporter train`?")
+    checkpoint = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
+    state = _first(checkpoint, ("generator",), checkpoint_path)
+    config = ModelConfig.from_dict(dict(_first(checkpoint, ("model_config",), checkpoint_path)))
+    stats_path = folder / "stats.json"
+    if not stats_path.is_file():
+        raise SystemExit(f"{stats_path} not found (normalisation statistics); re-run `exporter train`.")
+    dataset = json.loads(stats_path.read_text(encoding="utf-8"))
+    for key in ("stats", "joints", "text_encoder"):
+        if key not in dataset:
+            raise SystemExit(f"{stats_path} has no {key!r}; re-run `exporter train` with this version.")
+    skeleton = folder / "skeleton.bvh"
+    if not skeleton.is_file():
+        raise SystemExit(f"{skeleton} not found; `exporter train` copies it from the features folder.")
+    log = checkpoint.get("log") or []
+    summary = {"epochs_trained": checkpoint.get("epoch"), "last_epoch": log[-1] if log else None}
+    train_config = dict(checkpoint.get("train_config", {}))
+    train_config.pop("model", None)  # already in the manifest's "model"
+    return TrainedRun(folder, config, state, dataset, skeleton, _jsonable(train_config), _jsonable(summary))
+
+
+def _first(mapping: dict[str, Any], keys: tuple[str, ...], where: Path) -> Any:
+    for key in keys:
+        if key in mapping:
+            return mapping[key]
+    raise SystemExit(f"{where} has none of the keys {list(keys)}; was it written by `exporter train`?")
+
+
+def _jsonable(value: Any) -> Any:
+    """Checkpoint values (tensors, numpy scalars) as plain JSON."""
+    return json.loads(json.dumps(value, default=lambda v: v.tolist() if hasattr(v, "tolist") else str(v)))
+
+
+# -- graphs -----------------------------------------------------------------------------------------
+
+
+class SpeechEncoderGraph(nn.Module):
+    """text (1,T,Dt), audio (1,T,Da), noise (1,T,noise) → speech (1,T,256): GestureGenerator.encode_speech."""
+
+    def __init__(self, generator: GestureGenerator) -> None:
+        super().__init__()
+        self.generator = generator
+
+    def forward(self, text: torch.Tensor, audio: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        return self.generator.encode_speech(text, audio, noise)
+
+
+class PoseDecoderGraph(nn.Module):
+    """speech (B,256), previous (B,k*45) normalised → pose (B,45) normalised: GestureGenerator.decode_pose."""
+
+    def __init__(self, generator: GestureGenerator) -> None:
+        super().__init__()
+        self.generator = generator
+
+    def forward(self, speech: torch.Tensor, previous: torch.Tensor) -> torch.Tensor:
+        # Without FiLM the graph would drop `previous`; adding 0·previous keeps the contract's input.
+        pose = self.generator.decode_pose(speech, previous)
+        return pose if self.generator.config.use_film else pose + 0.0 * previous[:, :1]
+
+
+def export_graphs(generator: GestureGenerator, folder: Path) -> None:
+    """Write speech_encoder.onnx (T dynamic) and pose_decoder.onnx (B dynamic) into folder."""
+    c = generator.config
+    generator.eval()
+    frames = c.window + 5  # any length works; the frame axis is dynamic
+    speech_args = (torch.zeros(1, frames, c.text_dim), torch.zeros(1, frames, c.audio_dim), torch.zeros(1, frames, c.noise_dim))
+    pose_args = (torch.zeros(1, SPEECH_DIM), torch.zeros(1, c.previous_poses * c.pose_dim))
+    with warnings.catch_warnings(), torch.no_grad():
+        # The TorchScript exporter handles the unrolled windowed GRU with a dynamic frame axis quickly and
+        # exactly; its deprecation and constant-folding notes are not actionable here.
+        warnings.simplefilter("ignore")
+        for module, args, path, inputs, output, axes in (
+            (SpeechEncoderGraph(generator), speech_args, folder / SPEECH_ENCODER, ["text", "audio", "noise"], "speech", 1),
+            (PoseDecoderGraph(generator), pose_args, folder / POSE_DECODER, ["speech", "previous"], "pose", 0),
+        ):
+            name = "frames" if axes == 1 else "batch"
+            torch.onnx.export(
+                module.eval(), args, str(path), dynamo=False, opset_version=OPSET, input_names=inputs,
+                output_names=[output], dynamic_axes={n: {axes: name} for n in [*inputs, output]},
+                do_constant_folding=True,
+            )
+    generator.eval()  # the exporter restores the wrapper's mode on the whole tree; make sure dropout is off
+
+
+# -- manifest ---------------------------------------------------------------------------------------
+
+
+def stream_stats(stats: dict[str, Any], kind: str) -> dict[str, list[float]]:
+    """mean/std of an input stream; a combined audio kind ("mfcc+prosody") concatenates its parts."""
+    if kind in stats:
+        return {"mean": list(stats[kind]["mean"]), "std": list(stats[kind]["std"])}
+    parts = [stats[p] for p in kind.split("+")]
+    return {"mean": [v for p in parts for v in p["mean"]], "std": [v for p in parts for v in p["std"]]}
+
+
+def training_summary(run: TrainedRun) -> dict[str, Any]:
+    """Where the model came from: clips and minutes per split, skipped clips, training settings and result."""
+    splits = run.dataset.get("splits", {})
+    seconds = run.dataset.get("split_seconds", {})
+    per_split = {
+        split: {
+            "clips": count if isinstance(count, int) else len(count),
+            "minutes": round(float(seconds.get(split, 0.0)) / 60.0, 2),
+        }
+        for split, count in splits.items()
+    }
+    return {
+        "run": run.folder.name,
+        "text_encoder": run.dataset.get("text_encoder"),
+        "splits": per_split,
+        "train_config": run.train_config,
+        **run.summary,
+    }
+
+
+def build_manifest(
+    run: TrainedRun, name: str, version: str, text_encoder: dict[str, Any] | None, files: dict[str, str]
+) -> dict[str, Any]:
+    """The manifest of DESIGN §5 (schema_version 1); metrics start empty for `exporter evaluate` to fill."""
+    c, stats = run.config, run.dataset["stats"]
+    motion = stats["motion"]
+    return {
+        "schema_version": SCHEMA_VERSION,
+        "name": name,
+        "version": version,
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "fps": int(run.dataset.get("fps", FPS)),
+        "joints": list(run.dataset["joints"]),
+        "pose_dim": c.pose_dim,
+        "window": {"past": c.past, "future": c.future},
+        "previous_poses": c.previous_poses,
+        "noise_dim": c.noise_dim,
+        "speech_dim": SPEECH_DIM,
+        "features": {
+            "audio_kind": c.audio_kind, "audio_dim": c.audio_dim, "sample_rate": SAMPLE_RATE, "n_mfcc": N_MFCC,
+            "hop": HOP, "text_dim": c.text_dim, "use_text": c.use_text, "use_audio": c.use_audio,
+        },
+        "text_encoder": text_encoder,
+        "normalisation": {
+            "text": stream_stats(stats, "text"),
+            "audio": stream_stats(stats, c.audio_kind),
+            "motion": {"mean": list(motion["mean"]), "std": list(motion["std"]), "scale": list(motion["scale"])},
+        },
+        "mean_pose": list(run.dataset.get("mean_pose", motion["mean"])),
+        "model": c.to_dict(),
+        "training": training_summary(run),
+        "metrics": {},
+        "files": files,
+    }
+
+
+def text_encoder_reference(out: Path, run: TrainedRun) -> dict[str, Any] | None:
+    """``{"id", "dim", "path", "files"}`` of the shared encoder folder model_store/text-encoders/<id>."""
+    if not run.config.use_text:
+        return None
+    encoder = run.dataset.get("text_encoder") or {}
+    encoder_id = encoder.get("id")
+    if not encoder_id:
+        raise SystemExit("dataset.json names no text_encoder.id; rebuild the features with `exporter dataset`.")
+    folder = out.parent / "text-encoders" / encoder_id
+    missing = [n for n in TEXT_ENCODER_FILES if not (folder / n).is_file()]
+    if missing:
+        raise SystemExit(
+            f"text encoder {folder} lacks {', '.join(missing)}; export it with "
+            f"`python -m exporter text-encoder --out {folder}`."
+        )
+    dim = int(json.loads((folder / "encoder.json").read_text(encoding="utf-8"))["dim"])
+    if dim != run.config.text_dim:
+        raise SystemExit(f"text encoder {folder} is {dim}-dim but the model was trained on {run.config.text_dim}.")
+    return {"id": encoder_id, "dim": dim, "path": f"../text-encoders/{encoder_id}", "files": hash_files(folder, TEXT_ENCODER_FILES)}
+
+
+# -- parity -----------------------------------------------------------------------------------------
+
+
+def parity_inputs(config: ModelConfig, frames: int, seed: int) -> SpeechFeatures:
+    """Normalised speech-like inputs (unit normal, as normalised features are) shared by both sides."""
+    rng = np.random.default_rng(seed)
+    text = rng.standard_normal((frames, config.text_dim), dtype=np.float32)
+    audio = rng.standard_normal((frames, config.audio_dim), dtype=np.float32)
+    return SpeechFeatures(text, audio, frames / FPS)
+
+
+def torch_rollout(generator: GestureGenerator, speech: SpeechFeatures, seed: int, scale: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    """Reference: GestureGenerator.generate from the mean pose, denormalised: (frames, 45) float64 radians."""
+    noise = noise_for(seed, speech.frames, generator.config.noise_dim)
+    with torch.no_grad():
+        poses = generator.eval().generate(
+            torch.from_numpy(speech.text)[None], torch.from_numpy(speech.audio)[None], torch.from_numpy(noise)[None]
+        )[0].numpy()
+    return poses.astype(np.float64) * scale + mean
+
+
+def check_parity(generator: GestureGenerator, bundle: Path, frames: int = PARITY_FRAMES, seed: int = PARITY_SEED) -> float:
+    """Max abs difference (radians) between torch's and the runtime's rollout of the bundle in `bundle`."""
+    model = GestureModel.load(bundle, threads=1)
+    speech = parity_inputs(generator.config, frames, seed)
+    expected = torch_rollout(generator, speech, seed, model._scale, model._mean)
+    actual = model.generate_all(speech, seed)
+    return float(np.max(np.abs(actual - expected)))
+
+
+# -- command ----------------------------------------------------------------------------------------
+
+
+def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, version: str = "1.0.0", force: bool = False) -> float:
+    """Export RUN to the bundle `out`; returns the parity figure. Raises SystemExit on any failure (nothing written)."""
+    out = Path(out)
+    if out.exists() and not force:
+        raise SystemExit(f"{out} exists; pass --force to replace it or choose another --out.")
+    run = read_run(run_folder)
+    generator = GestureGenerator(run.config)
+    generator.load_state_dict(run.state_dict)
+    generator.eval()
+    text_encoder = text_encoder_reference(out, run)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # Beside the destination, so the final rename is atomic and "../text-encoders" resolves the same.
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    try:
+        export_graphs(generator, staging)
+        shutil.copyfile(run.skeleton, staging / SKELETON)
+        manifest = build_manifest(run, name or out.name, version, text_encoder, hash_files(staging, BUNDLE_FILES))
+        _write_manifest(staging, manifest)
+        parity = check_parity(generator, staging)
+        print(f"parity: max |torch - onnxruntime| = {parity:.3e} rad over {PARITY_FRAMES} frames (tolerance {PARITY_TOLERANCE:g})")
+        if not parity <= PARITY_TOLERANCE:  # also catches NaN
+            raise SystemExit(f"parity check failed: {parity:.3e} rad > {PARITY_TOLERANCE:g}; no bundle written.")
+        manifest["parity"] = {"max_abs_rad": parity, "frames": PARITY_FRAMES, "tolerance": PARITY_TOLERANCE}
+        _write_manifest(staging, manifest)
+        if out.exists():
+            shutil.rmtree(out)
+        staging.rename(out)
+    finally:
+        if staging.exists():
+            shutil.rmtree(staging, ignore_errors=True)
+    return parity
+
+
+def _write_manifest(folder: Path, manifest: dict[str, Any]) -> None:
+    (folder / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run", type=Path, help="training run folder (written by `exporter train`)")
+    parser.add_argument("--out", type=Path, required=True, help="bundle folder to write, e.g. model_store/default")
+    parser.add_argument("--name", help="model name in the manifest (default: the --out folder's name)")
+    parser.add_argument("--version", default="1.0.0", help="model version in the manifest")
+    parser.add_argument("--force", action="store_true", help="replace an existing bundle at --out")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        export_bundle(args.run, args.out, name=args.name, version=args.version, force=args.force)
+    except SystemExit as exc:
+        print(f"export failed: {exc}", file=sys.stderr)
+        return 1
+    print(f"wrote {args.out}")
+    return 0

@@ -1,0 +1,102 @@
+"""Export: a tiny randomly initialised GestureGenerator → bundle, with the torch-vs-ONNX parity check."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from app.inference import GestureModel
+from app.motion.joints import UPPER_BODY_JOINTS
+from exporter import export
+from exporter.model import GestureGenerator, ModelConfig
+from exporter.train import TrainConfig, write_run_files
+from tests.fixtures.tiny_bundle import _skeleton_bvh, build_tiny_text_encoder
+
+pytestmark = pytest.mark.slow  # exports real (tiny) torch models: a few seconds
+
+TINY = dict(text_dim=8, past=2, future=3, gru_hidden=8, gru_layers=2)
+
+
+def make_run(folder: Path, config: ModelConfig, seed: int = 0) -> GestureGenerator:
+    """A run folder as `exporter train` leaves it (its own write_run_files), around a random generator."""
+    torch.manual_seed(seed)
+    generator = GestureGenerator(config).eval()
+    rng = np.random.default_rng(seed)
+    mean = rng.normal(0, 0.2, 45)
+    stats = {
+        "text": {"mean": [0.0] * config.text_dim, "std": [1.0] * config.text_dim},
+        "mfcc": {"mean": rng.normal(0, 5, 26).tolist(), "std": rng.uniform(5, 20, 26).tolist()},
+        "motion": {"mean": mean.tolist(), "std": [0.3] * 45, "scale": rng.uniform(0.5, 1.5, 45).tolist()},
+    }
+    dataset = {
+        "fps": 20, "text_encoder": {"id": "tiny-text", "dim": config.text_dim}, "joints": list(UPPER_BODY_JOINTS),
+        "splits": {"train": ["a"], "validation": [], "test": []}, "split_seconds": {"train": 60.0},
+        "stats": stats, "mean_pose": mean.tolist(),
+    }
+    features = folder.parent / f"{folder.name}-features"
+    features.mkdir(parents=True)
+    _skeleton_bvh(features / "skeleton.bvh")
+    train_config = TrainConfig(epochs=1, model=config)
+    write_run_files(folder, features, dataset, train_config)
+    (folder / "checkpoints").mkdir()
+    state = {"epoch": 1, "generator": generator.state_dict(), "model_config": config.to_dict(),
+             "train_config": train_config.to_dict(), "log": [{"epoch": 1, "val_mse": 0.5}]}
+    torch.save(state, folder / "checkpoints" / "last.pt")
+    return generator
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, GestureGenerator, float]:
+    root = tmp_path_factory.mktemp("export")
+    generator = make_run(root / "run", ModelConfig(**TINY))
+    build_tiny_text_encoder(root / "store" / "text-encoders" / "tiny-text", dim=8)
+    parity = export.export_bundle(root / "run", root / "store" / "tiny-gan", version="0.1.0")
+    return root / "store" / "tiny-gan", generator, parity
+
+
+def test_export_bundle_passes_parity(exported: tuple[Path, GestureGenerator, float]) -> None:
+    bundle, _, parity = exported
+    assert parity <= export.PARITY_TOLERANCE
+    manifest = json.loads((bundle / "manifest.json").read_text())
+    assert manifest["parity"]["max_abs_rad"] == parity and manifest["parity"]["frames"] == 600
+    assert manifest["window"] == {"past": 2, "future": 3} and manifest["version"] == "0.1.0"
+    assert manifest["text_encoder"]["path"] == "../text-encoders/tiny-text"
+    assert set(manifest["files"]) == {"speech_encoder.onnx", "pose_decoder.onnx", "skeleton.bvh"}
+    assert not [p for p in bundle.parent.iterdir() if p.name.endswith(".partial")]  # staging cleaned up
+
+
+def test_export_bundle_runtime_equals_torch_rollout(exported: tuple[Path, GestureGenerator, float]) -> None:
+    bundle, generator, _ = exported
+    model = GestureModel.load(bundle, threads=2)
+    speech = export.parity_inputs(generator.config, 100, seed=9)
+    expected = export.torch_rollout(generator, speech, 9, model._scale, model._mean)
+    np.testing.assert_allclose(model.generate_all(speech, 9), expected, atol=1e-4)
+    # The speech encoder graph keeps a dynamic frame axis: a different length works too.
+    assert model.generate_all(export.parity_inputs(generator.config, 7, seed=1), 1).shape == (7, 45)
+
+
+def test_export_command_broken_parity_exits_nonzero_and_writes_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    make_run(tmp_path / "run", ModelConfig(**{**TINY, "use_gru": False}))
+    build_tiny_text_encoder(tmp_path / "store" / "text-encoders" / "tiny-text", dim=8)
+    real = export.torch_rollout
+    monkeypatch.setattr(export, "torch_rollout", lambda *a, **k: real(*a, **k) + 1e-3)
+    out = tmp_path / "store" / "broken"
+    args = argparse.Namespace(run=tmp_path / "run", out=out, name=None, version="1", force=False)
+    assert export.run(args) != 0
+    assert "parity check failed" in capsys.readouterr().err
+    assert sorted(p.name for p in (tmp_path / "store").iterdir()) == ["text-encoders"]
+
+
+def test_export_command_missing_text_encoder_fails(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    make_run(tmp_path / "run", ModelConfig(**TINY))
+    args = argparse.Namespace(run=tmp_path / "run", out=tmp_path / "store" / "m", name=None, version="1", force=False)
+    assert export.run(args) == 1
+    assert "exporter text-encoder" in capsys.readouterr().err
+    assert not (tmp_path / "store" / "m").exists()

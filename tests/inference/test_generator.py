@@ -1,0 +1,92 @@
+"""The autoregressive loop: deterministic per seed, streamed lazily, denormalised, fed its own poses."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.inference import GestureModel, SpeechFeatures
+from app.inference.generator import noise_for
+
+
+@pytest.fixture
+def model(tiny_bundle: Path) -> GestureModel:
+    return GestureModel.load(tiny_bundle)
+
+
+def _speech(model: GestureModel, frames: int = 40, seed: int = 0) -> SpeechFeatures:
+    rng = np.random.default_rng(seed)
+    dims = model.manifest["features"]
+    text = rng.standard_normal((frames, dims["text_dim"]), dtype=np.float32)
+    audio = rng.standard_normal((frames, dims["audio_dim"]), dtype=np.float32)
+    return SpeechFeatures(text, audio, frames / model.fps)
+
+
+def test_generate_all_same_seed_same_frames(model: GestureModel) -> None:
+    speech = _speech(model)
+    first, second = model.generate_all(speech, seed=7), model.generate_all(speech, seed=7)
+    assert first.shape == (40, 45) and first.dtype == np.float64
+    np.testing.assert_array_equal(first, second)
+
+
+def test_generate_all_other_seed_other_frames(model: GestureModel) -> None:
+    speech = _speech(model)
+    difference = np.abs(model.generate_all(speech, seed=7) - model.generate_all(speech, seed=8))
+    assert difference.mean() > 1e-3
+
+
+def test_generate_streams_one_frame_per_decoder_call(model: GestureModel) -> None:
+    calls = {"encoder": 0, "decoder": 0}
+    encoder_run, decoder_run = model._encoder.run, model._decoder.run
+
+    class Counting:  # wraps a session so the test sees when the loop actually runs it
+        def __init__(self, run, key: str) -> None:  # noqa: ANN001
+            self._run, self._key = run, key
+
+        def run(self, *args, **kwargs):  # noqa: ANN002, ANN003, ANN201
+            calls[self._key] += 1
+            return self._run(*args, **kwargs)
+
+    model._encoder, model._decoder = Counting(encoder_run, "encoder"), Counting(decoder_run, "decoder")
+    frames = model.generate(_speech(model, frames=30), seed=1)
+    assert calls == {"encoder": 0, "decoder": 0}  # lazy: nothing before the first frame is asked for
+    first = next(frames)
+    assert first.shape == (45,)
+    assert calls == {"encoder": 1, "decoder": 1}  # the first frame is out before the others are computed
+    next(frames)
+    assert calls == {"encoder": 1, "decoder": 2}
+    rest = list(frames)
+    assert len(rest) == 28 and calls == {"encoder": 1, "decoder": 30}
+
+
+def test_generate_matches_numpy_rollout(model: GestureModel, tiny_bundle: Path) -> None:
+    """The loop feeds back normalised poses, oldest first, from the mean pose, and denormalises with scale."""
+    import onnx
+    from onnx import numpy_helper
+
+    a = numpy_helper.to_array(onnx.load(tiny_bundle / "speech_encoder.onnx").graph.initializer[0])
+    b = numpy_helper.to_array(onnx.load(tiny_bundle / "pose_decoder.onnx").graph.initializer[0])
+    speech = _speech(model, frames=12)
+    x = np.concatenate([speech.text, speech.audio, noise_for(3, 12, model.noise_dim)], axis=1)
+    encoded = np.tanh(x @ a)
+    motion = model.manifest["normalisation"]["motion"]
+    previous = np.zeros(3 * 45, np.float32)  # tiny bundle: mean_pose == motion mean → zeros normalised
+    expected = []
+    for t in range(12):
+        pose = np.tanh(np.concatenate([encoded[t], previous]) @ b)
+        previous = np.concatenate([previous[45:], pose])
+        expected.append(pose * np.asarray(motion["scale"]) + np.asarray(motion["mean"]))
+    np.testing.assert_allclose(model.generate_all(speech, seed=3), np.array(expected), atol=1e-5)
+
+
+def test_generate_empty_speech_yields_nothing(model: GestureModel) -> None:
+    empty = SpeechFeatures(np.zeros((0, 8), np.float32), np.zeros((0, 26), np.float32), 0.0)
+    assert list(model.generate(empty, seed=0)) == []
+    assert model.generate_all(empty, seed=0).shape == (0, 45)
+
+
+def test_noise_for_is_the_contract_draw() -> None:
+    expected = np.random.default_rng(5).standard_normal((10, 4), dtype=np.float32)
+    np.testing.assert_array_equal(noise_for(5, 10, 4), expected)

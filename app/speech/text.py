@@ -1,0 +1,239 @@
+"""Contextual word vectors (ONNX BERT-family encoder) and their alignment to the 20 FPS frame clock.
+
+Paper, Section III.B: words are encoded with their sentence as context, and frames take the vector of the
+word spoken in them; frames without a word, and words "without semantic information", get fixed vectors.
+Here those are the folder's silence vector (zeros: no real contextual vector is near the origin, so the
+model can always tell "nobody speaks") and one filler vector shared by uh, um, like, ... (see
+:data:`FILLER_WORDS`). Fillers are also left out of the context the other words see, so "I uh think" encodes
+"I" and "think" as the fluent "I think" that the encoder was trained on.
+
+Only onnxruntime and tokenizers are used, so the service runs without torch; the exporter builds the same
+:class:`TextEncoder` around a torch forward to measure the ONNX export against it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import string
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+from tokenizers import Encoding, Tokenizer
+
+from app.errors import InvalidBundle
+from app.speech.audio import FPS
+from app.speech.transcripts import Transcript, Word
+
+# Hesitations carry no meaning to encode. "like" is here because the design lists it: as a filler it is far
+# more common in spontaneous speech than as a verb, and the price is that the verb loses its context vector.
+FILLER_WORDS = frozenset({"uh", "um", "umm", "uhm", "uhh", "er", "erm", "eh", "ah", "ahh", "hmm", "hm", "mm", "mhm", "like"})
+INPUT_NAMES = ("input_ids", "attention_mask", "token_type_ids")
+_PUNCTUATION = string.punctuation + "…“”‘’"
+
+# feeds {input_ids, attention_mask, token_type_ids}: (batch, tokens) int64 -> last hidden state (batch, tokens, dim)
+Forward = Callable[[dict[str, np.ndarray]], np.ndarray]
+
+
+def is_filler(word: str) -> bool:
+    """True for hesitation words, whatever their case or the punctuation an ASR glued to them ("Um,")."""
+    return word.strip().strip(_PUNCTUATION).lower() in FILLER_WORDS
+
+
+def plan_windows(counts: Sequence[int], budget: int) -> tuple[list[tuple[int, int]], list[int]]:
+    """Split words (with ``counts`` sub-word tokens each) into windows of at most ``budget`` tokens.
+
+    Windows overlap by about half, and each word is taken from the window where it has the most context on
+    its worse side, so no word sits at a cut. Returns the windows as word ranges [start, end) and, for each
+    word, the index of the window it is read from.
+    """
+    n = len(counts)
+    windows: list[tuple[int, int]] = []
+    start = 0
+    while start < n:
+        end, total = start, 0
+        while end < n and (total + counts[end] <= budget or end == start):  # a giant word still gets a window
+            total += counts[end]
+            end += 1
+        windows.append((start, end))
+        if end >= n:
+            break
+        half, nxt = 0, start
+        while nxt < end - 1 and half + counts[nxt] <= total // 2:
+            half += counts[nxt]
+            nxt += 1
+        start = max(nxt, start + 1)
+    owner = [0] * n
+    best = [-1.0] * n
+    for index, (first, last) in enumerate(windows):
+        before = 0
+        total = sum(counts[first:last])
+        for i in range(first, last):
+            # The transcript's own ends are not cuts: nothing is missing there.
+            left = math.inf if first == 0 else before
+            right = math.inf if last == n else total - before - counts[i]
+            score = min(left, right)
+            if score > best[i]:
+                best[i], owner[i] = score, index
+            before += counts[i]
+    return windows, owner
+
+
+class TextEncoder:
+    """A BERT-family encoder giving one contextual vector per word, plus the fixed silence and filler vectors."""
+
+    def __init__(
+        self,
+        tokenizer: Tokenizer,
+        forward: Forward,
+        *,
+        id: str,
+        dim: int,
+        max_length: int,
+        silence_vector: np.ndarray,
+        filler_vector: np.ndarray,
+        windows_per_batch: int = 8,
+    ) -> None:
+        self.tokenizer = tokenizer
+        # Padding or truncation saved in tokenizer.json would shift word_ids; windows do the limiting here.
+        self.tokenizer.no_padding()
+        self.tokenizer.no_truncation()
+        self.forward = forward
+        self.id = id
+        self.dim = dim
+        self.max_length = max_length
+        self.silence_vector = np.asarray(silence_vector, dtype=np.float32).reshape(dim)
+        self.filler_vector = np.asarray(filler_vector, dtype=np.float32).reshape(dim)
+        self.windows_per_batch = windows_per_batch
+        self._specials = tokenizer.num_special_tokens_to_add(is_pair=False)
+
+    @classmethod
+    def load(cls, folder: Path, *, threads: int = 1) -> TextEncoder:
+        """Load model.onnx, tokenizer.json and encoder.json; ``threads`` bounds the session's intra-op pool."""
+        import onnxruntime as ort  # imported here: the transcript-only paths of app.speech do not need it
+
+        folder = Path(folder)
+        missing = [name for name in ("model.onnx", "tokenizer.json", "encoder.json") if not (folder / name).is_file()]
+        if missing:
+            raise InvalidBundle(
+                f"The text encoder folder {folder} lacks {', '.join(missing)}; export it with "
+                f"`python -m exporter text-encoder --out {folder}`."
+            )
+        try:
+            meta = json.loads((folder / "encoder.json").read_text(encoding="utf-8"))
+            tokenizer = Tokenizer.from_file(str(folder / "tokenizer.json"))
+            options = ort.SessionOptions()
+            options.intra_op_num_threads = threads
+            options.inter_op_num_threads = 1
+            # A server shares its cores with other requests; spinning threads would burn them while idle.
+            options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+            session = ort.InferenceSession(str(folder / "model.onnx"), options, providers=["CPUExecutionProvider"])
+            dim = int(meta["dim"])
+            silence, filler = meta["silence"]["vector"], meta["filler"]["vector"]
+        except Exception as exc:  # json, tokenizers and onnxruntime each raise their own classes
+            raise InvalidBundle(f"The text encoder in {folder} cannot be loaded ({exc}); export it again.") from exc
+        wanted = {i.name for i in session.get_inputs()}
+        output = session.get_outputs()[0].name
+
+        def forward(feeds: dict[str, np.ndarray]) -> np.ndarray:
+            return session.run([output], {k: v for k, v in feeds.items() if k in wanted})[0]
+
+        return cls(
+            tokenizer, forward, id=str(meta["id"]), dim=dim, max_length=int(meta["max_length"]),
+            silence_vector=np.asarray(silence, dtype=np.float32), filler_vector=np.asarray(filler, dtype=np.float32),
+        )
+
+    def word_vectors(self, words: Sequence[str]) -> np.ndarray:
+        """(n_words, dim) float32: fillers get the filler vector, the other words are encoded with each other as context."""
+        vectors = np.empty((len(words), self.dim), dtype=np.float32)
+        content = [i for i, w in enumerate(words) if not is_filler(w)]
+        vectors[:] = self.filler_vector
+        if content:
+            vectors[content] = self.contextual_vectors([words[i] for i in content])
+        return vectors
+
+    def contextual_vectors(self, words: Sequence[str]) -> np.ndarray:
+        """(n_words, dim): the mean last-layer vector of each word's sub-words, every word seen in context.
+
+        A word with no sub-word tokens at all (only characters the tokenizer drops) gets the silence vector.
+        """
+        out = np.tile(self.silence_vector, (len(words), 1))
+        if not words:
+            return out
+        words = [w if w.strip() else "" for w in words]
+        probe = self.tokenizer.encode(list(words), is_pretokenized=True, add_special_tokens=False)
+        word_ids = np.array([-1 if i is None else i for i in probe.word_ids], dtype=np.int64)
+        counts = np.bincount(word_ids[word_ids >= 0], minlength=len(words)).tolist()
+        windows, owner = plan_windows(counts, max(1, self.max_length - self._specials))
+        encodings = self.tokenizer.encode_batch([list(words[a:b]) for a, b in windows], is_pretokenized=True)
+        for first in range(0, len(windows), self.windows_per_batch):
+            batch = range(first, min(first + self.windows_per_batch, len(windows)))
+            feeds, batch_word_ids = self._feeds([encodings[k] for k in batch])
+            hidden = self.forward(feeds)  # (windows, tokens, dim)
+            for row, k in enumerate(batch):
+                start, end = windows[k]
+                local = batch_word_ids[row]
+                valid = local >= 0
+                sums = np.zeros((end - start, self.dim), dtype=np.float64)
+                np.add.at(sums, local[valid], hidden[row][valid])
+                n_tokens = np.bincount(local[valid], minlength=end - start)
+                for j in range(end - start):
+                    if owner[start + j] == k and n_tokens[j] > 0:
+                        out[start + j] = sums[j] / n_tokens[j]
+        return out
+
+    def _feeds(self, encodings: list[Encoding]) -> tuple[dict[str, np.ndarray], list[np.ndarray]]:
+        """Pad a batch of window encodings; windows past max_length (one giant word) keep their final special token."""
+        rows = []
+        for enc in encodings:
+            ids, types, wids = list(enc.ids), list(enc.type_ids), [-1 if i is None else i for i in enc.word_ids]
+            if len(ids) > self.max_length:
+                keep = self.max_length - 1
+                ids, types, wids = ids[:keep] + ids[-1:], types[:keep] + types[-1:], wids[:keep] + [-1]
+            rows.append((ids, types, wids))
+        width = max(len(r[0]) for r in rows)
+        shape = (len(rows), width)
+        input_ids, token_types, mask = np.zeros(shape, np.int64), np.zeros(shape, np.int64), np.zeros(shape, np.int64)
+        word_ids = []
+        for r, (ids, types, wids) in enumerate(rows):
+            input_ids[r, : len(ids)], token_types[r, : len(ids)], mask[r, : len(ids)] = ids, types, 1
+            word_ids.append(np.array(wids + [-1] * (width - len(ids)), dtype=np.int64))
+        return {"input_ids": input_ids, "attention_mask": mask, "token_type_ids": token_types}, word_ids
+
+
+def frame_words(words: Sequence[Word], n_frames: int, fps: int = FPS) -> np.ndarray:
+    """(n_frames,) int: the index of the word spoken at each frame centre (i / fps s), or -1 for silence.
+
+    A word shorter than a frame that no centre falls in still takes its nearest frame, when no word has it.
+    """
+    owner = np.full(n_frames, -1, dtype=np.int64)
+    eps = 1e-6  # times are given to the millisecond at best; this keeps 0.35 * 20 from rounding up to 7.000001
+    unplaced = []
+    for index, word in enumerate(words):
+        first = max(0, math.ceil(word.start * fps - eps))
+        last = min(n_frames, math.ceil(word.end * fps - eps))  # centres strictly before the end
+        span = owner[first:last]
+        free = span < 0
+        if last > first:
+            span[free] = index  # an earlier word keeps a frame it already has (overlaps are within 10 ms)
+        else:
+            unplaced.append(index)
+    for index in unplaced:
+        middle = (words[index].start + words[index].end) / 2
+        frame = min(max(round(middle * fps), 0), n_frames - 1)
+        if n_frames and owner[frame] < 0:
+            owner[frame] = index
+    return owner
+
+
+def text_frames(transcript: Transcript | Sequence[Word], n_frames: int, encoder: TextEncoder, fps: int = FPS) -> np.ndarray:
+    """(n_frames, dim) float32: each frame the vector of the word spoken at its centre, else the silence vector."""
+    words = transcript.words if isinstance(transcript, Transcript) else tuple(transcript)
+    owner = frame_words(words, n_frames, fps)
+    frames = np.tile(encoder.silence_vector.astype(np.float32), (n_frames, 1))
+    if words:
+        vectors = encoder.word_vectors([w.word for w in words])
+        spoken = owner >= 0
+        frames[spoken] = vectors[owner[spoken]]
+    return frames

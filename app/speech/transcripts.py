@@ -1,0 +1,141 @@
+"""Timed transcripts in the formats people actually have, parsed into one list of words.
+
+Formats are detected from the content, not from a file name, because the API receives a form field:
+the service's JSON ``[{"word","start","end"}]``, GENEA 2020 / Google ASR JSON, GENEA 2022/23 TSV, Gentle
+JSON, Whisper / WhisperX JSON and Praat TextGrid (Montreal Forced Aligner). The readers of each format live in
+:mod:`app.speech.transcript_formats`; this module decodes, detects and validates.
+
+Ordering rule: words may arrive unsorted (ASR results concatenated in any order), so they are sorted by
+start time; but two words that overlap by more than :data:`OVERLAP_TOLERANCE` after sorting are an error,
+because one frame cannot show two words and an overlap means the times are wrong.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from app.errors import InvalidTranscript
+
+# Aligners round to 10 ms; a touch of overlap at that scale is noise, not a wrong transcript.
+OVERLAP_TOLERANCE = 0.01
+# A word may end this far past the audio (aligner padding, rounding of the last word) and is clamped.
+END_OVERRUN_TOLERANCE = 0.5
+
+
+@dataclass(frozen=True)
+class Word:
+    """One spoken word and its time span in seconds from the start of the audio."""
+
+    word: str
+    start: float
+    end: float
+
+
+@dataclass(frozen=True)
+class Transcript:
+    """Words sorted by start time; ``skipped`` holds notes on what was dropped and why."""
+
+    words: tuple[Word, ...]
+    format: str
+    skipped: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class RawWord:
+    """A word as a format reader found it, before validation; ``where`` locates it for error messages."""
+
+    word: str
+    start: float
+    end: float
+    where: str
+
+
+def decode_text(data: bytes | str) -> tuple[str, list[str]]:
+    """Bytes to text: UTF-8 (BOM or not), UTF-16 with a BOM (Praat's choice), else Windows-1252 with a note."""
+    if isinstance(data, str):
+        return data.removeprefix("\ufeff"), []
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    elif data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        try:
+            return data.decode("utf-16"), []
+        except UnicodeDecodeError as exc:
+            raise InvalidTranscript(f"The transcript has a UTF-16 mark but is not valid UTF-16 ({exc}); save it as UTF-8.") from exc
+    try:
+        return data.decode("utf-8"), []
+    except UnicodeDecodeError as exc:
+        # Old Windows tools write cp1252; latin-1 decodes any byte, so nothing is rejected for its encoding.
+        note = f"the transcript is not valid UTF-8 (byte {exc.start}); it was read as Windows-1252, save it as UTF-8 to be sure"
+        try:
+            return data.decode("cp1252"), [note]
+        except UnicodeDecodeError:
+            return data.decode("latin-1"), [note.replace("Windows-1252", "Latin-1")]
+
+
+def parse_transcript(data: bytes | str, *, duration: float | None = None) -> Transcript:
+    """Parse a transcript in any supported format and check its times against the audio ``duration``."""
+    from app.speech import transcript_formats as formats  # the readers; imported here to avoid a cycle
+
+    text, notes = decode_text(data)
+    stripped = text.strip()
+    if not stripped:
+        return Transcript(words=(), format="empty", skipped=tuple(notes))
+    if stripped[0] in "[{":
+        try:
+            document = json.loads(stripped)
+        except json.JSONDecodeError as exc:
+            raise InvalidTranscript(
+                f"The transcript looks like JSON but does not parse: {exc.msg} at line {exc.lineno} column {exc.colno}. "
+                "Send valid JSON, or a TSV file with start<TAB>end<TAB>word lines."
+            ) from exc
+        fmt, raw, skipped = formats.read_json(document)
+    elif formats.is_textgrid(stripped):
+        fmt, raw, skipped = formats.read_textgrid(stripped)
+    else:
+        fmt, raw, skipped = formats.read_tsv(text)
+    words = validate_words(raw, duration=duration)
+    return Transcript(words=words, format=fmt, skipped=tuple(notes + skipped))
+
+
+def _describe(index: int, raw: RawWord) -> str:
+    return f'word {index} "{raw.word}" ({raw.where}, {raw.start:.3f}-{raw.end:.3f} s)'
+
+
+def validate_words(raw: Sequence[RawWord], *, duration: float | None = None) -> tuple[Word, ...]:
+    """Check each word's times, sort by start, reject overlaps and times outside the audio; clamp small overruns."""
+    for index, item in enumerate(raw):
+        if not (math.isfinite(item.start) and math.isfinite(item.end)):
+            raise InvalidTranscript(f"{_describe(index, item)} has a time that is not a finite number; give times in seconds.", index=index)
+        if item.start < 0 or item.end < 0:
+            raise InvalidTranscript(f"{_describe(index, item)} has a negative time; times are seconds from the start of the audio.", index=index)
+        if item.end < item.start:
+            raise InvalidTranscript(
+                f"{_describe(index, item)} ends before it starts; swap the times or fix the end (end must be >= start).", index=index
+            )
+        if duration is not None and item.start >= duration:
+            raise InvalidTranscript(
+                f"{_describe(index, item)} starts at or after the end of the audio ({duration:.3f} s); "
+                "remove it or send the audio it belongs to.",
+                index=index,
+            )
+        if duration is not None and item.end > duration + END_OVERRUN_TOLERANCE:
+            raise InvalidTranscript(
+                f"{_describe(index, item)} ends {item.end - duration:.3f} s after the audio ({duration:.3f} s), more than the "
+                f"{END_OVERRUN_TOLERANCE} s tolerated; check that the transcript belongs to this audio.",
+                index=index,
+            )
+    # Stable sort keeps the file's order for words with equal starts; indices stay the original ones for messages.
+    order = sorted(range(len(raw)), key=lambda i: (raw[i].start, raw[i].end))
+    for previous, current in zip(order, order[1:]):
+        a, b = raw[previous], raw[current]
+        if b.start < a.end - OVERLAP_TOLERANCE:
+            raise InvalidTranscript(
+                f"{_describe(current, b)} overlaps {_describe(previous, a)} by {a.end - b.start:.3f} s "
+                f"(more than {OVERLAP_TOLERANCE} s); make each word start at or after the end of the one before.",
+                index=current,
+            )
+    end_limit = math.inf if duration is None else duration
+    return tuple(Word(raw[i].word, raw[i].start, min(raw[i].end, end_limit)) for i in order)

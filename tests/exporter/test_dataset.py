@@ -1,0 +1,118 @@
+"""Dataset building from a GENEA-layout folder the suite writes itself (the demo corpus)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import soundfile as sf
+
+from app.motion.bvh import read_bvh
+from exporter.dataset import (
+    DEFAULT_TEXT_ENCODER,
+    audio_statistics,
+    audio_stream,
+    build_dataset,
+    find_clips,
+    split_by_duration,
+)
+from exporter.synth import synth_corpus
+
+REPO = Path(__file__).resolve().parents[2]
+ENCODER = REPO / DEFAULT_TEXT_ENCODER
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("corpus")
+    synth_corpus(root, minutes=0.5, seed=5, clip_seconds=7.5, speech="builtin")
+    # One clip whose audio is 3 s shorter than its motion, one without a transcript.
+    stems = sorted(p.stem for p in (root / "Audio").iterdir())
+    short, untranscribed = stems[0], stems[1]
+    samples, rate = sf.read(root / "Audio" / f"{short}.wav")
+    sf.write(root / "Audio" / f"{short}.wav", samples[: len(samples) - 3 * rate], rate)
+    (root / "Transcripts" / f"{untranscribed}.json").unlink()
+    return root
+
+
+@pytest.fixture(scope="module")
+def features(corpus: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("features")
+    build_dataset(corpus, out, ENCODER, seed=0, progress=False)
+    return out
+
+
+def test_find_clips_matches_by_stem_and_notes_missing_transcripts(corpus: Path) -> None:
+    clips, skipped, notes = find_clips(corpus)
+    assert len(clips) == 4 and not skipped
+    assert [n["stem"] for n in notes] == [sorted(c.stem for c in clips)[1]]
+    assert all(c.audio.stem == c.motion.stem for c in clips)
+
+
+def test_build_dataset_skips_clip_with_length_mismatch(corpus: Path, features: Path) -> None:
+    document = json.loads((features / "dataset.json").read_text())
+    first = sorted(p.stem for p in (corpus / "Audio").iterdir())[0]
+    assert [s["stem"] for s in document["skipped"]] == [first]
+    assert "more than 1 s" in document["skipped"][0]["reason"]
+    assert first not in document["clips"]
+
+
+def test_build_dataset_streams_are_aligned_at_20_fps(features: Path) -> None:
+    document = json.loads((features / "dataset.json").read_text())
+    assert document["fps"] == 20 and len(document["clips"]) == 3
+    for stem, info in document["clips"].items():
+        with np.load(features / "clips" / f"{stem}.npz") as clip:
+            lengths = {k: clip[k].shape[0] for k in clip.files}
+            assert set(lengths.values()) == {info["frames"]}, lengths
+            assert clip["text"].shape[1] == document["text_encoder"]["dim"] == 384
+            assert clip["mfcc"].shape[1] == 26 and clip["motion"].shape[1] == 45
+            assert clip["motion"].dtype == np.float32
+        assert info["frames"] == pytest.approx(7.5 * 20, abs=1)
+
+
+def test_build_dataset_untranscribed_clip_has_silence_text(corpus: Path, features: Path) -> None:
+    untranscribed = sorted(p.stem for p in (corpus / "Audio").iterdir())[1]
+    with np.load(features / "clips" / f"{untranscribed}.npz") as clip:
+        assert not clip["text"].any()  # the silence vector is zeros
+    other = next(s for s in json.loads((features / "dataset.json").read_text())["clips"] if s != untranscribed)
+    with np.load(features / "clips" / f"{other}.npz") as clip:
+        assert clip["text"].any()
+
+
+def test_build_dataset_statistics_and_template(features: Path) -> None:
+    document = json.loads((features / "dataset.json").read_text())
+    stats = document["stats"]
+    assert len(stats["motion"]["scale"]) == 45 and len(document["mean_pose"]) == 45
+    train = document["splits"]["train"]
+    motion = np.concatenate([np.load(features / "clips" / f"{s}.npz")["motion"] for s in train])
+    normalised = (motion - np.asarray(stats["motion"]["mean"])) / np.asarray(stats["motion"]["scale"])
+    assert np.abs(normalised).max() < 1.0  # inside the generator's tanh range
+    template = read_bvh(features / "skeleton.bvh")
+    assert template.n_frames == 1 and "RightForeArm" in template.skeleton.names
+
+
+def test_split_by_duration_follows_paper_proportions() -> None:
+    durations = {f"clip{i:03d}": 60.0 + (i % 7) for i in range(100)}
+    splits = split_by_duration(durations, seed=1)
+    total = sum(durations.values())
+    share = {k: sum(durations[s] for s in v) / total for k, v in splits.items()}
+    assert share["train"] == pytest.approx(0.84, abs=0.015)
+    assert share["validation"] == pytest.approx(0.074, abs=0.015)
+    assert share["test"] == pytest.approx(0.086, abs=0.015)
+    assert sorted(sum(splits.values(), [])) == sorted(durations)  # every file once
+    assert split_by_duration(durations, seed=1) == splits
+
+
+def test_split_by_duration_small_corpus_has_every_split() -> None:
+    splits = split_by_duration({"a": 60.0, "b": 60.0, "c": 60.0, "d": 60.0}, seed=0)
+    assert all(len(v) >= 1 for v in splits.values())
+
+
+def test_audio_stream_concatenates_parts_in_kind_order() -> None:
+    clip = {"mfcc": np.ones((5, 26)), "prosody": np.zeros((5, 2)), "mel": np.full((5, 64), 2.0)}
+    combined = audio_stream(clip, "mel+prosody")
+    assert combined.shape == (5, 66) and (combined[:, :64] == 2).all() and (combined[:, 64:] == 0).all()
+    stats = {"mel": {"mean": [1.0] * 64, "std": [2.0] * 64}, "prosody": {"mean": [3.0, 4.0], "std": [5.0, 6.0]}}
+    assert audio_statistics(stats, "mel+prosody")["mean"][-2:] == [3.0, 4.0]

@@ -1,0 +1,67 @@
+"""`python -m app [--host H] [--port P] [--model-store DIR]`: serve with uvicorn (flags override GESTURE_*).
+
+`python -m app --write-openapi openapi/openapi.json` writes the OpenAPI document instead of serving.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="python -m app", description=__doc__.splitlines()[0])
+    parser.add_argument("--host", help="bind address (GESTURE_HOST, default 127.0.0.1)")
+    parser.add_argument("--port", type=int, help="port (GESTURE_PORT, default 8000; 0 = any free port)")
+    parser.add_argument("--model-store", type=Path, help="folder of bundles (GESTURE_MODEL_STORE)")
+    parser.add_argument("--default-model", help="bundle used when a request names none")
+    parser.add_argument("--workers", type=int, help="inference threads (GESTURE_WORKERS)")
+    parser.add_argument("--log-level", help="debug, info, warning (GESTURE_LOG_LEVEL)")
+    parser.add_argument("--write-openapi", type=Path, metavar="PATH", help="write openapi.json and exit")
+    return parser.parse_args(argv)
+
+
+def openapi_text() -> str:
+    """The OpenAPI document as committed (stable key order, trailing newline)."""
+    from app.main import create_app
+    from app.settings import Settings
+
+    return json.dumps(create_app(Settings()).openapi(), indent=2, ensure_ascii=False) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    if args.write_openapi:
+        args.write_openapi.parent.mkdir(parents=True, exist_ok=True)
+        args.write_openapi.write_text(openapi_text(), encoding="utf-8")
+        return 0
+
+    import uvicorn
+
+    from app.api.logs import configure_logging
+    from app.main import create_app
+    from app.settings import Settings
+
+    flags = {"host": args.host, "port": args.port, "model_store": args.model_store,
+             "default_model": args.default_model, "workers": args.workers, "log_level": args.log_level}
+    overrides: dict[str, Any] = {k: v for k, v in flags.items() if v is not None}
+    settings = Settings(**overrides)
+    log_config = configure_logging(settings.log_level)
+    uvicorn.run(
+        create_app(settings),
+        host=settings.host,
+        port=settings.port,
+        log_config=log_config,
+        # SIGTERM: stop accepting, let in-flight requests (streams included) finish for up to this long.
+        timeout_graceful_shutdown=int(settings.shutdown_grace_seconds),
+        proxy_headers=False,
+        server_header=False,
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

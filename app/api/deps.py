@@ -1,0 +1,139 @@
+"""Dependencies of the routers as ``Annotated`` aliases: the app's runtime, auth, query options, the upload."""
+
+from __future__ import annotations
+
+import hmac
+from collections.abc import AsyncIterator
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import TYPE_CHECKING, Annotated
+
+from fastapi import Depends, Query, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from starlette.datastructures import UploadFile
+from starlette.exceptions import HTTPException
+from starlette.formparsers import MultiPartException
+
+from app.api.problems import Unauthorized
+from app.pool import InferencePool
+from app.service import SEED_LIMIT, Format, GestureOptions, GestureService, ModelStore, Rotation
+from app.settings import Settings
+
+if TYPE_CHECKING:
+    from app.api.metrics import Metrics
+
+MAX_TEXT_FIELD = 4 * 1024 * 1024  # a transcript sent as a text field (files are bounded by the body limit)
+
+
+@dataclass
+class Runtime:
+    """Everything one app instance owns; built by create_app, reached through ``RuntimeDep``."""
+
+    settings: Settings
+    store: ModelStore
+    pool: InferencePool
+    service: GestureService
+    metrics: Metrics
+
+
+def get_runtime(request: Request) -> Runtime:
+    return request.app.state.runtime
+
+
+RuntimeDep = Annotated[Runtime, Depends(get_runtime)]
+
+
+def get_service(runtime: RuntimeDep) -> GestureService:
+    return runtime.service
+
+
+def get_store(runtime: RuntimeDep) -> ModelStore:
+    return runtime.store
+
+
+ServiceDep = Annotated[GestureService, Depends(get_service)]
+StoreDep = Annotated[ModelStore, Depends(get_store)]
+
+bearer = HTTPBearer(auto_error=False, description="Required when the service is started with GESTURE_API_KEYS.")
+
+
+def require_api_key(
+    runtime: RuntimeDep, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
+) -> None:
+    """Bearer auth when keys are configured; compared in constant time."""
+    keys = runtime.settings.api_keys
+    if not keys:
+        return
+    if credentials is None:
+        raise Unauthorized("Send the header 'Authorization: Bearer <api key>'.",
+                           challenge='Bearer realm="gestures"')
+    token = credentials.credentials.encode()
+    if not any(hmac.compare_digest(token, key.encode()) for key in keys):
+        raise Unauthorized("The API key is not valid; check the token you send.",
+                           challenge='Bearer realm="gestures", error="invalid_token"')
+
+
+Authorized = Depends(require_api_key)
+
+
+class FrameRate(IntEnum):
+    """Output rates offered (an IntEnum so query strings like "30" validate and the schema lists them)."""
+
+    FPS_20 = 20
+    FPS_30 = 30
+    FPS_60 = 60
+
+
+def gesture_options(
+    format: Annotated[Format, Query(description="bvh (text/plain), json, jsonl (NDJSON stream) or sse.")] = "bvh",
+    seed: Annotated[
+        int | None, Query(ge=0, lt=SEED_LIMIT, description="Same seed, same motion; unset = the service picks one.")
+    ] = None,
+    model: Annotated[str | None, Query(max_length=128, description="Bundle name (GET /v1/models).")] = None,
+    fps: Annotated[FrameRate, Query(description="Output frame rate; the model runs at 20.")] = FrameRate.FPS_20,
+    rotation: Annotated[Rotation, Query(description="euler degrees in channel order, expmap, quaternion.")] = "euler",
+    positions: Annotated[bool, Query(description="Add joint positions (cm) to json/jsonl/sse.")] = False,
+) -> GestureOptions:
+    return GestureOptions(format=format, seed=seed, model=model, fps=int(fps), rotation=rotation,
+                          positions=positions)
+
+
+OptionsDep = Annotated[GestureOptions, Depends(gesture_options)]
+
+
+@dataclass(frozen=True)
+class Upload:
+    audio: bytes
+    transcript: bytes | str | None
+
+
+def _missing(field: str, msg: str) -> RequestValidationError:
+    return RequestValidationError([{"loc": ("body", field), "msg": msg, "type": "missing", "input": None}])
+
+
+async def read_upload(request: Request) -> AsyncIterator[Upload]:
+    """Parse the multipart body (already size-limited by the middleware); files are closed afterwards."""
+    content_type = request.headers.get("content-type", "")
+    if not content_type.startswith("multipart/form-data"):
+        raise HTTPException(415, "Send multipart/form-data with an 'audio' file part (and optionally "
+                                 f"'transcript'); got {content_type or 'no content type'}.")
+    try:
+        form = await request.form(max_files=2, max_fields=4, max_part_size=MAX_TEXT_FIELD)
+    except MultiPartException as exc:
+        raise HTTPException(400, f"The multipart body could not be parsed: {exc.message}") from exc
+    try:
+        audio = form.get("audio")
+        if audio is None:
+            raise _missing("audio", "Field required: a WAV file part named 'audio'")
+        if not isinstance(audio, UploadFile):
+            raise _missing("audio", "'audio' must be a file part (curl -F audio=@speech.wav), not a text field")
+        transcript = form.get("transcript")
+        text: bytes | str | None
+        text = await transcript.read() if isinstance(transcript, UploadFile) else transcript
+        yield Upload(audio=await audio.read(), transcript=text)
+    finally:
+        await form.close()
+
+
+UploadDep = Annotated[Upload, Depends(read_upload)]

@@ -1,0 +1,84 @@
+"""POST /v1/gestures: speech in, motion out (thin: parse → GestureService → send)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter
+from fastapi.responses import Response, StreamingResponse
+
+from app.api.deps import Authorized, OptionsDep, ServiceDep, UploadDep
+from app.api.schemas import problem_responses
+
+router = APIRouter(prefix="/v1", tags=["gestures"], dependencies=[Authorized])
+
+_TRANSCRIPT_HELP = (
+    "Words with their times, as a file part or a text field: the service's JSON [{\"word\",\"start\",\"end\"}], "
+    "GENEA 2020 Google-ASR JSON, GENEA 2022/23 TSV (start<TAB>end<TAB>word) or Gentle JSON, detected "
+    "automatically. Without it the model runs on the silence vector (X-Gesture-Transcript: none)."
+)
+_STREAM_HELP = (
+    "One JSON object per line: a header object (type=header, same fields as the JSON body without frames), "
+    "then one {\"type\":\"frame\",\"index\",\"time\",\"rotations\"[,\"positions\"]} per frame as it is "
+    "generated, then {\"type\":\"end\",\"frame_count\"}."
+)
+_HEADERS = {
+    "X-Gesture-Seed": {"description": "The seed used (the one sent, or the one the service picked).",
+                       "schema": {"type": "integer"}},
+    "X-Gesture-Model": {"description": "name/version of the bundle that ran.", "schema": {"type": "string"}},
+    "X-Gesture-Transcript": {"description": "Detected transcript format, or 'none' (silence vector).",
+                             "schema": {"type": "string"}},
+    "X-Gesture-Frames": {"description": "Number of output frames.", "schema": {"type": "integer"}},
+    "X-Gesture-FPS": {"description": "Output frame rate.", "schema": {"type": "integer"}},
+    "X-Request-ID": {"description": "Echoed or generated request id.", "schema": {"type": "string"}},
+}
+REQUEST_BODY: dict[str, Any] = {
+    "required": True,
+    "content": {
+        "multipart/form-data": {
+            "schema": {
+                "type": "object",
+                "required": ["audio"],
+                "properties": {
+                    "audio": {"type": "string", "format": "binary",
+                              "description": "WAV (PCM 8/16/24/32-bit or float, 8–96 kHz, mono or stereo)."},
+                    "transcript": {"description": _TRANSCRIPT_HELP,
+                                   "oneOf": [{"type": "string", "format": "binary"}, {"type": "string"}]},
+                },
+            },
+            "encoding": {"audio": {"contentType": "audio/wav, audio/x-wav, application/octet-stream"}},
+        }
+    },
+}
+
+
+@router.post(
+    "/gestures",
+    operation_id="createGestures",
+    summary="Generate gestures for speech",
+    response_class=Response,
+    openapi_extra={"requestBody": REQUEST_BODY},
+    responses={
+        200: {
+            "description": "The motion in the requested format.",
+            "headers": _HEADERS,
+            "content": {
+                "text/plain": {"schema": {"type": "string"},
+                               "description": "format=bvh: BVH of the bundle's full skeleton, frame time 1/fps."},
+                "application/json": {"schema": {"$ref": "#/components/schemas/GestureMotion"}},
+                "application/x-ndjson": {"schema": {"type": "string"}, "description": _STREAM_HELP},
+                "text/event-stream": {"schema": {"type": "string"},
+                                      "description": "The same objects as SSE events named header, frame, end."},
+            },
+        },
+        **problem_responses(400, 401, 404, 413, 415, 422, 503),
+    },
+)
+async def create_gestures(upload: UploadDep, options: OptionsDep, service: ServiceDep) -> Response:
+    """Speech (WAV + optional transcript) → BVH, JSON, or frames streamed as they are generated."""
+    if options.format in ("jsonl", "sse"):
+        rendered = await service.stream(upload.audio, upload.transcript, options)
+        assert rendered.chunks is not None
+        return StreamingResponse(rendered.chunks, media_type=rendered.media_type, headers=rendered.headers)
+    rendered = await service.render(upload.audio, upload.transcript, options)
+    return Response(rendered.body, media_type=rendered.media_type, headers=rendered.headers)

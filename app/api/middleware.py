@@ -1,0 +1,137 @@
+"""Pure ASGI middleware: request context (id, access log, metrics, last-resort 500) and the body limit.
+
+Pure ASGI rather than BaseHTTPMiddleware so streamed responses pass through frame by frame and the
+latency histogram measures until the last byte has left.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+import time
+import uuid
+
+from starlette.datastructures import Headers, MutableHeaders
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from app.api.logs import request_id_var
+from app.api.metrics import Metrics
+from app.api.problems import BodyTooLarge, problem_body
+
+log = logging.getLogger("app.access")
+_SANE_ID = re.compile(r"^[A-Za-z0-9._:\-]{1,128}$")
+
+
+def route_label(scope: Scope) -> str:
+    """The route template ("/v1/models/{name}") so label cardinality stays bounded."""
+    route = scope.get("route")
+    path = getattr(route, "path", None)
+    return path if isinstance(path, str) else "unmatched"
+
+
+class RequestContextMiddleware:
+    """X-Request-ID on every response, a JSON access log line, request metrics, 500 as problem+json."""
+
+    def __init__(self, app: ASGIApp, metrics: Metrics) -> None:
+        self.app = app
+        self.metrics = metrics
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        incoming = Headers(scope=scope).get("x-request-id", "")
+        request_id = incoming if _SANE_ID.match(incoming) else uuid.uuid4().hex
+        scope.setdefault("state", {})["request_id"] = request_id
+        token = request_id_var.set(request_id)
+        start = time.perf_counter()
+        status = 500
+        started = False
+
+        async def send_wrapper(message: Message) -> None:
+            nonlocal status, started
+            if message["type"] == "http.response.start":
+                started = True
+                status = message["status"]
+                MutableHeaders(scope=message)["X-Request-ID"] = request_id
+            await send(message)
+
+        self.metrics.in_flight_requests.inc()
+        try:
+            await self.app(scope, receive, send_wrapper)
+        except Exception:
+            log.exception("unhandled error", extra={"path": scope.get("path")})
+            if not started:
+                await _send_problem(send, 500, "internal-error", "Internal error",
+                                    "The server failed on this request; report the request id.", request_id)
+                status = 500
+            else:
+                raise
+        finally:
+            elapsed = time.perf_counter() - start
+            route = route_label(scope)
+            method = scope.get("method", "")
+            self.metrics.in_flight_requests.dec()
+            self.metrics.requests.labels(method, route, str(status)).inc()
+            self.metrics.latency.labels(method, route).observe(elapsed)
+            log.info("request", extra={"method": method, "route": route, "path": scope.get("path"),
+                                       "status": status, "duration_ms": round(elapsed * 1000, 2)})
+            request_id_var.reset(token)
+
+
+class BodyLimitMiddleware:
+    """413 while the body streams in: by Content-Length at once, else by counting bytes as they arrive.
+
+    Runs before any multipart parsing, so an oversized upload is never spooled to disk.
+    """
+
+    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        length = Headers(scope=scope).get("content-length")
+        request_id = scope.get("state", {}).get("request_id")
+        if length is not None and length.isdigit() and int(length) > self.max_bytes:
+            await _send_problem(send, 413, "over-limit", "The input is over a limit", BodyTooLarge(self.max_bytes)
+                                .detail, request_id, limit=self.max_bytes, close=True)
+            return
+        received = 0
+        started = False
+
+        async def counting_receive() -> Message:
+            nonlocal received
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > self.max_bytes:
+                    raise BodyTooLarge(self.max_bytes)
+            return message
+
+        async def send_wrapper(message: Message) -> None:
+            nonlocal started
+            started = started or message["type"] == "http.response.start"
+            await send(message)
+
+        try:
+            await self.app(scope, counting_receive, send_wrapper)
+        except BodyTooLarge as exc:  # only when no handler turned it into a response first
+            if started:
+                raise
+            await _send_problem(send, 413, "over-limit", "The input is over a limit", exc.detail, request_id,
+                                limit=self.max_bytes, close=True)
+
+
+async def _send_problem(send: Send, status: int, code: str, title: str, detail: str, request_id: str | None,
+                        close: bool = False, **extra: object) -> None:
+    import json
+
+    body = json.dumps(problem_body(status, code, title, detail, request_id, **extra)).encode()
+    headers = [(b"content-type", b"application/problem+json"), (b"content-length", str(len(body)).encode())]
+    if close:  # the rest of the body will not be read: the connection cannot be reused
+        headers.append((b"connection", b"close"))
+    await send({"type": "http.response.start", "status": status, "headers": headers})
+    await send({"type": "http.response.body", "body": body})

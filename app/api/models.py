@@ -1,0 +1,30 @@
+"""GET /v1/models and /v1/models/{name}: the bundles of the store, served or not, and why."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from app.api.deps import Authorized, StoreDep
+from app.api.schemas import ModelDetail, ModelList, problem_responses
+from app.errors import ModelNotFound
+
+router = APIRouter(prefix="/v1", tags=["models"], dependencies=[Authorized])
+
+
+@router.get("/models", operation_id="listModels", summary="List model bundles", response_model=ModelList,
+            responses=problem_responses(401))
+async def list_models(store: StoreDep) -> ModelList:
+    """Every bundle in the store with its state; failed ones carry the reason."""
+    return ModelList(default=store.default, models=[s.summary() for s in store.bundles.values()])
+
+
+@router.get("/models/{name}", operation_id="getModel", summary="One model bundle", response_model=ModelDetail,
+            responses=problem_responses(401, 404))
+async def get_model(name: str, store: StoreDep) -> ModelDetail:
+    """A bundle's summary and its full manifest."""
+    status = store.bundles.get(name)
+    if status is None:
+        known = ", ".join(store.bundles) or "none"
+        raise ModelNotFound(f"There is no model {name!r}; available: {known}.")
+    manifest = status.model.manifest if status.model is not None else None
+    return ModelDetail(**status.summary(), manifest=manifest)

@@ -1,0 +1,129 @@
+"""RFC 9457 problem documents: the one place where errors become HTTP responses.
+
+Every 4xx and 5xx the service sends is ``application/problem+json`` with ``type``, ``title``, ``status``,
+``detail`` (what to change), a machine-readable ``code`` and the ``request_id``; library errors
+(app.errors.GestureError), request-validation errors and Starlette's own HTTP errors (404, 405, 413)
+all pass through :func:`problem_response`.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from app.errors import GestureError
+
+PROBLEM_MEDIA_TYPE = "application/problem+json"
+# Problem types are tag URIs (RFC 4151): stable identifiers that are not meant to be dereferenced.
+TYPE_PREFIX = "tag:speech-gesture-gan,2024:problem:"
+log = logging.getLogger("app.api")
+
+_HTTP_TITLES = {
+    400: ("bad-request", "The request could not be read"),
+    401: ("unauthorized", "Authentication required"),
+    404: ("not-found", "No such resource"),
+    405: ("method-not-allowed", "Method not allowed"),
+    406: ("not-acceptable", "Not acceptable"),
+    413: ("over-limit", "The input is over a limit"),
+    415: ("unsupported-media-type", "Unsupported media type"),
+    422: ("invalid-request", "The request is not valid"),
+    500: ("internal-error", "Internal error"),
+}
+
+
+class Unauthorized(GestureError):
+    """Missing or wrong Bearer token (only when GESTURE_API_KEYS is set)."""
+
+    status = 401
+    code = "unauthorized"
+    title = "Authentication required"
+
+
+class BodyTooLarge(StarletteHTTPException):
+    """Raised by the body-limit middleware while the upload streams in."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(
+            413,
+            f"The request body is over the limit of {limit} bytes; send shorter audio or raise "
+            "GESTURE_MAX_UPLOAD_BYTES.",
+        )
+        self.limit = limit
+
+
+class ProblemResponse(JSONResponse):
+    media_type = PROBLEM_MEDIA_TYPE
+
+
+def problem_body(status: int, code: str, title: str, detail: str, request_id: str | None, **extra: Any) -> dict:
+    body: dict[str, Any] = {"type": TYPE_PREFIX + code, "title": title, "status": status, "detail": detail,
+                            "code": code}
+    if request_id:
+        body["request_id"] = request_id
+    body.update({k: v for k, v in extra.items() if k not in body})
+    return body
+
+
+def problem_response(
+    request: Request | None,
+    status: int,
+    code: str,
+    title: str,
+    detail: str,
+    headers: dict[str, str] | None = None,
+    **extra: Any,
+) -> ProblemResponse:
+    request_id = getattr(request.state, "request_id", None) if request is not None else None
+    return ProblemResponse(problem_body(status, code, title, detail, request_id, **extra), status, headers=headers)
+
+
+def gesture_error_response(request: Request | None, exc: GestureError) -> ProblemResponse:
+    """A library error as a problem; 503 gets Retry-After, 401 gets WWW-Authenticate."""
+    headers: dict[str, str] = {}
+    extra = dict(exc.extra)
+    if exc.status == 503:
+        headers["Retry-After"] = str(extra.get("retry_after", 1))
+    if exc.status == 401:
+        headers["WWW-Authenticate"] = str(extra.pop("challenge", 'Bearer realm="gestures"'))
+    if exc.status >= 500:
+        log.warning("server-side error", extra={"code": exc.code, "detail": exc.detail})
+    return problem_response(request, exc.status, exc.code, exc.title, exc.detail, headers or None, **extra)
+
+
+async def _gesture_error(request: Request, exc: Exception) -> ProblemResponse:
+    assert isinstance(exc, GestureError)
+    return gesture_error_response(request, exc)
+
+
+async def _validation_error(request: Request, exc: Exception) -> ProblemResponse:
+    assert isinstance(exc, RequestValidationError)
+    errors = [
+        {"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type", "")} for e in exc.errors()
+    ]
+    where = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in errors)
+    return problem_response(request, 422, "invalid-request", "The request is not valid",
+                            f"Fix these request fields: {where}.", errors=errors)
+
+
+async def _http_error(request: Request, exc: Exception) -> ProblemResponse:
+    assert isinstance(exc, StarletteHTTPException)
+    code, title = _HTTP_TITLES.get(exc.status_code, ("http-error", "HTTP error"))
+    detail = str(exc.detail)
+    if exc.status_code == 404 and detail == "Not Found":
+        detail = f"There is no resource at {request.url.path}; see /docs for the API."
+    elif exc.status_code == 405:
+        detail = f"{request.method} is not allowed on {request.url.path}."
+    extra = {"limit": exc.limit} if isinstance(exc, BodyTooLarge) else {}
+    return problem_response(request, exc.status_code, code, title, detail, dict(exc.headers or {}) or None, **extra)
+
+
+def install(app: FastAPI) -> None:
+    """Register the handlers; unexpected exceptions are caught by the request middleware (500 problem)."""
+    app.add_exception_handler(GestureError, _gesture_error)
+    app.add_exception_handler(RequestValidationError, _validation_error)
+    app.add_exception_handler(StarletteHTTPException, _http_error)

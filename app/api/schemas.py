@@ -1,0 +1,114 @@
+"""Response models: they validate what the JSON routes return and document it in openapi.json."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.api.problems import PROBLEM_MEDIA_TYPE
+
+
+class Problem(BaseModel):
+    """RFC 9457 problem details (extension members such as ``limit`` or ``errors`` may be present)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    type: str = Field(examples=["tag:speech-gesture-gan,2024:problem:invalid-audio"])
+    title: str
+    status: int
+    detail: str = Field(description="What went wrong and what to change.")
+    code: str = Field(description="Machine-readable error code (stable).")
+    request_id: str | None = None
+
+
+class ModelRef(BaseModel):
+    name: str
+    version: str
+
+
+class TranscriptInfo(BaseModel):
+    format: str | None = Field(description="Detected transcript format; null when none was sent (silence).")
+    words: int
+    skipped: list[str] = Field(description="Notes on words that could not be used (e.g. not aligned).")
+
+
+class GestureMotion(BaseModel):
+    """The JSON body of POST /v1/gestures?format=json."""
+
+    model: ModelRef
+    fps: int
+    seed: int
+    duration: float = Field(description="Seconds of the uploaded audio.")
+    frame_count: int
+    joints: list[str]
+    rotation: Literal["euler", "expmap", "quaternion"]
+    transcript: TranscriptInfo
+    frames: list[list[float]] = Field(
+        description="Per frame, the joints' rotations in joint order: 3 values a joint (euler degrees in the "
+        "skeleton's channel order, or expmap radians) or 4 (quaternion w, x, y, z)."
+    )
+    positions: list[list[list[float]]] | None = Field(
+        None, description="With positions=true: per frame, per joint, [x, y, z] in cm, hip-centred."
+    )
+
+
+class ModelSummary(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    name: str
+    state: Literal["loading", "ready", "failed"]
+    version: str | None = None
+    fps: int | None = None
+    joints: list[str] | None = None
+    text_encoder: str | None = None
+    error: str | None = Field(None, description="Why the bundle is not served.")
+
+
+class ModelList(BaseModel):
+    default: str | None
+    models: list[ModelSummary]
+
+
+class ModelDetail(ModelSummary):
+    manifest: dict[str, Any] | None = Field(None, description="The bundle's manifest.json (when it loaded).")
+
+
+class Liveness(BaseModel):
+    status: Literal["live"] = "live"
+
+
+class Readiness(BaseModel):
+    status: Literal["ready"] = "ready"
+    detail: str
+    default_model: str | None
+    models: list[ModelSummary]
+    workers: int
+    capacity: int = Field(description="Requests admitted at once (running + queued).")
+    admitted: int
+
+
+class OipLive(BaseModel):
+    live: bool
+
+
+class OipReady(BaseModel):
+    ready: bool
+
+
+def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses`` entries for error statuses, all application/problem+json."""
+    text = {
+        400: "The request body could not be parsed.",
+        401: "Missing or wrong Bearer token.",
+        404: "No such model.",
+        413: "Upload, audio duration or word count over a limit.",
+        415: "The body is not multipart/form-data.",
+        422: "Invalid parameters, audio or transcript.",
+        503: "Busy (queue full) or the model is not ready; see Retry-After.",
+    }
+    return {
+        status: {"description": text.get(status, "Error."),
+                 "content": {PROBLEM_MEDIA_TYPE: {"schema": {"$ref": "#/components/schemas/Problem"}}}}
+        for status in statuses
+    }

@@ -1,0 +1,168 @@
+"""A small client for the gesture service (copy it into your virtual agent; it needs only httpx).
+
+    python -m app.client speech.wav --transcript words.tsv -o out.bvh
+    python -m app.client speech.wav --format jsonl --fps 30 --seed 7 -o frames.jsonl
+
+From Python::
+
+    with GestureClient("http://127.0.0.1:8000") as client:
+        bvh = client.gestures_bvh(Path("speech.wav"), transcript=Path("words.tsv"), seed=7)
+        for event in client.stream(Path("speech.wav")):   # header, frames as generated, end
+            ...
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+
+class GestureServiceError(Exception):
+    """An error response from the service (its RFC 9457 problem document is in ``problem``)."""
+
+    def __init__(self, status: int, problem: dict[str, Any]) -> None:
+        super().__init__(f"{status} {problem.get('title', '')}: {problem.get('detail', '')}".strip())
+        self.status = status
+        self.problem = problem
+
+
+class GestureClient:
+    """Thin httpx wrapper: one method per use, errors raised as :class:`GestureServiceError`."""
+
+    def __init__(self, base_url: str = "http://127.0.0.1:8000", *, api_key: str | None = None,
+                 timeout: float = 120.0) -> None:
+        headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
+        self._http = httpx.Client(base_url=base_url, headers=headers, timeout=timeout)
+
+    def __enter__(self) -> GestureClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._http.close()
+
+    # -- requests -----------------------------------------------------------------------------------
+
+    @staticmethod
+    def _files(audio: Path | bytes, transcript: Path | str | bytes | None) -> dict[str, Any]:
+        data = audio.read_bytes() if isinstance(audio, Path) else audio
+        files: dict[str, Any] = {"audio": ("speech.wav", data, "audio/wav")}
+        if isinstance(transcript, Path):
+            files["transcript"] = (transcript.name, transcript.read_bytes(), "application/octet-stream")
+        elif transcript is not None:
+            files["transcript"] = ("transcript", transcript if isinstance(transcript, bytes) else transcript.encode(),
+                                   "text/plain")
+        return files
+
+    @staticmethod
+    def _params(format: str, seed: int | None, model: str | None, fps: int, rotation: str,
+                positions: bool) -> dict[str, Any]:
+        params: dict[str, Any] = {"format": format, "fps": fps, "rotation": rotation,
+                                  "positions": str(positions).lower()}
+        if seed is not None:
+            params["seed"] = seed
+        if model:
+            params["model"] = model
+        return params
+
+    @staticmethod
+    def _raise_for(response: httpx.Response) -> None:
+        if response.is_success:
+            return
+        response.read()
+        try:
+            problem = response.json()
+        except ValueError:
+            problem = {"detail": response.text}
+        raise GestureServiceError(response.status_code, problem)
+
+    def gestures(self, audio: Path | bytes, transcript: Path | str | bytes | None = None, *, format: str = "bvh",
+                 seed: int | None = None, model: str | None = None, fps: int = 20, rotation: str = "euler",
+                 positions: bool = False) -> httpx.Response:
+        """POST /v1/gestures for bvh or json; the response keeps the X-Gesture-* headers (seed, model)."""
+        response = self._http.post("/v1/gestures", files=self._files(audio, transcript),
+                                   params=self._params(format, seed, model, fps, rotation, positions))
+        self._raise_for(response)
+        return response
+
+    def gestures_bvh(self, audio: Path | bytes, transcript: Path | str | bytes | None = None, **options: Any) -> str:
+        return self.gestures(audio, transcript, format="bvh", **options).text
+
+    def gestures_json(self, audio: Path | bytes, transcript: Path | str | bytes | None = None,
+                      **options: Any) -> dict[str, Any]:
+        return self.gestures(audio, transcript, format="json", **options).json()
+
+    def stream(self, audio: Path | bytes, transcript: Path | str | bytes | None = None, *, seed: int | None = None,
+               model: str | None = None, fps: int = 20, rotation: str = "euler",
+               positions: bool = False) -> Iterator[dict[str, Any]]:
+        """Yield the header, each frame as the server generates it, then the end object (NDJSON)."""
+        params = self._params("jsonl", seed, model, fps, rotation, positions)
+        with self._http.stream("POST", "/v1/gestures", files=self._files(audio, transcript),
+                               params=params) as response:
+            self._raise_for(response)
+            for line in response.iter_lines():
+                if line:
+                    yield json.loads(line)
+
+    def models(self) -> dict[str, Any]:
+        response = self._http.get("/v1/models")
+        self._raise_for(response)
+        return response.json()
+
+    def ready(self) -> bool:
+        return self._http.get("/health/ready").status_code == 200
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m app.client", description="Speech in, gestures out.")
+    parser.add_argument("audio", type=Path, help="WAV file")
+    parser.add_argument("--transcript", type=Path, help="words with times (JSON, GENEA TSV, Gentle JSON)")
+    parser.add_argument("-o", "--output", type=Path, help="output file (default: stdout)")
+    parser.add_argument("--url", default="http://127.0.0.1:8000", help="service base URL")
+    parser.add_argument("--api-key", help="Bearer token when the service requires one")
+    parser.add_argument("--format", choices=["bvh", "json", "jsonl"], default=None,
+                        help="default: from the output suffix (.bvh, .json, .jsonl), else bvh")
+    parser.add_argument("--seed", type=int)
+    parser.add_argument("--model")
+    parser.add_argument("--fps", type=int, choices=[20, 30, 60], default=20)
+    parser.add_argument("--rotation", choices=["euler", "expmap", "quaternion"], default="euler")
+    parser.add_argument("--positions", action="store_true")
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    suffix = args.output.suffix.lstrip(".") if args.output else ""
+    fmt = args.format or (suffix if suffix in ("bvh", "json", "jsonl") else "bvh")
+    options = {"seed": args.seed, "model": args.model, "fps": args.fps, "rotation": args.rotation,
+               "positions": args.positions}
+    out = args.output.open("w", encoding="utf-8") if args.output else sys.stdout
+    try:
+        with GestureClient(args.url, api_key=args.api_key) as client:
+            if fmt == "jsonl":
+                for event in client.stream(args.audio, args.transcript, **options):
+                    out.write(json.dumps(event) + "\n")
+                    out.flush()
+                return 0
+            response = client.gestures(args.audio, args.transcript, format=fmt, **options)
+            out.write(response.text)
+            print(f"seed {response.headers.get('X-Gesture-Seed')}, model {response.headers.get('X-Gesture-Model')}, "
+                  f"{response.headers.get('X-Gesture-Frames')} frames", file=sys.stderr)
+            return 0
+    except GestureServiceError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except httpx.HTTPError as exc:
+        print(f"error: cannot reach {args.url}: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if args.output:
+            out.close()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

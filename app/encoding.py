@@ -1,0 +1,150 @@
+"""Response encoders: the model's 20 FPS expmap frames → BVH text, JSON frames, JSONL lines, SSE events.
+
+Rotations leave in the form the client asked for: Euler degrees in each joint's channel order of the
+bundle's skeleton (what a BVH player expects), exponential maps (radians, as the model makes them), or
+unit quaternions (w, x, y, z). The JSON body is built by the same per-frame code as the streams, so it
+holds exactly the frames a stream would have sent.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+
+from app.inference.generator import GestureModel
+from app.motion.bvh import write_bvh
+from app.motion.features import features_to_motion
+from app.motion.kinematics import feature_positions
+from app.motion.resample import resample_count, slerp_quaternions
+from app.motion.rotations import continuous_expmap, expmap_to_euler, expmap_to_quaternion, quaternion_to_expmap
+
+DECIMALS = 6  # 1e-6 rad / deg / cm: far below what a renderer shows, and halves the JSON size
+
+
+def dumps(obj: Any) -> str:
+    """Compact JSON (no spaces): the bodies are mostly numbers."""
+    return json.dumps(obj, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
+
+
+def sse_event(obj: dict[str, Any]) -> bytes:
+    """One server-sent event named after the object's ``type`` (header, frame, end, error)."""
+    return f"event: {obj['type']}\ndata: {dumps(obj)}\n\n".encode()
+
+
+def bvh_text(model: GestureModel, features: np.ndarray, fps: int) -> str:
+    """The bundle's full skeleton with the generated joints; frame time exactly 1/fps.
+
+    features: (frames, 45) expmap radians at the model's rate.
+    """
+    motion = features_to_motion(features, model.template, joints=model.joints, fps=model.fps, out_fps=fps)
+    return write_bvh(motion)
+
+
+class FrameEncoder:
+    """Turns model frames into output frame objects (``{"type": "frame", "index", "time", "rotations"}``).
+
+    Feed model frames with :meth:`push` as they are generated and call :meth:`finish` at the end; each
+    call returns the output frames that are complete. The output rate follows app.motion.resample (same
+    frame count rule, slerp, continuous expmaps; Euler angles unwrapped over time as in the BVH), applied
+    one frame at a time so a stream can send frame j before frame j+1 exists.
+    """
+
+    def __init__(self, model: GestureModel, source_frames: int, options: Any) -> None:
+        self.model = model
+        self.fps: int = int(options.fps)
+        self.rotation: str = options.rotation
+        self.positions: bool = bool(options.positions)
+        self.source_frames = source_frames
+        self.total = resample_count(source_frames, model.fps, self.fps)
+        skeleton = model.template.skeleton
+        self._by_order: dict[str, list[int]] = {}
+        for k, name in enumerate(model.joints):
+            self._by_order.setdefault(skeleton.joints[skeleton.index(name)].rotation_order, []).append(k)
+        self._src: list[np.ndarray] = []  # model frames received so far, (joints, 3) radians
+        self._resampled = 0  # output frames resampled so far
+        self._next = 0  # next output index to emit
+        self._last_expmap: np.ndarray | None = None  # (joints, 3) previous output, for continuity
+        self._last_euler: np.ndarray | None = None  # (joints, 3) previous output, for unwrapping
+
+    def _span(self, j: int) -> tuple[int, int, float]:
+        """Model frames a, b and weight w so that output j = slerp(frame a, frame b, w) (exact integers)."""
+        num = j * self.model.fps
+        a = num // self.fps
+        w = (num % self.fps) / self.fps
+        return a, (a + 1 if w else a), w
+
+    def _expmap_at(self, j: int) -> np.ndarray:
+        a, b, w = self._span(j)
+        if self.fps == self.model.fps:
+            return self._src[a]
+        q = slerp_quaternions(expmap_to_quaternion(self._src[a]), expmap_to_quaternion(self._src[b]), np.array(w))
+        out = quaternion_to_expmap(q)
+        if self._last_expmap is not None:  # nearest 2π-equivalent to the previous output frame
+            out = continuous_expmap(np.stack([self._last_expmap, out]))[1]
+        return out
+
+    def push(self, frame: np.ndarray) -> list[dict[str, Any]]:
+        """Accept the next model frame (pose_dim,) radians; return the output frames it completes."""
+        self._src.append(np.asarray(frame, dtype=np.float64).reshape(-1, 3))
+        return self._emit(self._complete())
+
+    def finish(self) -> list[dict[str, Any]]:
+        """Nothing is normally left (no output frame lies after the last model frame); kept for safety."""
+        return self._emit(self._complete())
+
+    def encode_all(self, features: np.ndarray) -> list[dict[str, Any]]:
+        """Every output frame of a whole (frames, pose_dim) rollout: exactly the frames a stream sends."""
+        expmaps: list[np.ndarray] = []
+        for row in features:  # same per-frame resampling as a stream; positions in one batch at the end
+            self._src.append(np.asarray(row, dtype=np.float64).reshape(-1, 3))
+            expmaps.extend(self._complete())
+        return self._emit(expmaps)
+
+    def _complete(self) -> list[np.ndarray]:
+        """Output expmaps (joints, 3) that the model frames received so far determine, in order."""
+        out = []
+        while self._resampled < self.total and self._span(self._resampled)[1] < len(self._src):
+            expmap = self._expmap_at(self._resampled)
+            self._last_expmap = expmap
+            self._resampled += 1
+            out.append(expmap)
+        return out
+
+    def _emit(self, expmaps: list[np.ndarray]) -> list[dict[str, Any]]:
+        if not expmaps:
+            return []
+        block = np.stack(expmaps)  # (n, joints, 3)
+        positions = None
+        if self.positions:  # forward kinematics batched: one call per push, not per frame
+            flat = block.reshape(len(expmaps), -1)
+            positions = np.round(feature_positions(flat, self.model.template, joints=self.model.joints), DECIMALS)
+        rotations = np.round(self._rotations(block), DECIMALS).reshape(len(expmaps), -1).tolist()
+        objs = []
+        for k, row in enumerate(rotations):
+            index = self._next + k
+            obj: dict[str, Any] = {"type": "frame", "index": index, "time": round(index / self.fps, 6),
+                                   "rotations": row}
+            if positions is not None:
+                obj["positions"] = positions[k].tolist()
+            objs.append(obj)
+        self._next += len(objs)
+        return objs
+
+    def _rotations(self, block: np.ndarray) -> np.ndarray:
+        """(n, joints, 3) expmap → (n, joints, 3) expmap / Euler degrees in channel order, or (n, joints, 4)."""
+        if self.rotation == "expmap":
+            return block
+        if self.rotation == "quaternion":
+            return expmap_to_quaternion(block)
+        euler = np.empty_like(block)
+        for order, joints in self._by_order.items():  # one scipy call per rotation order, not per joint
+            euler[:, joints] = expmap_to_euler(block[:, joints], order)
+        if self._last_euler is not None:  # unwrap against the previous frame, as features_to_euler does
+            euler = np.unwrap(np.concatenate([self._last_euler[None], euler]), period=360.0, axis=0)[1:]
+        else:
+            euler = np.unwrap(euler, period=360.0, axis=0)
+        self._last_euler = euler[-1]
+        return euler

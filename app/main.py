@@ -1,0 +1,113 @@
+"""create_app(settings): the FastAPI application, its runtime (store, pool, metrics) and middleware."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Any
+
+from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.openapi.utils import get_openapi
+
+from app import __version__
+from app.api import gestures, health, metrics, models, problems
+from app.api.deps import Runtime
+from app.api.metrics import Metrics
+from app.api.middleware import BodyLimitMiddleware, RequestContextMiddleware
+from app.api.schemas import GestureMotion, Problem
+from app.pool import InferencePool
+from app.service import GestureService, Limits, ModelStore
+from app.settings import Settings
+
+log = logging.getLogger("app")
+EXPOSED_HEADERS = ["Location", "Retry-After", "X-Request-ID", "X-Gesture-Seed", "X-Gesture-Model",
+                   "X-Gesture-Transcript", "X-Gesture-Frames", "X-Gesture-FPS"]
+
+
+def build_runtime(settings: Settings) -> Runtime:
+    """The objects one app owns; nothing global, so several apps can live in one process."""
+    m = Metrics()
+    store = ModelStore(settings.model_store, default=settings.default_model, threads=settings.ort_threads)
+    pool = InferencePool(settings.workers, settings.queue_size, retry_after=settings.retry_after_seconds,
+                         running=m.inference_running, queued=m.inference_queued, on_reject=m.rejected.inc)
+    service = GestureService(store, pool, Limits(settings.max_audio_seconds, settings.max_words),
+                             on_frames=lambda model, n: m.frames.labels(model).inc(n))
+    return Runtime(settings=settings, store=store, pool=pool, service=service, metrics=m)
+
+
+async def _load_models(runtime: Runtime) -> None:
+    """Load the bundles off the event loop, so liveness answers (and readiness says 'loading') meanwhile."""
+    await asyncio.to_thread(runtime.store.load)
+    states = [s.state for s in runtime.store.bundles.values()]
+    runtime.metrics.models_ready.set(states.count("ready"))
+    runtime.metrics.models_failed.set(states.count("failed"))
+    ok, why = runtime.store.readiness()
+    (log.info if ok else log.warning)("readiness", extra={"ready": ok, "detail": why})
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The service for ``settings`` (default: read from GESTURE_* environment variables)."""
+    settings = settings or Settings()
+    runtime = build_runtime(settings)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        runtime.store.discover()
+        loading = asyncio.create_task(_load_models(runtime))
+        yield
+        # uvicorn has already let in-flight requests finish (graceful shutdown); wait for any job still running.
+        await loading
+        await asyncio.to_thread(runtime.pool.close, True)
+
+    app = FastAPI(
+        title="Speech-Gesture GAN",
+        version=__version__,
+        summary="Speech in, upper-body gestures out: BVH, JSON, or frames streamed as they are generated.",
+        lifespan=lifespan,
+    )
+    app.state.runtime = runtime
+    problems.install(app)
+    app.include_router(gestures.router)
+    app.include_router(models.router)
+    # A jobs router (/v1/jobs, batch work under settings.data_dir) joins here in a later issue.
+    app.include_router(health.router)
+    app.include_router(metrics.router)
+
+    # Last added = outermost: request context wraps CORS wraps the body limit wraps the routes.
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes)
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.cors_origins,
+            allow_methods=["GET", "POST", "DELETE", "OPTIONS"],
+            allow_headers=["Authorization", "Content-Type", "X-Request-ID", "Idempotency-Key"],
+            expose_headers=EXPOSED_HEADERS,
+        )
+    app.add_middleware(RequestContextMiddleware, metrics=runtime.metrics)
+    app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
+    return app
+
+
+def _openapi(app: FastAPI) -> dict[str, Any]:
+    """FastAPI's schema plus the models only referenced from hand-written content (problem+json, JSON body)."""
+    if app.openapi_schema is None:
+        schema = get_openapi(title=app.title, version=app.version, summary=app.summary, routes=app.routes)
+        components = schema.setdefault("components", {}).setdefault("schemas", {})
+        problem = {"application/problem+json": {"schema": {"$ref": "#/components/schemas/Problem"}}}
+        for path in schema["paths"].values():  # FastAPI's default 422 says application/json; ours is a problem
+            for operation in path.values():
+                response = operation.get("responses", {}).get("422")
+                if response and "application/json" in response.get("content", {}):
+                    operation["responses"]["422"] = {"description": "Invalid parameters.", "content": problem}
+        components.pop("HTTPValidationError", None)
+        components.pop("ValidationError", None)
+        for model in (Problem, GestureMotion):
+            extra = model.model_json_schema(ref_template="#/components/schemas/{model}")
+            components.update(extra.pop("$defs", {}))
+            components[model.__name__] = extra
+        schema["components"]["schemas"] = dict(sorted(components.items()))
+        app.openapi_schema = schema
+    return app.openapi_schema

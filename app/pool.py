@@ -1,0 +1,169 @@
+"""A bounded pool that runs blocking inference off the event loop.
+
+Admission is decided at once on the event loop: up to ``workers`` jobs run in threads and up to
+``queue_size`` more wait; beyond that :class:`ServiceBusy` (503 + Retry-After) is raised instead of
+letting latency grow without bound. Health, readiness and metrics never enter the pool, so they answer
+at once under load.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextvars
+import threading
+from collections.abc import AsyncIterator, Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, ParamSpec, Protocol, TypeVar
+
+from app.errors import GestureError
+
+P = ParamSpec("P")
+T = TypeVar("T")
+_DONE = object()
+
+
+class ServiceBusy(GestureError):
+    """Every worker is busy and the queue is full; the client should retry after a pause."""
+
+    status = 503
+    code = "busy"
+    title = "The service is busy"
+
+
+class Gauge(Protocol):
+    def inc(self, amount: float = 1) -> None: ...
+    def dec(self, amount: float = 1) -> None: ...
+
+
+class _NullGauge:
+    def inc(self, amount: float = 1) -> None:
+        pass
+
+    def dec(self, amount: float = 1) -> None:
+        pass
+
+
+class InferencePool:
+    """Threads for inference with a hard bound on admitted (running + waiting) jobs."""
+
+    def __init__(
+        self,
+        workers: int,
+        queue_size: int,
+        *,
+        retry_after: int = 2,
+        running: Gauge | None = None,
+        queued: Gauge | None = None,
+        on_reject: Callable[[], None] = lambda: None,
+    ) -> None:
+        self.workers = workers
+        self.capacity = workers + queue_size
+        self.retry_after = retry_after
+        self._executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="inference")
+        self._lock = threading.Lock()
+        self._admitted = 0
+        self._closed = False
+        self._running = running or _NullGauge()
+        self._queued = queued or _NullGauge()
+        self._on_reject = on_reject
+
+    @property
+    def admitted(self) -> int:
+        return self._admitted
+
+    def _admit(self) -> None:
+        with self._lock:
+            if self._closed:
+                raise ServiceBusy("The service is shutting down; retry on another instance.",
+                                  retry_after=self.retry_after)
+            if self._admitted >= self.capacity:
+                self._on_reject()
+                raise ServiceBusy(
+                    f"All {self.workers} workers are busy and {self.capacity - self.workers} requests are "
+                    f"waiting; retry after {self.retry_after} s.",
+                    retry_after=self.retry_after,
+                )
+            self._admitted += 1
+        self._queued.inc()
+
+    def _release(self) -> None:
+        with self._lock:
+            self._admitted -= 1
+
+    def _job(self, fn: Callable[P, T], *args: P.args, **kwargs: P.kwargs) -> T:
+        """Runs in a worker thread: moves the job from queued to running for the gauges."""
+        self._queued.dec()
+        self._running.inc()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            self._running.dec()
+            self._release()
+
+    def _submit(self, fn: Callable[..., T], *args: Any) -> asyncio.Future[T]:
+        self._admit()
+        # Copy the context so logs written in the worker carry the request id.
+        ctx = contextvars.copy_context()
+        try:
+            future = self._executor.submit(ctx.run, self._job, fn, *args)
+        except RuntimeError as exc:  # executor already shut down
+            self._queued.dec()
+            self._release()
+            raise ServiceBusy("The service is shutting down.", retry_after=self.retry_after) from exc
+        return asyncio.wrap_future(future)
+
+    async def run(self, fn: Callable[..., T], *args: Any) -> T:
+        """Run ``fn(*args)`` in a worker; raises ServiceBusy at once when the pool is full."""
+        return await self._submit(fn, *args)
+
+    def iterate(self, produce: Callable[[Callable[[], bool]], Iterator[T]]) -> AsyncIterator[T]:
+        """Run a blocking generator in one worker and hand its items to the event loop as they appear.
+
+        ``produce(should_stop)`` gets a callable that turns true when the consumer went away (client
+        disconnected), so the worker stops computing frames nobody will read. Admission happens here,
+        synchronously, so a full pool raises before any response starts.
+        """
+        loop = asyncio.get_running_loop()
+        queue: asyncio.Queue[Any] = asyncio.Queue()
+        stop = threading.Event()
+
+        def pump() -> None:
+            try:
+                for item in produce(stop.is_set):
+                    loop.call_soon_threadsafe(queue.put_nowait, item)
+                    if stop.is_set():
+                        break
+            except BaseException as exc:  # handed to the consumer, which re-raises it
+                loop.call_soon_threadsafe(queue.put_nowait, _Failure(exc))
+            finally:
+                loop.call_soon_threadsafe(queue.put_nowait, _DONE)
+
+        future = self._submit(pump)
+
+        async def items() -> AsyncIterator[T]:
+            try:
+                while True:
+                    item = await queue.get()
+                    if item is _DONE:
+                        break
+                    if isinstance(item, _Failure):
+                        raise item.exc
+                    yield item
+                await future
+            finally:
+                stop.set()
+
+        return items()
+
+    def close(self, wait: bool = True) -> None:
+        """Refuse new work; with ``wait`` block until running jobs end (graceful shutdown)."""
+        with self._lock:
+            self._closed = True
+        self._executor.shutdown(wait=wait, cancel_futures=not wait)
+
+
+class _Failure:
+    __slots__ = ("exc",)
+
+    def __init__(self, exc: BaseException) -> None:
+        self.exc = exc

@@ -1,0 +1,315 @@
+"""Pipeline glue without FastAPI: upload bytes → audio, transcript, speech features → frames → encoded output.
+
+The routers in app/api only parse the request and call :class:`GestureService`; everything that decides
+what is generated (limits, model choice, seeds, encoding) lives here so it can be tested without HTTP and
+reused by the batch jobs of a later issue.
+"""
+
+from __future__ import annotations
+
+import logging
+import secrets
+from collections.abc import AsyncIterator, Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from app.encoding import FrameEncoder, bvh_text, dumps, sse_event
+from app.errors import GestureError, ModelNotFound, ModelNotReady, OverLimit
+from app.inference.generator import GestureModel
+from app.pool import InferencePool
+from app.motion.resample import resample_count
+from app.speech.audio import decode_wav, probe_wav
+from app.speech.transcripts import Transcript, parse_transcript
+
+log = logging.getLogger("app.service")
+
+Format = Literal["bvh", "json", "jsonl", "sse"]
+Rotation = Literal["euler", "expmap", "quaternion"]
+MEDIA_TYPES: dict[str, str] = {
+    "bvh": "text/plain; charset=utf-8",  # BVH is text; model/bvh is not a registered type
+    "json": "application/json",
+    "jsonl": "application/x-ndjson",
+    "sse": "text/event-stream",
+}
+SEED_LIMIT = 2**32  # seeds are uint32 so every client language can hold them
+
+
+@dataclass(frozen=True)
+class GestureOptions:
+    """What the client asked for (query parameters of POST /v1/gestures)."""
+
+    format: Format = "bvh"
+    seed: int | None = None
+    model: str | None = None
+    fps: int = 20
+    rotation: Rotation = "euler"
+    positions: bool = False
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Per-request limits a deployment may change (settings)."""
+
+    max_audio_seconds: float = 300.0
+    max_words: int = 5000
+
+
+@dataclass
+class BundleStatus:
+    """One folder of the store: the loaded model, or why it is not served."""
+
+    name: str
+    folder: Path
+    model: GestureModel | None = None
+    error: str | None = None
+    state: Literal["loading", "ready", "failed"] = "loading"
+
+    def summary(self) -> dict[str, Any]:
+        """The public description used by /v1/models and readiness."""
+        out: dict[str, Any] = {"name": self.name, "state": self.state}
+        if self.model is not None:
+            m = self.model
+            out |= {"version": m.version, "fps": m.fps, "joints": list(m.joints)}
+            out["text_encoder"] = (m.manifest.get("text_encoder") or {}).get("id")
+        if self.error is not None:
+            out["error"] = self.error
+        return out
+
+
+class ModelStore:
+    """Every sub-folder of the store with a manifest.json is a bundle, loaded and checked independently.
+
+    A broken bundle never stops the others: its error is kept and shown by /v1/models and readiness.
+    """
+
+    def __init__(self, folder: Path, *, default: str | None = None, threads: int = 1) -> None:
+        self.folder = Path(folder)
+        self.threads = threads
+        self._default = default
+        self.bundles: dict[str, BundleStatus] = {}
+        self.loaded = False
+
+    def discover(self) -> None:
+        """List the bundles (cheap) so readiness can say 'loading' before the slow part starts."""
+        if not self.folder.is_dir():
+            return
+        for child in sorted(self.folder.iterdir()):
+            if (child / "manifest.json").is_file():
+                self.bundles.setdefault(child.name, BundleStatus(child.name, child))
+
+    def load(self) -> None:
+        """Load every bundle (blocking: run it off the event loop)."""
+        self.discover()
+        for status in self.bundles.values():
+            try:
+                status.model = GestureModel.load(status.folder, threads=self.threads)
+                status.state = "ready"
+            except GestureError as exc:
+                status.error, status.state = exc.detail, "failed"
+            except Exception as exc:  # a bundle must never take the service down; keep the reason
+                status.error, status.state = f"{type(exc).__name__}: {exc}", "failed"
+            if status.error:
+                log.warning("bundle not served", extra={"bundle": status.name, "error": status.error})
+            else:
+                log.info("bundle loaded", extra={"bundle": status.name, "version": status.model.version})
+        self.loaded = True
+
+    @property
+    def default(self) -> str | None:
+        """The configured default, else the first bundle that loaded (by folder name)."""
+        if self._default is not None:
+            return self._default
+        ready = [name for name, s in self.bundles.items() if s.state == "ready"]
+        return ready[0] if ready else next(iter(self.bundles), None)
+
+    def readiness(self) -> tuple[bool, str]:
+        """(ready, why): ready when the default bundle is loaded."""
+        if not self.loaded:
+            return False, "Model bundles are still loading."
+        name = self.default
+        if name is None:
+            return False, f"No bundle (a folder with manifest.json) was found in {self.folder}."
+        status = self.bundles.get(name)
+        if status is None:
+            return False, f"The default model {name!r} is not in {self.folder}; set GESTURE_DEFAULT_MODEL."
+        if status.state != "ready":
+            return False, f"The default model {name!r} failed its checks: {status.error}"
+        return True, f"Serving {name} {status.model.version if status.model else ''}".strip()
+
+    def get(self, name: str | None) -> GestureModel:
+        """The model a request asked for (None = default), or the error that says why it cannot run."""
+        name = name or self.default
+        status = self.bundles.get(name or "")
+        if status is None:
+            known = ", ".join(self.bundles) or "none"
+            raise ModelNotFound(f"There is no model {name!r}; available: {known}. See GET /v1/models.")
+        if status.model is None:
+            if status.state == "loading":
+                raise ModelNotReady(f"Model {name!r} is still loading; retry in a moment.")
+            raise ModelNotReady(f"Model {name!r} is not served: {status.error}", model=name)
+        return status.model
+
+
+@dataclass
+class Prepared:
+    """Everything decided before the first frame: model, features, seed, output frame count."""
+
+    model: GestureModel
+    speech: Any  # app.inference.features.SpeechFeatures
+    seed: int
+    duration: float
+    transcript: Transcript | None
+    options: GestureOptions
+
+    @property
+    def out_frames(self) -> int:
+        return resample_count(self.speech.frames, self.model.fps, self.options.fps)
+
+    def headers(self) -> dict[str, str]:
+        """Response headers that report what the service chose (seed, model, transcript)."""
+        return {
+            "X-Gesture-Seed": str(self.seed),
+            "X-Gesture-Model": f"{self.model.name}/{self.model.version}",
+            "X-Gesture-Transcript": self.transcript.format if self.transcript else "none",
+            "X-Gesture-Frames": str(self.out_frames),
+            "X-Gesture-FPS": str(self.options.fps),
+        }
+
+    def describe(self) -> dict[str, Any]:
+        """Header fields shared by the JSON body and the stream's header object."""
+        words = len(self.transcript.words) if self.transcript else 0
+        return {
+            "model": {"name": self.model.name, "version": self.model.version},
+            "fps": self.options.fps,
+            "seed": self.seed,
+            "duration": self.duration,
+            "frame_count": self.out_frames,
+            "joints": list(self.model.joints),
+            "rotation": self.options.rotation,
+            "transcript": {
+                "format": self.transcript.format if self.transcript else None,
+                "words": words,
+                "skipped": list(self.transcript.skipped) if self.transcript else [],
+            },
+        }
+
+
+@dataclass
+class Rendered:
+    """A response the router sends as is: whole body or async chunks, with media type and headers."""
+
+    media_type: str
+    headers: dict[str, str]
+    body: bytes | None = None
+    chunks: AsyncIterator[bytes] | None = None
+
+
+@dataclass
+class GestureService:
+    """POST /v1/gestures without HTTP: admits work into the pool, runs the pipeline, encodes."""
+
+    store: ModelStore
+    pool: InferencePool
+    limits: Limits = field(default_factory=Limits)
+    on_frames: Callable[[str, int], None] = lambda model, n: None  # metrics hook
+
+    def prepare(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions) -> Prepared:
+        """Validate and featurise (blocking): decode the WAV, parse the words, build generator inputs."""
+        model = self.store.get(options.model)
+        probe_wav(audio, max_duration=self.limits.max_audio_seconds)
+        decoded = decode_wav(audio, max_duration=self.limits.max_audio_seconds)
+        parsed: Transcript | None = None
+        if transcript is not None:  # an empty one parses to no words: every frame gets the silence vector
+            parsed = parse_transcript(transcript, duration=decoded.duration)
+            if len(parsed.words) > self.limits.max_words:
+                raise OverLimit(
+                    f"The transcript has {len(parsed.words)} words; the limit is {self.limits.max_words}. "
+                    "Split the speech into shorter clips.",
+                    limit=self.limits.max_words,
+                )
+        speech = model.speech_features(decoded, parsed)
+        seed = options.seed if options.seed is not None else secrets.randbelow(SEED_LIMIT)
+        return Prepared(model, speech, seed, decoded.duration, parsed, options)
+
+    def frames(self, prepared: Prepared, should_stop: Callable[[], bool] = lambda: False) -> Iterator[np.ndarray]:
+        """The model's 20 FPS expmap frames as they are produced, counted for metrics."""
+        n = 0
+        try:
+            for frame in prepared.model.generate(prepared.speech, prepared.seed):
+                if should_stop():
+                    break
+                n += 1
+                yield frame
+        finally:
+            self.on_frames(prepared.model.name, n)
+
+    def _render_whole(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions) -> Rendered:
+        prepared = self.prepare(audio, transcript, options)
+        features = np.asarray(list(self.frames(prepared)), dtype=np.float64).reshape(-1, prepared.model.pose_dim)
+        headers = prepared.headers()
+        if options.format == "bvh":
+            body = bvh_text(prepared.model, features, options.fps).encode()
+            headers["Content-Disposition"] = 'attachment; filename="gestures.bvh"'
+        else:
+            encoder = FrameEncoder(prepared.model, prepared.speech.frames, options)
+            encoded = encoder.encode_all(features)
+            doc = prepared.describe() | {"frames": [f["rotations"] for f in encoded]}
+            if options.positions:
+                doc["positions"] = [f["positions"] for f in encoded]
+            body = dumps(doc).encode()
+        return Rendered(MEDIA_TYPES[options.format], headers, body=body)
+
+    async def render(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions) -> Rendered:
+        """bvh / json: the whole motion, computed in the pool."""
+        return await self.pool.run(self._render_whole, audio, transcript, options)
+
+    async def stream(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions) -> Rendered:
+        """jsonl / sse: errors before the first byte become problems; then one chunk per generated frame."""
+
+        def produce(should_stop: Callable[[], bool]) -> Iterator[dict[str, Any]]:
+            prepared = self.prepare(audio, transcript, options)
+            yield {"type": "header", **prepared.describe(), "headers": prepared.headers()}
+            encoder = FrameEncoder(prepared.model, prepared.speech.frames, options)
+            sent = 0
+            for frame in self.frames(prepared, should_stop):
+                for obj in encoder.push(frame):
+                    sent += 1
+                    yield obj
+            for obj in encoder.finish():
+                sent += 1
+                yield obj
+            yield {"type": "end", "frame_count": sent}
+
+        items = self.pool.iterate(produce)
+        header = await anext(items)  # raises the pipeline's error before the response starts
+        headers = header.pop("headers")
+        encode = sse_event if options.format == "sse" else (lambda obj: (dumps(obj) + "\n").encode())
+
+        async def chunks() -> AsyncIterator[bytes]:
+            try:
+                yield encode(header)
+                async for obj in items:
+                    yield encode(obj)
+            except GestureError as exc:  # after the header a problem can only be reported in-stream
+                yield encode({"type": "error", "status": exc.status, "code": exc.code, "detail": exc.detail})
+            finally:
+                await items.aclose()
+
+        headers["Cache-Control"] = "no-cache"
+        headers["X-Accel-Buffering"] = "no"  # nginx: do not buffer the stream
+        return Rendered(MEDIA_TYPES[options.format], headers, chunks=chunks())
+
+
+__all__ = [
+    "BundleStatus",
+    "GestureOptions",
+    "GestureService",
+    "Limits",
+    "MEDIA_TYPES",
+    "ModelStore",
+    "Prepared",
+    "Rendered",
+]

@@ -1,0 +1,67 @@
+"""Service settings: one pydantic-settings class, read from ``GESTURE_*`` environment variables.
+
+Built by ``create_app(settings)`` or by ``python -m app`` (flags override the environment), never at import
+time, so tests can run several differently configured apps in one process.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+# The committed store beside the package (a source checkout or the Docker image's /srv layout).
+DEFAULT_MODEL_STORE = Path(__file__).resolve().parent.parent / "model_store"
+
+CommaList = Annotated[list[str], NoDecode]
+
+
+class Settings(BaseSettings):
+    """Every knob of the HTTP service; the defaults suit one small container."""
+
+    model_config = SettingsConfigDict(env_prefix="GESTURE_", extra="ignore")
+
+    model_store: Path = Field(
+        DEFAULT_MODEL_STORE,
+        description="Folder of bundles: every sub-folder with a manifest.json is served (text-encoders/ is shared).",
+    )
+    default_model: str | None = Field(
+        None, description="Bundle used when a request names none; unset = the first valid bundle by name."
+    )
+    data_dir: Path = Field(Path("var"), description="Job state and results (batch jobs, a later issue).")
+
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=0, le=65535)
+    log_level: str = "info"
+
+    max_upload_bytes: int = Field(50 * 1024 * 1024, ge=1, description="Whole request body, counted as it arrives.")
+    max_audio_seconds: float = Field(300.0, gt=0, description="Longest audio accepted, in seconds.")
+    max_words: int = Field(5000, ge=1, description="Most words accepted in one transcript.")
+
+    workers: int = Field(2, ge=1, description="Inference requests run at once (threads off the event loop).")
+    queue_size: int = Field(8, ge=0, description="Requests that may wait for a worker; beyond it → 503.")
+    ort_threads: int = Field(1, ge=1, description="ONNX Runtime intra-op threads per session.")
+    retry_after_seconds: int = Field(2, ge=1, description="Retry-After sent with 503 when the queue is full.")
+    shutdown_grace_seconds: float = Field(30.0, ge=0, description="How long shutdown waits for in-flight work.")
+
+    api_keys: CommaList = Field(
+        default_factory=list, description="Accepted Bearer tokens, comma-separated; empty = no auth."
+    )
+    cors_origins: CommaList = Field(
+        default_factory=list, description="Origins allowed by CORS, comma-separated; '*' for any; empty = off."
+    )
+
+    @field_validator("api_keys", "cors_origins", mode="before")
+    @classmethod
+    def _split_commas(cls, value: object) -> object:
+        """Environment variables hold one string: ``a,b`` (a JSON list is accepted too)."""
+        if isinstance(value, str):
+            text = value.strip()
+            if text.startswith("["):
+                import json
+
+                return json.loads(text)
+            return [part.strip() for part in text.split(",") if part.strip()]
+        return value

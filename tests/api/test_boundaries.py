@@ -1,0 +1,33 @@
+"""Layering: the service never loads torch or transformers; settings come from GESTURE_* variables."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from app.settings import Settings
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.slow  # a fresh interpreter importing the app: a few seconds
+def test_boundaries_app_main_loads_no_torch() -> None:
+    code = "import sys, app.main, app.client; print(sorted(m for m in ('torch', 'transformers') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_settings_from_environment(monkeypatch, tmp_path: Path) -> None:  # noqa: ANN001
+    monkeypatch.setenv("GESTURE_MODEL_STORE", str(tmp_path))
+    monkeypatch.setenv("GESTURE_API_KEYS", "a, b")
+    monkeypatch.setenv("GESTURE_CORS_ORIGINS", '["https://x.example"]')
+    monkeypatch.setenv("GESTURE_QUEUE_SIZE", "0")
+    monkeypatch.setenv("GESTURE_MAX_WORDS", "7")
+    settings = Settings()
+    assert settings.model_store == tmp_path and settings.api_keys == ["a", "b"]
+    assert settings.cors_origins == ["https://x.example"]
+    assert settings.queue_size == 0 and settings.max_words == 7
+    assert Settings(max_words=9).max_words == 9  # flags / code override the environment

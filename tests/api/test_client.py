@@ -1,0 +1,35 @@
+"""app.client: the copyable httpx client and its CLI, against the real server."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from app.client import GestureClient, GestureServiceError, main
+from app.motion.bvh import read_bvh
+from tests.api.conftest import Server, words_tsv
+
+
+def test_client_bvh_json_stream_models(server: Server, wav_2s: bytes) -> None:
+    with GestureClient(server.url) as client:
+        assert client.ready()
+        assert read_bvh(client.gestures_bvh(wav_2s, seed=1).encode()).n_frames == 40
+        body = client.gestures_json(wav_2s, words_tsv(3, 2.0), seed=1, rotation="quaternion")
+        assert len(body["frames"][0]) == 60
+        events = list(client.stream(wav_2s, seed=1))
+        assert events[0]["type"] == "header" and events[-1] == {"type": "end", "frame_count": 40}
+        assert client.models()["default"] == "tiny"
+        with pytest.raises(GestureServiceError) as caught:
+            client.gestures(b"nope")
+        assert caught.value.status == 422 and caught.value.problem["code"] == "invalid-audio"
+
+
+def test_client_cli_writes_bvh(server: Server, wav_2s: bytes, tmp_path: Path,
+                               capsys: pytest.CaptureFixture[str]) -> None:
+    wav, words, out = tmp_path / "speech.wav", tmp_path / "words.tsv", tmp_path / "out.bvh"
+    wav.write_bytes(wav_2s)
+    words.write_text(words_tsv(3, 2.0))
+    assert main([str(wav), "--transcript", str(words), "-o", str(out), "--url", server.url, "--seed", "5"]) == 0
+    assert read_bvh(out).n_frames == 40
+    assert "seed 5" in capsys.readouterr().err

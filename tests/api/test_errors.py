@@ -1,0 +1,129 @@
+"""Errors and limits: every 4xx/5xx is problem+json, bad input never gives a 5xx, limits stop early."""
+
+from __future__ import annotations
+
+import httpx
+import pytest
+
+from tests.api.conftest import SERVER_ENV, AppFactory, speech_wav, words_json
+
+PROBLEM = "application/problem+json"
+
+
+def assert_problem(response: httpx.Response, status: int, code: str) -> dict:
+    assert response.status_code == status, response.text
+    assert response.headers["content-type"] == PROBLEM
+    body = response.json()
+    assert body["status"] == status and body["code"] == code
+    assert body["type"].endswith(code) and body["title"] and body["detail"]
+    assert body["request_id"] == response.headers["X-Request-ID"]
+    return body
+
+
+def test_errors_invalid_audio_is_422(http: httpx.Client) -> None:
+    response = http.post("/v1/gestures", files={"audio": ("x.wav", b"not a wav file at all", "audio/wav")})
+    assert_problem(response, 422, "invalid-audio")
+
+
+def test_errors_missing_audio_is_422_with_field(http: httpx.Client) -> None:
+    response = http.post("/v1/gestures", files={"transcript": ("t.json", b"[]", "application/json")})
+    body = assert_problem(response, 422, "invalid-request")
+    assert body["errors"][0]["loc"] == ["body", "audio"]
+
+
+def test_errors_not_multipart_is_415(http: httpx.Client) -> None:
+    assert_problem(http.post("/v1/gestures", content=b"{}", headers={"content-type": "application/json"}),
+                   415, "unsupported-media-type")
+
+
+@pytest.mark.parametrize("params", [{"format": "mp4"}, {"fps": 25}, {"seed": -1}, {"rotation": "matrix"},
+                                    {"positions": "maybe"}, {"seed": 2**32}])
+def test_errors_bad_query_is_422_problem(http: httpx.Client, wav_2s: bytes, params: dict) -> None:
+    response = http.post("/v1/gestures", files={"audio": ("s.wav", wav_2s, "audio/wav")}, params=params)
+    body = assert_problem(response, 422, "invalid-request")
+    assert body["errors"][0]["loc"][0] == "query"
+
+
+def test_errors_invalid_transcript_is_422(http: httpx.Client, wav_2s: bytes) -> None:
+    response = http.post("/v1/gestures", files={"audio": ("s.wav", wav_2s, "audio/wav"),
+                                                "transcript": ("t.json", b"[{\"word\": 3", "application/json")})
+    assert_problem(response, 422, "invalid-transcript")
+
+
+def test_errors_upload_over_content_length_limit_is_413(http: httpx.Client) -> None:
+    limit = int(SERVER_ENV["GESTURE_MAX_UPLOAD_BYTES"])
+    big = b"\0" * (limit + 1)
+    response = http.post("/v1/gestures", files={"audio": ("s.wav", big, "audio/wav")})
+    body = assert_problem(response, 413, "over-limit")
+    assert body["limit"] == limit
+
+
+def test_errors_chunked_upload_counted_while_streaming_is_413(http: httpx.Client) -> None:
+    limit = int(SERVER_ENV["GESTURE_MAX_UPLOAD_BYTES"])
+    chunk = b"x" * 65536
+
+    def body():  # a generator: sent chunked, without Content-Length, so the middleware must count bytes
+        yield b"--abc\r\nContent-Disposition: form-data; name=\"audio\"; filename=\"a.wav\"\r\n\r\n"
+        for _ in range(limit // len(chunk) + 2):
+            yield chunk
+
+    response = http.post("/v1/gestures", content=body(),
+                         headers={"content-type": "multipart/form-data; boundary=abc"})
+    body_json = assert_problem(response, 413, "over-limit")
+    assert body_json["limit"] == limit
+
+
+def test_errors_body_limit_rejects_before_parsing(make_client: AppFactory) -> None:
+    """In-process: the 413 comes from the byte counter even when no Content-Length is sent."""
+    client = make_client(max_upload_bytes=10_000)
+    response = client.post("/v1/gestures", content=iter([b"x" * 6000, b"x" * 6000]),
+                           headers={"content-type": "multipart/form-data; boundary=abc"})
+    assert "content-length" not in response.request.headers
+    assert_problem(response, 413, "over-limit")
+
+
+def test_errors_audio_too_long_is_413(http: httpx.Client) -> None:
+    wav = speech_wav(float(SERVER_ENV["GESTURE_MAX_AUDIO_SECONDS"]) + 1, rate=8000)
+    response = http.post("/v1/gestures", files={"audio": ("s.wav", wav, "audio/wav")})
+    assert_problem(response, 413, "over-limit")
+
+
+def test_errors_too_many_words_is_413(http: httpx.Client) -> None:
+    words = int(SERVER_ENV["GESTURE_MAX_WORDS"]) + 1
+    response = http.post("/v1/gestures", files={"audio": ("s.wav", speech_wav(5.0), "audio/wav")},
+                         data={"transcript": words_json(words, 5.0)})
+    body = assert_problem(response, 413, "over-limit")
+    assert str(words) in body["detail"]
+
+
+def test_errors_unknown_route_and_method_are_problems(http: httpx.Client) -> None:
+    assert_problem(http.get("/v1/nothing"), 404, "not-found")
+    assert_problem(http.delete("/v1/models"), 405, "method-not-allowed")
+
+
+def test_errors_request_id_echoed_or_made(http: httpx.Client) -> None:
+    assert http.get("/health/live", headers={"X-Request-ID": "abc-123"}).headers["X-Request-ID"] == "abc-123"
+    made = http.get("/health/live", headers={"X-Request-ID": "bad id\twith spaces"}).headers["X-Request-ID"]
+    assert made != "bad id\twith spaces" and len(made) == 32
+    assert len(http.get("/health/live").headers["X-Request-ID"]) == 32
+
+
+def test_errors_api_key_required_when_configured(make_client: AppFactory, wav_2s: bytes) -> None:
+    client = make_client(api_keys=["s3cret"])
+    missing = client.get("/v1/models")
+    assert_problem(missing, 401, "unauthorized")
+    assert missing.headers["WWW-Authenticate"].startswith("Bearer")
+    wrong = client.get("/v1/models", headers={"Authorization": "Bearer nope"})
+    assert 'error="invalid_token"' in wrong.headers["WWW-Authenticate"]
+    assert client.get("/v1/models", headers={"Authorization": "Bearer s3cret"}).status_code == 200
+    # Health and readiness stay open for the orchestrator.
+    assert client.get("/health/live").status_code == 200
+    assert client.get("/health/ready").status_code == 200
+
+
+def test_errors_cors_exposes_headers(make_client: AppFactory) -> None:
+    client = make_client(cors_origins=["https://agent.example"])
+    response = client.get("/health/live", headers={"Origin": "https://agent.example"})
+    assert response.headers["access-control-allow-origin"] == "https://agent.example"
+    exposed = response.headers["access-control-expose-headers"]
+    assert all(h in exposed for h in ("Location", "Retry-After", "X-Request-ID"))

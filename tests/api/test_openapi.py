@@ -1,0 +1,30 @@
+"""openapi/openapi.json is generated from the app; this test fails when the two drift apart."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from app.__main__ import openapi_text
+
+COMMITTED = Path(__file__).resolve().parents[2] / "openapi" / "openapi.json"
+
+
+def test_openapi_committed_file_matches_app() -> None:
+    assert COMMITTED.read_text(encoding="utf-8") == openapi_text(), (
+        "openapi/openapi.json is stale: regenerate it with `python -m app --write-openapi openapi/openapi.json`"
+    )
+
+
+def test_openapi_documents_inputs_media_types_and_problems() -> None:
+    spec = json.loads(openapi_text())
+    post = spec["paths"]["/v1/gestures"]["post"]
+    form = post["requestBody"]["content"]["multipart/form-data"]["schema"]
+    assert form["required"] == ["audio"] and {"audio", "transcript"} <= set(form["properties"])
+    ok = post["responses"]["200"]["content"]
+    assert {"text/plain", "application/json", "application/x-ndjson", "text/event-stream"} <= set(ok)
+    for status in ("413", "422", "503"):
+        assert list(post["responses"][status]["content"]) == ["application/problem+json"]
+    assert {"Problem", "GestureMotion"} <= set(spec["components"]["schemas"])
+    ids = [op["operationId"] for path in spec["paths"].values() for op in path.values()]
+    assert len(ids) == len(set(ids)) and "createGestures" in ids

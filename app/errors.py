@@ -63,3 +63,19 @@ class InvalidBundle(GestureError):
     status = 500
     code = "invalid-bundle"
     title = "The model bundle is invalid"
+
+
+class Unauthorized(GestureError):
+    """Missing or wrong Bearer token (only when API keys are configured)."""
+
+    status = 401
+    code = "unauthorized"
+    title = "Authentication required"
+
+
+class ServiceBusy(GestureError):
+    """Every worker is busy and the queue is full; the client should retry after a pause."""
+
+    status = 503
+    code = "busy"
+    title = "The service is busy"

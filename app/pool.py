@@ -15,19 +15,11 @@ from collections.abc import AsyncIterator, Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, ParamSpec, Protocol, TypeVar
 
-from app.errors import GestureError
+from app.errors import ServiceBusy
 
 P = ParamSpec("P")
 T = TypeVar("T")
 _DONE = object()
-
-
-class ServiceBusy(GestureError):
-    """Every worker is busy and the queue is full; the client should retry after a pause."""
-
-    status = 503
-    code = "busy"
-    title = "The service is busy"
 
 
 class Gauge(Protocol):

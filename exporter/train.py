@@ -63,6 +63,7 @@ class TrainConfig:
     encoder: str = "naive"
     max_batches: int | None = None  # cap per epoch (smoke runs, benchmarks); None = all segments
     val_max_clips: int | None = None  # cap on validation clips; None = all
+    keep_checkpoints: int = 5  # epoch checkpoints kept besides last.pt (about 84 MB each); 0 = keep all
     model: ModelConfig = field(default_factory=ModelConfig)
 
     @classmethod
@@ -295,6 +296,8 @@ def train(
         }
         save_checkpoint(checkpoints / f"epoch_{epoch:03d}.pt", state)
         shutil.copyfile(checkpoints / f"epoch_{epoch:03d}.pt", checkpoints / "last.pt")
+        if config.keep_checkpoints and epoch > config.keep_checkpoints:
+            (checkpoints / f"epoch_{epoch - config.keep_checkpoints:03d}.pt").unlink(missing_ok=True)
         write_log(out / "log.csv", rows)
         val = f", val mse {row['val_mse']:.4f}" if "val_mse" in row else ""
         tqdm.write(f"epoch {epoch}: g {row.get('g_total', 0):.4f} d {row.get('d_loss', 0):.4f}{val}, "

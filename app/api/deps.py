@@ -15,7 +15,7 @@ from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException
 from starlette.formparsers import MultiPartException
 
-from app.api.problems import Unauthorized
+from app.errors import Unauthorized
 from app.pool import InferencePool
 from app.service import SEED_LIMIT, Format, GestureOptions, GestureService, ModelStore, Rotation
 from app.settings import Settings

@@ -36,14 +36,6 @@ _HTTP_TITLES = {
 }
 
 
-class Unauthorized(GestureError):
-    """Missing or wrong Bearer token (only when GESTURE_API_KEYS is set)."""
-
-    status = 401
-    code = "unauthorized"
-    title = "Authentication required"
-
-
 class BodyTooLarge(StarletteHTTPException):
     """Raised by the body-limit middleware while the upload streams in."""
 

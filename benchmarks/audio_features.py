@@ -1,6 +1,6 @@
 """Warm timings of WAV decoding and acoustic features for 30 s of speech-like audio.
 
-Run: python benchmarks/audio_features.py [--seconds 30] [--repeats 15]
+Run: python -m benchmarks.audio_features [--seconds 30] [--repeats 15]
 Prints the best and median wall time of N warm runs per step and the best process CPU time (best
 is the figure least disturbed by other load on the machine; the load average is printed too).
 """
@@ -10,8 +10,6 @@ from __future__ import annotations
 import argparse
 import io
 import os
-import statistics
-import time
 from collections.abc import Callable
 
 import numpy as np
@@ -20,29 +18,7 @@ import soxr
 
 from app.speech.acoustic import all_audio_frames, audio_frames, mel_frames, mfcc_frames, prosody_frames
 from app.speech.audio import SAMPLE_RATE, decode_wav, probe_wav
-
-
-def _speechlike(seconds: float, rate: int, channels: int) -> np.ndarray:
-    """A gliding harmonic tone with syllable-rate amplitude modulation and a little noise."""
-    rng = np.random.default_rng(0)
-    t = np.arange(int(seconds * rate)) / rate
-    f0 = 140 + 40 * np.sin(2 * np.pi * 0.3 * t)
-    phase = 2 * np.pi * np.cumsum(f0) / rate
-    voice = sum(np.sin(k * phase) / k for k in range(1, 8)) * (0.5 + 0.5 * np.sin(2 * np.pi * 4 * t)) ** 2
-    mono = 0.2 * voice + 0.01 * rng.standard_normal(t.size)
-    return np.repeat(mono[:, None], channels, axis=1).astype(np.float32)
-
-
-def _time(step: Callable[[], object], repeats: int) -> tuple[float, float, float]:
-    """(best wall ms, median wall ms, best process-CPU ms); CPU time is less disturbed by other load."""
-    step()  # warm: caches (mel basis, window), allocator, lazy imports
-    walls, cpus = [], []
-    for _ in range(repeats):
-        wall, cpu = time.perf_counter(), time.process_time()
-        step()
-        cpus.append((time.process_time() - cpu) * 1e3)
-        walls.append((time.perf_counter() - wall) * 1e3)
-    return min(walls), statistics.median(walls), min(cpus)
+from benchmarks.timing import speechlike, timed
 
 
 def main() -> None:
@@ -52,7 +28,7 @@ def main() -> None:
     args = parser.parse_args()
 
     buffer = io.BytesIO()
-    source = _speechlike(args.seconds, 44100, 2)
+    source = speechlike(args.seconds, 44100, 2)
     sf.write(buffer, source, 44100, subtype="PCM_16", format="WAV")
     wav = buffer.getvalue()
     audio = decode_wav(wav)
@@ -75,7 +51,7 @@ def main() -> None:
           f"load average {os.getloadavg()[0]:.2f}")
     print(f"{'step':48s} {'best ms':>9s} {'median ms':>10s} {'best CPU ms':>12s}")
     for name, step in steps.items():
-        best, median, cpu = _time(step, args.repeats)
+        best, median, cpu = timed(step, args.repeats)
         print(f"{name:48s} {best:9.2f} {median:10.2f} {cpu:12.2f}")
 
 

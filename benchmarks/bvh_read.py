@@ -1,8 +1,8 @@
 """Benchmark: write and read a one-hour 60 FPS BVH on a full GENEA-sized skeleton; prints the timings.
 
-    python benchmarks/bvh_read.py                 # the real GENEA 2020 hierarchy when ../shared has it
-    python benchmarks/bvh_read.py --joints 69     # a synthetic skeleton of 69 joints (GENEA release size)
-    python benchmarks/bvh_read.py --minutes 10    # shorter
+    python -m benchmarks.bvh_read                 # the real GENEA 2020 hierarchy when ../shared has it
+    python -m benchmarks.bvh_read --joints 69     # a synthetic skeleton of 69 joints (GENEA release size)
+    python -m benchmarks.bvh_read --minutes 10    # shorter
 """
 
 from __future__ import annotations

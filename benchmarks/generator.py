@@ -1,6 +1,6 @@
 """Runtime speed of the exported generator: speech encoder once + pose-decoder loop, 30 s of speech.
 
-    PYTHONPATH=. python benchmarks/generator.py [--frames 600] [--repeat 7]
+    python -m benchmarks.generator [--frames 600] [--repeat 7]
 
 Exports randomly initialised generators of the paper's size (text 768) and of our default (text 384)
 with `exporter export` (parity check included) into a temporary model store, then times the runtime
@@ -10,7 +10,6 @@ with `exporter export` (parity check included) into a temporary model store, the
 from __future__ import annotations
 
 import argparse
-import statistics
 import tempfile
 import time
 from collections.abc import Callable
@@ -23,17 +22,8 @@ from app.inference import GestureModel
 from exporter import export
 from exporter.model import GestureGenerator, ModelConfig
 from tests.exporter.test_export import make_run
+from benchmarks.timing import timed
 from tests.fixtures.tiny_bundle import build_tiny_text_encoder
-
-
-def timed(fn: Callable[[], object], repeat: int) -> tuple[float, float]:
-    fn()  # warm-up: first run allocates arenas
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times), statistics.median(times)
 
 
 def main() -> None:
@@ -62,9 +52,9 @@ def main() -> None:
                 del model.encode
                 total = timed(lambda: model.generate_all(speech, 0), args.repeat)
                 print(
-                    f"  threads {threads}: speech encoder {enc[0] * 1e3:.0f} ms (median {enc[1] * 1e3:.0f}), "
-                    f"pose loop {loop[0] * 1e3:.1f} ms (median {loop[1] * 1e3:.1f}; "
-                    f"{loop[0] / args.frames * 1e6:.0f} µs/frame), total {total[0] * 1e3:.0f} ms for {args.frames} frames"
+                    f"  threads {threads}: speech encoder {enc[0]:.0f} ms (median {enc[1]:.0f}), "
+                    f"pose loop {loop[0]:.1f} ms (median {loop[1]:.1f}; "
+                    f"{loop[0] / args.frames * 1e3:.0f} µs/frame), total {total[0]:.0f} ms for {args.frames} frames"
                 )
 
 

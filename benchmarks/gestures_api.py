@@ -1,6 +1,6 @@
 """End-to-end latency of POST /v1/gestures through a real uvicorn server (`python -m app`) on loopback.
 
-    PYTHONPATH=. python benchmarks/gestures_api.py [--seconds 30] [--repeat 5] [--model-store DIR] [--model NAME]
+    python -m benchmarks.gestures_api [--seconds 30] [--repeat 5] [--model-store DIR] [--model NAME]
 
 Without --model-store it builds the tiny test bundle in a temporary store. Prints, per format, the min and
 median wall time of the whole request (upload, decode, features, generation, encoding, download) and, for

@@ -9,7 +9,6 @@ holds exactly the frames a stream would have sent.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable
 from typing import Any
 
 import numpy as np

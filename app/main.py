@@ -19,7 +19,8 @@ from app.api.metrics import Metrics
 from app.api.middleware import BodyLimitMiddleware, RequestContextMiddleware
 from app.api.schemas import GestureMotion, Problem
 from app.pool import InferencePool
-from app.service import GestureService, Limits, ModelStore
+from app.inference.store import ModelStore
+from app.service import GestureService, Limits
 from app.settings import Settings
 
 log = logging.getLogger("app")

@@ -11,14 +11,14 @@ import logging
 import secrets
 from collections.abc import AsyncIterator, Callable, Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
 from app.encoding import FrameEncoder, bvh_text, dumps, sse_event
-from app.errors import GestureError, ModelNotFound, ModelNotReady, OverLimit
+from app.errors import GestureError, OverLimit
 from app.inference.generator import GestureModel
+from app.inference.store import ModelStore
 from app.pool import InferencePool
 from app.motion.resample import resample_count
 from app.speech.audio import decode_wav, probe_wav
@@ -55,102 +55,6 @@ class Limits:
 
     max_audio_seconds: float = 300.0
     max_words: int = 5000
-
-
-@dataclass
-class BundleStatus:
-    """One folder of the store: the loaded model, or why it is not served."""
-
-    name: str
-    folder: Path
-    model: GestureModel | None = None
-    error: str | None = None
-    state: Literal["loading", "ready", "failed"] = "loading"
-
-    def summary(self) -> dict[str, Any]:
-        """The public description used by /v1/models and readiness."""
-        out: dict[str, Any] = {"name": self.name, "state": self.state}
-        if self.model is not None:
-            m = self.model
-            out |= {"version": m.version, "fps": m.fps, "joints": list(m.joints)}
-            out["text_encoder"] = (m.manifest.get("text_encoder") or {}).get("id")
-        if self.error is not None:
-            out["error"] = self.error
-        return out
-
-
-class ModelStore:
-    """Every sub-folder of the store with a manifest.json is a bundle, loaded and checked independently.
-
-    A broken bundle never stops the others: its error is kept and shown by /v1/models and readiness.
-    """
-
-    def __init__(self, folder: Path, *, default: str | None = None, threads: int = 1) -> None:
-        self.folder = Path(folder)
-        self.threads = threads
-        self._default = default
-        self.bundles: dict[str, BundleStatus] = {}
-        self.loaded = False
-
-    def discover(self) -> None:
-        """List the bundles (cheap) so readiness can say 'loading' before the slow part starts."""
-        if not self.folder.is_dir():
-            return
-        for child in sorted(self.folder.iterdir()):
-            if (child / "manifest.json").is_file():
-                self.bundles.setdefault(child.name, BundleStatus(child.name, child))
-
-    def load(self) -> None:
-        """Load every bundle (blocking: run it off the event loop)."""
-        self.discover()
-        for status in self.bundles.values():
-            try:
-                status.model = GestureModel.load(status.folder, threads=self.threads)
-                status.state = "ready"
-            except GestureError as exc:
-                status.error, status.state = exc.detail, "failed"
-            except Exception as exc:  # a bundle must never take the service down; keep the reason
-                status.error, status.state = f"{type(exc).__name__}: {exc}", "failed"
-            if status.error:
-                log.warning("bundle not served", extra={"bundle": status.name, "error": status.error})
-            else:
-                log.info("bundle loaded", extra={"bundle": status.name, "version": status.model.version})
-        self.loaded = True
-
-    @property
-    def default(self) -> str | None:
-        """The configured default, else the first bundle that loaded (by folder name)."""
-        if self._default is not None:
-            return self._default
-        ready = [name for name, s in self.bundles.items() if s.state == "ready"]
-        return ready[0] if ready else next(iter(self.bundles), None)
-
-    def readiness(self) -> tuple[bool, str]:
-        """(ready, why): ready when the default bundle is loaded."""
-        if not self.loaded:
-            return False, "Model bundles are still loading."
-        name = self.default
-        if name is None:
-            return False, f"No bundle (a folder with manifest.json) was found in {self.folder}."
-        status = self.bundles.get(name)
-        if status is None:
-            return False, f"The default model {name!r} is not in {self.folder}; set GESTURE_DEFAULT_MODEL."
-        if status.state != "ready":
-            return False, f"The default model {name!r} failed its checks: {status.error}"
-        return True, f"Serving {name} {status.model.version if status.model else ''}".strip()
-
-    def get(self, name: str | None) -> GestureModel:
-        """The model a request asked for (None = default), or the error that says why it cannot run."""
-        name = name or self.default
-        status = self.bundles.get(name or "")
-        if status is None:
-            known = ", ".join(self.bundles) or "none"
-            raise ModelNotFound(f"There is no model {name!r}; available: {known}. See GET /v1/models.")
-        if status.model is None:
-            if status.state == "loading":
-                raise ModelNotReady(f"Model {name!r} is still loading; retry in a moment.")
-            raise ModelNotReady(f"Model {name!r} is not served: {status.error}", model=name)
-        return status.model
 
 
 @dataclass
@@ -304,12 +208,10 @@ class GestureService:
 
 
 __all__ = [
-    "BundleStatus",
     "GestureOptions",
     "GestureService",
     "Limits",
     "MEDIA_TYPES",
-    "ModelStore",
     "Prepared",
     "Rendered",
 ]

@@ -12,7 +12,6 @@ import io
 import os
 from collections.abc import Callable
 
-import numpy as np
 import soundfile as sf
 import soxr
 

@@ -17,7 +17,8 @@ from starlette.formparsers import MultiPartException
 
 from app.errors import Unauthorized
 from app.pool import InferencePool
-from app.service import SEED_LIMIT, Format, GestureOptions, GestureService, ModelStore, Rotation
+from app.inference.store import ModelStore
+from app.service import SEED_LIMIT, Format, GestureOptions, GestureService, Rotation
 from app.settings import Settings
 
 if TYPE_CHECKING:

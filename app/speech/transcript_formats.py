@@ -11,13 +11,15 @@ import re
 from typing import Any
 
 from app.errors import InvalidTranscript
+from app.speech import transcript_services as services
 from app.speech.transcripts import RawWord
 
 Read = tuple[str, list[RawWord], list[str]]
 
 SUPPORTED = (
     'the service JSON [{"word", "start", "end"}], Google ASR / GENEA 2020 JSON (alternatives[].words[]), '
-    "GENEA 2022/23 TSV (start<TAB>end<TAB>word), Gentle JSON, Whisper / WhisperX JSON or a Praat TextGrid"
+    "GENEA 2022/23 TSV (start<TAB>end<TAB>word), Gentle JSON, Whisper / WhisperX JSON, AWS Transcribe, Rev.ai, "
+    "Deepgram or AssemblyAI JSON, a Praat TextGrid (text format), or SRT/WebVTT with one word per cue"
 )
 # Google writes durations as "1.500s"; protobuf JSON may also give {"seconds": "1", "nanos": 500000000}.
 _GOOGLE_START = ("start_time", "startTime", "startOffset", "start_offset")
@@ -73,6 +75,10 @@ def read_json(document: object) -> Read:
     elif isinstance(document, dict):
         if isinstance(document.get("response"), dict):  # a long-running recognize operation
             document = document["response"]
+        for test, read in ((services.is_aws, services.read_aws), (services.is_deepgram, services.read_deepgram),
+                           (services.is_revai, services.read_revai), (services.is_assemblyai, services.read_assemblyai)):
+            if test(document):
+                return read(document)
         if "results" in document:
             return _read_google(_dicts(document["results"], '"results"'))
         if "alternatives" in document:
@@ -146,14 +152,19 @@ def _read_gentle(items: list[dict[str, Any]]) -> Read:
 
 
 def _read_whisper(document: dict[str, Any]) -> Read:
-    if "segments" in document:
+    # OpenAI's verbose_json puts word times at the top ("words") beside segments that have none; WhisperX
+    # and the whisper package put them in segments[].words (WhisperX also in "word_segments").
+    key = next((k for k in ("words", "word_segments") if isinstance(document.get(k), list)), None)
+    if key is not None:
+        located = [(f"word {w}", item) for w, item in enumerate(_dicts(document[key], f'"{key}"'))]
+    else:
         segments = _dicts(document["segments"], '"segments"')
         if segments and not any("words" in s for s in segments):
-            raise InvalidTranscript("The Whisper JSON has segments but no word times; run Whisper with word_timestamps=True (or WhisperX).")
+            raise InvalidTranscript(
+                "The Whisper JSON has segments but no word times; run Whisper with word_timestamps=True, call the "
+                'OpenAI API with response_format="verbose_json" and timestamp_granularities=["word"], or use WhisperX.'
+            )
         located = [(f"segment {s} word {w}", item) for s, seg in enumerate(segments) for w, item in enumerate(_dicts(seg.get("words", []), f"words of segment {s}"))]
-    else:
-        key = "word_segments" if "word_segments" in document else "words"
-        located = [(f"word {w}", item) for w, item in enumerate(_dicts(document[key], f'"{key}"'))]
     words: list[RawWord] = []
     notes: list[str] = []
     for where, item in located:
@@ -171,15 +182,20 @@ def read_tsv(text: str) -> Read:
     """GENEA 2022/23 TSV: ``start<TAB>end<TAB>word`` per line; a header line and blank lines are tolerated."""
     words: list[RawWord] = []
     notes: list[str] = []
-    seen_content = False
+    seen_content = extra_noted = False
     for number, line in enumerate(text.splitlines(), start=1):
         if not line.strip():
             continue
-        fields = [f.strip() for f in line.split("\t")] if "\t" in line else line.split(None, 2)
+        fields = [f.strip() for f in line.rstrip("\t\r\n ").split("\t")] if "\t" in line else line.split(None, 2)
+        if len(fields) >= 2 and all(_COMMA_DECIMAL.fullmatch(f) for f in fields[:2]):
+            raise InvalidTranscript(
+                f'Line {number} of the TSV transcript writes times with a decimal comma ("{fields[0]}"); '
+                "write them with a decimal point, e.g. 1.25."
+            )
         try:
             start, end = float(fields[0]), float(fields[1])
         except (ValueError, IndexError) as exc:
-            if not seen_content and ("\t" in line or "start" in line.lower()):
+            if not seen_content and not any(c.isdigit() for c in line) and ("\t" in line or "start" in line.lower()):
                 seen_content = True  # a header such as "start\tend\tword"
                 continue
             if not seen_content:
@@ -189,12 +205,19 @@ def read_tsv(text: str) -> Read:
                 f"write start<TAB>end<TAB>word with times in seconds, or send one of {SUPPORTED}."
             ) from exc
         seen_content = True
-        word = " ".join(fields[2:]).strip()
+        # A tab-separated file's third column is the word; further columns (speaker, confidence) are not.
+        word = (fields[2] if "\t" in line else " ".join(fields[2:])).strip() if len(fields) > 2 else ""
+        if "\t" in line and len(fields) > 3 and not extra_noted:
+            notes.append(f"line {number} has {len(fields)} columns: the word was read from the third, the rest ignored")
+            extra_noted = True
         if not word:
             notes.append(f"line {number} has no word and was skipped")
             continue
         words.append(RawWord(word, start, end, f"line {number}"))
     return "genea-tsv", words, notes
+
+
+_COMMA_DECIMAL = re.compile(r"\d+,\d+")
 
 
 def is_textgrid(text: str) -> bool:
@@ -226,17 +249,23 @@ def read_textgrid(text: str) -> Read:
         position += 1
         return values[position - 1]
 
+    def count() -> int:
+        value = take(float)
+        if not (math.isfinite(value) and 0 <= value <= len(values)):
+            raise InvalidTranscript(f"The TextGrid gives {value:g} as a count of tiers or intervals; save it again from Praat or the aligner.")
+        return int(value)
+
     take(float), take(float)
     tiers: list[tuple[str, list[tuple[float, float, str]]]] = []
     if take(str) == "<exists>":
-        for _ in range(int(take(float))):
+        for _ in range(count()):
             tier_class, name = take(str), take(str)
             take(float), take(float)
-            count = int(take(float))
+            count_ = count()
             if tier_class == "IntervalTier":
-                tiers.append((name, [(take(float), take(float), take(str)) for _ in range(count)]))
+                tiers.append((name, [(take(float), take(float), take(str)) for _ in range(count_)]))
             else:  # TextTier: points, no durations, so it cannot hold words
-                for _ in range(count):
+                for _ in range(count_):
                     take(float), take(str)
     if not tiers:
         raise InvalidTranscript("The TextGrid has no interval tier; it needs a word tier such as Montreal Forced Aligner's \"words\".")

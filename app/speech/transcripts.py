@@ -2,7 +2,8 @@
 
 Formats are detected from the content, not from a file name, because the API receives a form field:
 the service's JSON ``[{"word","start","end"}]``, GENEA 2020 / Google ASR JSON, GENEA 2022/23 TSV, Gentle
-JSON, Whisper / WhisperX JSON and Praat TextGrid (Montreal Forced Aligner). The readers of each format live in
+JSON, Whisper / WhisperX JSON, Praat TextGrid (Montreal Forced Aligner), the JSON of AWS Transcribe, Rev.ai,
+Deepgram and AssemblyAI, and word-level SRT / WebVTT. The readers of each format live in
 :mod:`app.speech.transcript_formats`; this module decodes, detects and validates.
 
 Ordering rule: words may arrive unsorted (ASR results concatenated in any order), so they are sorted by
@@ -77,27 +78,46 @@ def decode_text(data: bytes | str) -> tuple[str, list[str]]:
 
 def parse_transcript(data: bytes | str, *, duration: float | None = None) -> Transcript:
     """Parse a transcript in any supported format and check its times against the audio ``duration``."""
-    from app.speech import transcript_formats as formats  # the readers; imported here to avoid a cycle
+    from app.speech import (
+        transcript_formats as formats,  # the readers; imported here to avoid a cycle
+    )
+    from app.speech import transcript_subtitles as subtitles
 
     text, notes = decode_text(data)
     stripped = text.strip()
     if not stripped:
         return Transcript(words=(), format="empty", skipped=tuple(notes))
     if stripped[0] in "[{":
-        try:
-            document = json.loads(stripped)
-        except json.JSONDecodeError as exc:
-            raise InvalidTranscript(
-                f"The transcript looks like JSON but does not parse: {exc.msg} at line {exc.lineno} column {exc.colno}. "
-                "Send valid JSON, or a TSV file with start<TAB>end<TAB>word lines."
-            ) from exc
-        fmt, raw, skipped = formats.read_json(document)
+        fmt, raw, skipped = formats.read_json(_load_json(stripped))
     elif formats.is_textgrid(stripped):
         fmt, raw, skipped = formats.read_textgrid(stripped)
+    elif stripped.startswith("ooBinaryFile"):
+        raise InvalidTranscript(
+            "The TextGrid is in Praat's binary format; save it as text (Praat: Save as text file…, or "
+            "Save as short text file…) and send that."
+        )
+    elif subtitles.is_subtitles(stripped):
+        fmt, raw, skipped = subtitles.read_subtitles(stripped)
     else:
         fmt, raw, skipped = formats.read_tsv(text)
     words = validate_words(raw, duration=duration)
     return Transcript(words=words, format=fmt, skipped=tuple(notes + skipped))
+
+
+def _load_json(text: str) -> object:
+    """json.loads with every way it fails (syntax, numbers over 4300 digits, nesting too deep) as a 422."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InvalidTranscript(
+            f"The transcript looks like JSON but does not parse: {exc.msg} at line {exc.lineno} column {exc.colno}. "
+            "Send valid JSON, or a TSV file with start<TAB>end<TAB>word lines."
+        ) from exc
+    except (ValueError, RecursionError) as exc:
+        raise InvalidTranscript(
+            "The transcript JSON has a number with thousands of digits or is nested too deeply to read; "
+            'send the words as [{"word", "start", "end"}] with times in seconds.'
+        ) from exc
 
 
 def _describe(index: int, raw: RawWord) -> str:

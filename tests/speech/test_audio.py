@@ -115,12 +115,11 @@ def test_probe_wav_accepts_unknown_length_headers(make_wav: MakeWav) -> None:
     assert decode_wav(bytes(data)).duration == pytest.approx(0.2)
 
 
-def test_probe_wav_explains_a_zero_length_header_with_samples_behind_it(make_wav: MakeWav) -> None:
+def test_decode_wav_reads_a_zero_length_header_to_the_end_of_the_file(make_wav: MakeWav) -> None:
+    # Some streaming recorders leave 0 as the data size; with nothing chunk-like behind it, the rest is samples.
     data = bytearray(make_wav(seconds=0.2))
     data[40:44] = struct.pack("<I", 0)
-    with pytest.raises(InvalidAudio, match="declares no samples although 6400 bytes follow") as caught:
-        probe_wav(bytes(data))
-    assert caught.value.extra["reason"] == "unknown-length"
+    assert decode_wav(bytes(data)).duration == pytest.approx(0.2)
 
 
 # --- rejections: every one typed, with a message that says what to do ---------------------------------------
@@ -178,10 +177,18 @@ def test_probe_wav_rejects_header_shorter_than_riff(make_wav: MakeWav, keep: int
         probe_wav(make_wav()[:keep])
 
 
-@pytest.mark.parametrize("keep", [16, 20, 30])
-def test_probe_wav_maps_libsndfile_errors_on_a_cut_header(make_wav: MakeWav, keep: int) -> None:
-    with pytest.raises(InvalidAudio, match="header is damaged") as caught:
+@pytest.mark.parametrize("keep", [16, 20, 30, 36, 40])
+def test_probe_wav_says_a_cut_header_is_truncated(make_wav: MakeWav, keep: int) -> None:
+    with pytest.raises(InvalidAudio, match="truncated: it ends inside its header") as caught:
         probe_wav(make_wav()[:keep])
+    assert caught.value.extra["reason"] == "truncated"
+
+
+def test_probe_wav_maps_libsndfile_errors_on_a_bad_header(make_wav: MakeWav) -> None:
+    data = bytearray(make_wav())
+    data[22:24] = struct.pack("<H", 0)  # zero channels: a complete layout libsndfile still refuses
+    with pytest.raises(InvalidAudio, match="header is damaged") as caught:
+        probe_wav(bytes(data))
     assert isinstance(caught.value.__cause__, sf.LibsndfileError)  # raise ... from
     assert "BytesIO" not in caught.value.detail  # no Python internals in the user's message
 

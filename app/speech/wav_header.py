@@ -1,0 +1,205 @@
+"""The bytes of a WAV upload before libsndfile sees them: what it is, whether it is whole, and light repairs.
+
+libsndfile is strict where writers are sloppy and lenient where uploads are broken: it refuses a file whose
+writer forgot a pad byte or put 'data' before 'fmt ', and silently shortens a file cut off in transit. So
+the RIFF chunks are walked here first: a cut-off file is refused, the placeholder lengths that streaming
+writers leave (ffmpeg 0xFFFFFFFF, sox and arecord 0x7FFFF000, others 0) mean "to the end of the file", and a
+file with a recoverable layout is rewritten as a canonical fmt + data WAV that libsndfile reads as meant.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from app.errors import InvalidAudio
+
+# Streaming writers cannot seek back to write the length: ffmpeg leaves 0xFFFFFFFF, sox and arecord a
+# length just under 2 GiB (0x7FFFF000), some recorders 0. Any such length larger than the upload is one.
+_PLACEHOLDER_MIN = 0x7FFF0000
+_STREAMED = 0xFFFFFFFF
+
+
+@dataclass(frozen=True)
+class _Span:
+    """A chunk body: where it starts in the file and how many bytes of it to use."""
+
+    start: int
+    size: int
+
+
+# (signature test, what it looks like, extension for the ffmpeg hint)
+_SIGNATURES: tuple[tuple[Callable[[bytes], bool], str, str], ...] = (
+    (lambda b: b.startswith(b"ID3") or (len(b) > 1 and b[0] == 0xFF and b[1] & 0xF6 in (0xF2, 0xF4, 0xF6)), "MP3", "mp3"),
+    (lambda b: len(b) > 1 and b[0] == 0xFF and b[1] & 0xF6 == 0xF0, "AAC", "aac"),
+    (lambda b: b.startswith(b"fLaC"), "FLAC", "flac"),
+    (lambda b: b.startswith(b"OggS"), "Ogg (Vorbis or Opus)", "ogg"),
+    (lambda b: b[4:8] == b"ftyp", "MP4/M4A", "m4a"),
+    (lambda b: b.startswith(b"\x1a\x45\xdf\xa3"), "WebM/Matroska", "webm"),
+    (lambda b: b.startswith(b"FORM") and b[8:12] in (b"AIFF", b"AIFC"), "AIFF", "aiff"),
+    (lambda b: b.startswith(b".snd"), "Sun AU", "au"),
+    (lambda b: b.startswith(b"caff"), "CAF", "caf"),
+    (lambda b: b.startswith(b"#!AMR"), "AMR", "amr"),
+    (lambda b: b.startswith(b"RIFF") and b[8:12] != b"WAVE", "a RIFF file that is not WAVE (e.g. AVI or WebP)", "avi"),
+)
+
+
+def check_magic(blob: bytes) -> None:
+    """Reject anything that is not RIFF/RIFX/RF64 + WAVE, naming what it looks like instead."""
+    if not blob:
+        raise InvalidAudio("The upload is empty; send a WAV file with the speech.", reason="empty")
+    if blob[:4] in (b"RIFF", b"RIFX", b"RF64") and blob[8:12] == b"WAVE":
+        return
+    if len(blob) < 12 and blob[:4] in (b"RIFF", b"RIFX", b"RF64"):
+        raise InvalidAudio(
+            f"The WAV file is truncated ({len(blob)} bytes, shorter than a WAV header); upload the complete file.",
+            reason="truncated",
+        )
+    start = _printable(blob[:4])
+    for test, kind, ext in _SIGNATURES:
+        if test(blob):
+            raise InvalidAudio(
+                f"The upload is not a WAV file (it starts with '{start}', which looks like {kind}); "
+                f"convert it to WAV, e.g. `ffmpeg -i in.{ext} out.wav`.",
+                reason="not-wav",
+                detected=kind,
+            )
+    try:
+        text = blob[:512].decode("utf-8")
+    except UnicodeDecodeError:
+        text = ""
+    if text and all(ch.isprintable() or ch.isspace() for ch in text.rstrip("\x00")):
+        hint = " (a transcript belongs in the transcript field)" if text.lstrip()[:1] in ("{", "[") else ""
+        raise InvalidAudio(
+            f"The upload is text, not a WAV file (it starts with '{start}'){hint}; "
+            f"send the speech as a WAV file, e.g. `ffmpeg -i in.mp3 out.wav`.",
+            reason="not-wav",
+            detected="text",
+        )
+    raise InvalidAudio(
+        f"The upload is not a WAV file (it starts with '{start}', not 'RIFF…WAVE'); "
+        f"convert it to WAV, e.g. `ffmpeg -i in.mp3 out.wav`.",
+        reason="not-wav",
+    )
+
+
+def _printable(head: bytes) -> str:
+    return "".join(chr(c) if 32 <= c < 127 else f"\\x{c:02x}" for c in head)
+
+
+def _is_chunk_id(cid: bytes) -> bool:
+    """Four printable ASCII bytes, as every RIFF chunk id is ('fmt ', 'LIST', 'id3 ', ...)."""
+    return len(cid) == 4 and all(32 <= c < 127 for c in cid) and cid != b"    "
+
+
+def _chunk_follows(blob: bytes, offset: int, endian: str) -> bool:
+    """True if a plausible chunk header (id and a size that fits) starts at ``offset``."""
+    if offset + 8 > len(blob) or not _is_chunk_id(blob[offset : offset + 4]):
+        return False
+    (size,) = struct.unpack_from(endian + "I", blob, offset + 4)
+    return offset + 8 + size <= len(blob)
+
+
+def _truncated_header(blob: bytes) -> InvalidAudio:
+    return InvalidAudio(
+        f"The WAV file is truncated: it ends inside its header, before the samples ({len(blob)} bytes); "
+        "upload the complete file.",
+        reason="truncated",
+        present_bytes=len(blob),
+    )
+
+
+def normalise_wav(blob: bytes) -> bytes:
+    """Walk the chunks of a RIFF/RIFX/RF64 WAVE file: refuse a cut-off one, rewrite a recoverable layout.
+
+    Returns ``blob`` itself when libsndfile reads it as it is, else a canonical ``fmt `` + ``data`` WAV.
+    """
+    endian = ">" if blob[:4] == b"RIFX" else "<"
+    fmt: _Span | None = None
+    data: _Span | None = None
+    ds64_data: int | None = None
+    rewrite = streamed = cut = False
+    previous_odd = False
+    offset = 12
+    while offset + 8 <= len(blob):
+        cid = blob[offset : offset + 4]
+        if not _is_chunk_id(cid):
+            # A writer that forgot the pad byte after an odd-sized chunk: the next id starts one byte earlier.
+            if previous_odd and _is_chunk_id(blob[offset - 1 : offset + 3]):
+                offset, previous_odd, rewrite = offset - 1, False, True
+                continue
+            break  # bytes after the last chunk that are not a chunk (junk, zeros): ignored
+        (size,) = struct.unpack_from(endian + "I", blob, offset + 4)
+        body = offset + 8
+        if cid == b"ds64" and body + 16 <= len(blob):
+            (ds64_data,) = struct.unpack_from("<Q", blob, body + 8)  # RF64: the real 64-bit data size
+        elif cid == b"fmt ":
+            if body + size > len(blob):
+                raise _truncated_header(blob)
+            if size < 14:
+                raise InvalidAudio(
+                    f"The WAV 'fmt ' chunk is {size} bytes, too short to describe the audio; re-export the file, "
+                    "e.g. `ffmpeg -i in.wav -c:a pcm_s16le out.wav`.",
+                    reason="unreadable-header",
+                )
+            fmt = _Span(body, size)
+        elif cid == b"data":
+            present = len(blob) - body
+            if size == _STREAMED and ds64_data:
+                size = ds64_data
+            if size in (0, _STREAMED) or size >= _PLACEHOLDER_MIN:
+                unknown = size > present or (size == 0 and present > 0 and not _chunk_follows(blob, body, endian))
+                if unknown:  # a streaming writer's placeholder: the samples run to the end of the file
+                    if fmt is None:
+                        raise _truncated_header(blob)
+                    data, streamed = _Span(body, present), True
+                    break
+            data = _Span(body, size)
+            if fmt is None:
+                rewrite = True  # 'data' before 'fmt ' (rare writers): libsndfile gives up, so reorder
+        if body + size > len(blob) and cid != b"data":
+            cut = True
+            break
+        previous_odd = bool(size & 1)
+        offset = body + size + (size & 1)  # chunks are padded to an even length
+
+    if fmt is None or data is None:
+        # The file ended inside a chunk, or after the format with no samples: an interrupted upload.
+        if cut or (offset + 8 > len(blob) and (offset < len(blob) or fmt is not None)):
+            raise _truncated_header(blob)
+        return blob  # libsndfile names what is missing or wrong
+    block = max(_block_align(blob, fmt, endian), 1)
+    present = len(blob) - data.start
+    # A writer may declare a length that is not whole sample frames; short only by that part is fine.
+    if not streamed and present < data.size and (present < data.size - data.size % block or data.size % block == 0):
+        raise InvalidAudio(
+            f"The WAV file is truncated: its header declares {data.size} bytes of samples but only {present} "
+            f"are present; upload the complete file.",
+            reason="truncated",
+            declared_bytes=data.size,
+            present_bytes=present,
+        )
+    if not (rewrite or streamed):
+        return blob
+    length = min(data.size, present)
+    return _canonical(blob, endian, fmt, _Span(data.start, length - length % block))
+
+
+def _block_align(blob: bytes, fmt: _Span, endian: str) -> int:
+    """Bytes per sample frame (nBlockAlign of the fmt chunk)."""
+    (align,) = struct.unpack_from(endian + "H", blob, fmt.start + 12)
+    return int(align)
+
+
+def _canonical(blob: bytes, endian: str, fmt: _Span, data: _Span) -> bytes:
+    """A minimal WAV (RIFF, or RIFX for big-endian) with the file's fmt chunk and the given data bytes."""
+    fmt_body = blob[fmt.start : fmt.start + fmt.size] + (b"\0" if fmt.size & 1 else b"")
+    samples = blob[data.start : data.start + data.size]
+    body = (
+        b"WAVE"
+        + b"fmt " + struct.pack(endian + "I", fmt.size) + fmt_body
+        + b"data" + struct.pack(endian + "I", len(samples)) + samples
+        + (b"\0" if len(samples) & 1 else b"")
+    )
+    return (b"RIFX" if endian == ">" else b"RIFF") + struct.pack(endian + "I", len(body)) + body

@@ -1,0 +1,119 @@
+"""WAV layouts real writers produce: extra chunks, streamed lengths, missing pad bytes, truncation; sox when present."""
+
+from __future__ import annotations
+
+import shutil
+import struct
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.errors import InvalidAudio
+from app.speech.acoustic import audio_frames
+from app.speech.audio import decode_wav, frame_count, probe_wav
+
+RATE = 16000
+PCM = (0.5 * np.sin(2 * np.pi * 220 * np.arange(RATE) / RATE) * 32767).astype("<i2").tobytes()  # 1 s
+
+
+def chunk(cid: bytes, body: bytes, *, pad: bool = True) -> bytes:
+    return cid + struct.pack("<I", len(body)) + body + (b"\0" if pad and len(body) % 2 else b"")
+
+
+FMT = chunk(b"fmt ", struct.pack("<HHIIHH", 1, 1, RATE, RATE * 2, 2, 16))
+INFO = chunk(b"LIST", b"INFO" + chunk(b"ISFT", b"Lavf60.16.100\0"))
+
+
+def riff(body: bytes, size: int | None = None) -> bytes:
+    return b"RIFF" + struct.pack("<I", len(body) + 4 if size is None else size) + b"WAVE" + body
+
+
+def streamed(data_size: int, riff_size: int, samples: bytes = PCM) -> bytes:
+    return riff(FMT + b"data" + struct.pack("<I", data_size) + samples, size=riff_size)
+
+
+LAYOUTS = {
+    "LIST/INFO before data": riff(FMT + INFO + chunk(b"data", PCM)),
+    "bext, fact, cue after data": riff(chunk(b"bext", bytes(602)) + FMT + chunk(b"fact", struct.pack("<I", RATE))
+                                       + chunk(b"data", PCM) + chunk(b"cue ", struct.pack("<I", 0)) + INFO),
+    "id3 chunk at the end": riff(FMT + chunk(b"data", PCM) + chunk(b"id3 ", b"ID3\x03" + bytes(20))),
+    "odd chunk with pad byte": riff(FMT + chunk(b"junk", b"abc") + chunk(b"data", PCM)),
+    "odd chunk without pad byte": riff(FMT + chunk(b"junk", b"abc", pad=False) + chunk(b"data", PCM)),
+    "data before fmt": riff(chunk(b"data", PCM) + FMT),
+    "junk after the last chunk": riff(FMT + chunk(b"data", PCM)) + b"\x00\x01garbage",
+    "ffmpeg to a pipe (0xFFFFFFFF)": streamed(0xFFFFFFFF, 0xFFFFFFFF),
+    "sox / arecord to a pipe (0x7FFFF000)": streamed(0x7FFFF000, 0x7FFFF024),
+    "zero data size": streamed(0, 0),
+    "streamed, cut mid-sample": streamed(0xFFFFFFFF, 0xFFFFFFFF, PCM + b"\x01"),
+}
+
+
+@pytest.mark.parametrize("name", LAYOUTS)
+def test_decode_wav_reads_real_writer_layouts(name: str) -> None:
+    audio = decode_wav(LAYOUTS[name])
+    assert audio.duration == pytest.approx(1.0)
+    features = audio_frames(audio, "mfcc+prosody")
+    assert features.shape == (frame_count(1.0), 28) and np.isfinite(features).all()
+    assert np.sqrt(np.mean(audio.samples**2)) == pytest.approx(0.5 / np.sqrt(2), rel=0.02)
+
+
+def test_probe_wav_zero_data_size_followed_by_a_chunk_is_empty() -> None:
+    with pytest.raises(InvalidAudio, match="no audio samples"):
+        probe_wav(riff(FMT + chunk(b"data", b"") + INFO))
+
+
+def test_probe_wav_streamed_length_with_data_before_fmt_is_truncated_header() -> None:
+    with pytest.raises(InvalidAudio, match="ends inside its header"):
+        probe_wav(riff(b"data" + struct.pack("<I", 0xFFFFFFFF) + PCM))
+
+
+def test_probe_wav_cut_mid_sample_is_truncated() -> None:
+    whole = riff(FMT + chunk(b"data", PCM))
+    with pytest.raises(InvalidAudio, match="truncated: its header declares 32000 bytes") as caught:
+        probe_wav(whole[: len(whole) // 2 + 1])
+    assert caught.value.status == 422
+
+
+def test_probe_wav_declared_partial_frame_is_tolerated() -> None:
+    # A writer that counts a half sample frame in the length: short by less than one frame is not a cut.
+    data = riff(FMT + b"data" + struct.pack("<I", len(PCM) + 1) + PCM)
+    assert probe_wav(data).frames == RATE
+
+
+def test_probe_wav_fmt_chunk_too_short_is_explained() -> None:
+    with pytest.raises(InvalidAudio, match="'fmt ' chunk is 4 bytes"):
+        probe_wav(riff(chunk(b"fmt ", bytes(4)) + chunk(b"data", PCM)))
+
+
+def test_decode_wav_dc_offset_and_clipping_give_finite_features() -> None:
+    loud = np.clip(4.0 * np.frombuffer(PCM, "<i2") / 32767 + 0.3, -1, 1)
+    data = riff(FMT + chunk(b"data", (loud * 32767).astype("<i2").tobytes()))
+    assert np.isfinite(audio_frames(decode_wav(data), "mel+prosody")).all()
+
+
+SOX = shutil.which("sox")
+SOX_CASES = {
+    "u8": ["-b", "8", "-e", "unsigned"], "s24": ["-b", "24"], "s32": ["-b", "32"], "f32": ["-b", "32", "-e", "float"],
+    "f64": ["-b", "64", "-e", "float"], "ulaw": ["-e", "u-law"], "alaw": ["-e", "a-law"], "rifx": ["-b", "16", "-B"],
+    "6 channels 24-bit (extensible)": ["-b", "24", "-c", "6"], "11025 Hz": ["-b", "16", "-r", "11025"],
+    "88200 Hz": ["-b", "16", "-r", "88200"],
+}
+
+
+@pytest.mark.skipif(SOX is None, reason="sox is not installed")
+@pytest.mark.parametrize("name", SOX_CASES)
+def test_decode_wav_reads_what_sox_writes(tmp_path: Path, name: str) -> None:
+    path = tmp_path / "sox.wav"
+    args = ["-r", "16000", "-c", "1", *SOX_CASES[name]]
+    subprocess.run([SOX, "-n", *args, str(path), "synth", "0.3", "sine", "220"], check=True, capture_output=True)
+    assert decode_wav(path).duration == pytest.approx(0.3, abs=1e-4)
+
+
+@pytest.mark.skipif(SOX is None, reason="sox is not installed")
+def test_decode_wav_reads_sox_written_to_a_pipe() -> None:
+    piped = subprocess.run([SOX, "-n", "-r", "16000", "-c", "1", "-b", "16", "-t", "wav", "-", "synth", "0.3", "sine", "220"],
+                           check=True, capture_output=True).stdout
+    assert struct.unpack_from("<I", piped, 40)[0] == 0x7FFFF000  # sox's "unknown length"
+    assert decode_wav(piped).duration == pytest.approx(0.3, abs=1e-4)

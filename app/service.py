@@ -21,7 +21,7 @@ from app.inference.generator import GestureModel
 from app.inference.store import ModelStore
 from app.pool import InferencePool
 from app.motion.resample import resample_count
-from app.speech.audio import decode_wav, probe_wav
+from app.speech.audio import decode_wav
 from app.speech.transcripts import Transcript, parse_transcript
 
 log = logging.getLogger("app.service")
@@ -123,7 +123,6 @@ class GestureService:
     def prepare(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions) -> Prepared:
         """Validate and featurise (blocking): decode the WAV, parse the words, build generator inputs."""
         model = self.store.get(options.model)
-        probe_wav(audio, max_duration=self.limits.max_audio_seconds)
         decoded = decode_wav(audio, max_duration=self.limits.max_audio_seconds)
         parsed: Transcript | None = None
         if transcript is not None:  # an empty one parses to no words: every frame gets the silence vector

@@ -113,6 +113,11 @@ def _missing(field: str, msg: str) -> RequestValidationError:
     return RequestValidationError([{"loc": ("body", field), "msg": msg, "type": "missing", "input": None}])
 
 
+def _duplicate(field: str) -> RequestValidationError:
+    return RequestValidationError([{"loc": ("body", field), "type": "value_error", "input": None,
+                                    "msg": f"Send one '{field}' part; this request has several."}])
+
+
 async def read_upload(request: Request) -> AsyncIterator[Upload]:
     """Parse the multipart body (already size-limited by the middleware); files are closed afterwards."""
     content_type = request.headers.get("content-type", "")
@@ -124,6 +129,9 @@ async def read_upload(request: Request) -> AsyncIterator[Upload]:
     except MultiPartException as exc:
         raise HTTPException(400, f"The multipart body could not be parsed: {exc.message}") from exc
     try:
+        for name in ("audio", "transcript"):
+            if len(form.getlist(name)) > 1:
+                raise _duplicate(name)
         audio = form.get("audio")
         if audio is None:
             raise _missing("audio", "Field required: a WAV file part named 'audio'")

@@ -13,9 +13,11 @@ from app.api.schemas import problem_responses
 router = APIRouter(prefix="/v1", tags=["gestures"], dependencies=[Authorized])
 
 _TRANSCRIPT_HELP = (
-    "Words with their times, as a file part or a text field: the service's JSON [{\"word\",\"start\",\"end\"}], "
-    "GENEA 2020 Google-ASR JSON, GENEA 2022/23 TSV (start<TAB>end<TAB>word) or Gentle JSON, detected "
-    "automatically. Without it the model runs on the silence vector (X-Gesture-Transcript: none)."
+    "Words with their times, as a file part or a text field, detected automatically: the service's JSON "
+    "[{\"word\",\"start\",\"end\"}], GENEA 2020 / Google Speech JSON, GENEA 2022/23 TSV "
+    "(start<TAB>end<TAB>word), Gentle JSON, Whisper / WhisperX JSON, Praat TextGrid (Montreal Forced Aligner), "
+    "AWS Transcribe, Rev.ai, Deepgram or AssemblyAI JSON, or one-word-per-cue SRT / WebVTT. Without it the model "
+    "runs on the silence vector (X-Gesture-Transcript: none)."
 )
 _STREAM_HELP = (
     "One JSON object per line: a header object (type=header, same fields as the JSON body without frames), "
@@ -41,7 +43,7 @@ REQUEST_BODY: dict[str, Any] = {
                 "required": ["audio"],
                 "properties": {
                     "audio": {"type": "string", "format": "binary",
-                              "description": "WAV (PCM 8/16/24/32-bit or float, 8–96 kHz, mono or stereo)."},
+                              "description": "WAV (PCM 8/16/24/32-bit, float, µ-law or A-law; 8–96 kHz; 1–8 channels)."},
                     "transcript": {"description": _TRANSCRIPT_HELP,
                                    "oneOf": [{"type": "string", "format": "binary"}, {"type": "string"}]},
                 },

@@ -127,3 +127,9 @@ def test_errors_cors_exposes_headers(make_client: AppFactory) -> None:
     assert response.headers["access-control-allow-origin"] == "https://agent.example"
     exposed = response.headers["access-control-expose-headers"]
     assert all(h in exposed for h in ("Location", "Retry-After", "X-Request-ID"))
+
+
+def test_errors_two_audio_parts_are_refused(http: httpx.Client, wav_2s: bytes) -> None:
+    files = [("audio", ("a.wav", wav_2s, "audio/wav")), ("audio", ("b.wav", wav_2s, "audio/wav"))]
+    problem = assert_problem(http.post("/v1/gestures", files=files), 422, "invalid-request")
+    assert "one 'audio' part" in problem["detail"]

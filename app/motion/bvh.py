@@ -1,9 +1,19 @@
 """BVH files: the skeleton and motion dataclasses, a vectorised reader and a standard writer.
 
-The reader accepts any channel order and any subset of channels per joint, End Sites, tabs or spaces and
-CRLF line ends; the motion block is parsed by numpy's C text parser, so an hour of 60 FPS capture reads in
-seconds. The writer prints the layout Blender, three.js BVHLoader and the GENEA tools expect (HIERARCHY /
-ROOT / JOINT / End Site / MOTION, tab indentation) and a frame time that round-trips exactly.
+The reader accepts any channel order and any subset of channels per joint (CMU / MotionBuilder, Blender,
+Mixamo / Truebones and GENEA layouts: tests/motion/test_bvh_styles.py), End Sites or none, tabs, spaces or
+both, CRLF line ends, trailing blanks, scientific notation; the motion block is parsed by numpy's C text
+parser, so an hour of 60 FPS capture reads in seconds. Undefined values ("nan", MSVC's "1.#QNAN") and frame
+lines of the wrong length are refused with the line number and the joint channel.
+
+Joint names: the reader keeps a name with blanks ("Bip01 L Thigh", as 3ds Max Biped exports write) as the
+rest of its line with each run of blanks made one space; the writer prints each run of blanks as "_", since
+three.js BVHLoader, bvh-python and PyMO take only the first word of the name and would rename and merge
+such bones. Colons ("mixamorig:Hips") are kept.
+
+The writer prints the layout Blender, three.js BVHLoader and the GENEA tools expect (HIERARCHY / ROOT /
+JOINT / End Site / MOTION, tab indentation, the skeleton's own channel order) and a frame time that
+round-trips exactly (tests/motion/test_bvh_consumers.py runs three.js on it when node and three are there).
 """
 
 from __future__ import annotations
@@ -26,6 +36,7 @@ _FRAME_TIME = re.compile(r"^[ \t]*Frame[ \t]+Time[ \t]*:[ \t]*(\S*)[ \t]*\r?$", 
 _MOTION = re.compile(r"^[ \t]*MOTION[ \t]*\r?$", re.MULTILINE)
 _MOTION_BYTES = re.compile(rb"^[ \t]*MOTION[ \t]*\r?$", re.MULTILINE)
 _NON_SPACE = re.compile(rb"\S")
+_BLANKS = re.compile(r"\s+")
 _FRAME_TIME_BYTES = re.compile(rb"^[ \t]*Frame[ \t]+Time[ \t]*:[^\n]*", re.IGNORECASE | re.MULTILINE)
 
 
@@ -178,7 +189,7 @@ def _parse(raw: bytes) -> Motion:
     first_line = header.count("\n") + 2  # the line after 'Frame Time:'; blank lines before data are skipped
     stream = io.BytesIO(raw)  # shares raw's buffer (no copy) until written to
     stream.seek(header_end)
-    values = _parse_frames(stream, raw, header_end, skeleton.channel_count, n_frames, first_line)
+    values = _parse_frames(stream, raw, header_end, skeleton, n_frames, first_line)
     return Motion(skeleton=skeleton, frame_time=frame_time, values=values)
 
 
@@ -221,9 +232,10 @@ def _line_counter(text: str):  # noqa: ANN202 - small closure
 
 
 def _parse_frames(
-    stream: io.BytesIO, raw: bytes, start: int, n_channels: int, n_frames: int, first_line: int
+    stream: io.BytesIO, raw: bytes, start: int, skeleton: Skeleton, n_frames: int, first_line: int
 ) -> np.ndarray:
     """Parse the data lines with numpy's C parser; on any problem, find the offending line for the message."""
+    n_channels = skeleton.channel_count
     if _NON_SPACE.search(raw, start) is None:  # stops at the first number, so no scan of the data
         values = np.zeros((0, n_channels))
     else:
@@ -232,36 +244,68 @@ def _parse_frames(
                 warnings.simplefilter("ignore", UserWarning)  # "input contained no data" is handled below
                 values = np.loadtxt(stream, dtype=np.float64, comments=None, ndmin=2, encoding="latin-1")
         except ValueError as exc:
-            _raise_bad_line(raw, start, n_channels, first_line, exc)
+            _raise_bad_line(raw, start, skeleton, first_line, exc)
         if n_channels == 0 or values.shape[1] != n_channels:
-            _raise_bad_line(raw, start, n_channels, first_line, None)
+            _raise_bad_line(raw, start, skeleton, first_line, None)
     if values.shape[0] != n_frames:
         raise InvalidMotion(
             f"'Frames:' says {n_frames} but the file has {values.shape[0]} frame lines "
             f"starting at line {first_line}: fix the count or the data (truncated file?)"
         )
     if not np.isfinite(values).all():
-        row = int(np.nonzero(~np.isfinite(values).all(axis=1))[0][0])
-        raise InvalidMotion(f"frame {row} (line {first_line + row} if no blank lines) holds a non-finite value (nan or inf)")
+        row, column = (int(k[0]) for k in np.nonzero(~np.isfinite(values)))
+        number = _data_line_numbers(raw, start, first_line)[row]
+        raise InvalidMotion(
+            f"line {number}: {_channel_label(skeleton, column)} is {values[row, column]} (value {column + 1} of frame "
+            f"{row}), a non-finite value; a BVH needs finite numbers: re-export the motion without undefined values"
+        )
     return values
 
 
-def _raise_bad_line(raw: bytes, start: int, n_channels: int, first_line: int, exc: Exception | None) -> None:
-    """Slow path, errors only: walk the lines to say which one is wrong and how."""
+def _channel_label(skeleton: Skeleton, column: int) -> str:
+    """ "Spine Xrotation" for a column of ``Motion.values``."""
+    joint = int(np.searchsorted(skeleton._starts, column, side="right")) - 1
+    j = skeleton.joints[joint]
+    return f"{j.name} {j.channels[column - int(skeleton._starts[joint])]}"
+
+
+def _data_lines(raw: bytes, start: int, first_line: int) -> list[tuple[int, str]]:
+    """(line number, text) of each non-blank data line (slow path, errors only)."""
     lines = raw[start:].decode("latin-1").split("\n")[1:]  # [0] is the rest of the 'Frame Time:' line
-    for number, line in enumerate(lines, start=first_line):
+    return [(number, line) for number, line in enumerate(lines, start=first_line) if line.strip()]
+
+
+def _data_line_numbers(raw: bytes, start: int, first_line: int) -> list[int]:
+    return [number for number, _ in _data_lines(raw, start, first_line)]
+
+
+# How Windows C runtimes print undefined values: "1.#QNAN", "-1.#IND", "1.#INF", "1.#SNAN" (before VS 2015)
+# and "-nan(ind)", "nan(snan)" (since); numpy reads plain "nan" and "inf", refused after parsing instead.
+_MSVC_SPECIAL = re.compile(r"^[+-]?(?:\d*\.?\d*#(?P<kind>[A-Za-z]+)\d*|(?P<word>nan|inf)\(\w*\))$", re.IGNORECASE)
+
+
+def _raise_bad_line(raw: bytes, start: int, skeleton: Skeleton, first_line: int, exc: Exception | None) -> None:
+    """Slow path, errors only: walk the lines to say which one is wrong and how."""
+    n_channels = skeleton.channel_count
+    for number, line in _data_lines(raw, start, first_line):
         tokens = line.split()
-        if not tokens:
-            continue
         if len(tokens) != n_channels:
             raise InvalidMotion(
                 f"line {number}: {len(tokens)} values but the hierarchy declares {n_channels} channels"
             ) from exc
-        for token in tokens:
+        for column, token in enumerate(tokens):
             try:
                 float(token)
             except ValueError:
-                raise InvalidMotion(f"line {number}: {token!r} is not a number") from exc
+                special = _MSVC_SPECIAL.match(token)
+                what = ""
+                if special:
+                    kind = "an infinity" if (special["kind"] or special["word"]).upper().startswith("INF") else "a NaN"
+                    what = f" ({kind} as the Windows C runtime prints it: the exporter wrote an undefined value)"
+                raise InvalidMotion(
+                    f"line {number}: {token!r} is not a number{what}; it is {_channel_label(skeleton, column)}, "
+                    f"value {column + 1} of the line"
+                ) from exc
     raise InvalidMotion(f"the motion data starting at line {first_line} could not be parsed: {exc}") from exc
 
 
@@ -370,6 +414,7 @@ def _parse_hierarchy(header: str) -> Skeleton:
 def write_bvh(motion: Motion, *, decimals: int | None = 6) -> str:
     """BVH text in the standard layout; ``decimals=None`` prints every value exactly (shortest round-trip)."""
     lines = ["HIERARCHY"]
+    names = _bvh_names(motion.skeleton)
     children: dict[int, list[int]] = {}
     for i, j in enumerate(motion.skeleton.joints):
         children.setdefault(j.parent, []).append(i)
@@ -377,7 +422,7 @@ def write_bvh(motion: Motion, *, decimals: int | None = 6) -> str:
     def emit(index: int, depth: int) -> None:
         j = motion.skeleton.joints[index]
         tab = "\t" * depth
-        lines.append(f"{tab}{'ROOT' if j.parent < 0 else 'JOINT'} {j.name}")
+        lines.append(f"{tab}{'ROOT' if j.parent < 0 else 'JOINT'} {names[index]}")
         lines.append(f"{tab}{{")
         lines.append(f"{tab}\tOFFSET {_vec(j.offset, decimals)}")
         # Always a CHANNELS line, even "CHANNELS 0": three.js BVHLoader expects one after every OFFSET.
@@ -393,6 +438,23 @@ def write_bvh(motion: Motion, *, decimals: int | None = 6) -> str:
         emit(root, 0)
     lines += ["MOTION", f"Frames: {motion.n_frames}", f"Frame Time: {_frame_time(motion.frame_time)}"]
     return "\n".join(lines) + "\n" + _format_frames(motion.values, decimals)
+
+
+def _bvh_names(skeleton: Skeleton) -> list[str]:
+    """Joint names as one token each: runs of blanks become "_" (the reader would keep "Bip01 L Thigh", but
+    three.js BVHLoader, bvh-python and PyMO take only the first word, renaming and merging such bones)."""
+    names = [_BLANKS.sub("_", j.name.strip()) for j in skeleton.joints]
+    seen: dict[str, str] = {}
+    for original, name in zip(skeleton.names, names):
+        if not name or name.upper() in ("{", "}", "END", "SITE") or "{" in name or "}" in name:
+            raise InvalidMotion(f"cannot write a BVH joint named {original!r}: give the joint a name without braces")
+        if name in seen:
+            raise InvalidMotion(
+                f"cannot write joints {seen[name]!r} and {original!r}: both are written as {name!r} "
+                "(blanks in BVH names become '_'); rename one of them"
+            )
+        seen[name] = original
+    return names
 
 
 def _frame_time(seconds: float) -> str:

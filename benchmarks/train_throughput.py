@@ -1,6 +1,6 @@
 """Training throughput, naive (nn.GRU per window) vs shared layer-0 projection: prints frames per second.
 
-    python -m exporter.bench_train [--batch 16] [--steps 3] [--text-dim 384]
+    python -m benchmarks.train_throughput [--batch 16] [--steps 3] [--text-dim 384]
 
 Synthetic normalised batches of the paper's segment length; one step = one D and one G update.
 The two encoders are timed alternately so machine load hits both alike.

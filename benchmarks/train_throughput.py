@@ -31,7 +31,7 @@ def main() -> None:
     opt_g, opt_d = (torch.optim.Adam(m.parameters(), lr=1e-4) for m in (gen, disc))
     n = args.frames + mc.window - 1
     batch = Batch(torch.randn(args.batch, n, mc.text_dim), torch.randn(args.batch, n, mc.audio_dim),
-                  torch.zeros(args.batch, 135), torch.rand(args.batch, args.frames, 45) - 0.5)
+                  torch.zeros(args.batch, 135), torch.rand(args.batch, args.frames, 45) - 0.5, torch.ones(args.batch, n, 1))
     times: dict[str, float] = {"naive": 0.0, "shared": 0.0}
     for encoder in times:  # warm-up (allocator, oneDNN primitives)
         train_step(gen, disc, opt_g, opt_d, batch, TrainConfig(encoder=encoder), 0.5)

@@ -212,6 +212,6 @@ def audio_stream(clip: Mapping[str, np.ndarray], kind: str) -> np.ndarray:
 
 
 def audio_statistics(stats: Mapping[str, Mapping[str, list[float]]], kind: str) -> dict[str, list[float]]:
-    """Normalisation statistics of a combined audio kind: its parts' statistics side by side."""
+    """Normalisation statistics of a stream or a combined audio kind ("mel+prosody"): its parts side by side."""
     parts = kind.split("+")
     return {key: [v for part in parts for v in stats[part][key]] for key in ("mean", "std")}

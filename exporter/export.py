@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from app.errors import GestureError
 from app.inference.bundle import (
     BUNDLE_FILES,
     MANIFEST,
@@ -38,6 +39,7 @@ from app.inference.bundle import (
 from app.inference.features import SpeechFeatures
 from app.inference.generator import GestureModel, noise_for
 from app.speech.audio import FPS, HOP, SAMPLE_RATE
+from exporter.dataset import audio_statistics
 from exporter.model import SPEECH_DIM, GestureGenerator, ModelConfig
 
 PARITY_FRAMES = 600  # 30 s at 20 FPS
@@ -114,7 +116,14 @@ class SpeechEncoderGraph(nn.Module):
         self.generator = generator
 
     def forward(self, text: torch.Tensor, audio: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-        return self.generator.encode_speech(text, audio, noise)
+        speech = self.generator.encode_speech(text, audio, noise)
+        # An ablated stream is unused and the exporter would drop its input; 0·x keeps the contract's inputs.
+        c = self.generator.config
+        if not c.use_text:
+            speech = speech + 0.0 * text[..., :1]
+        if not c.use_audio:
+            speech = speech + 0.0 * audio[..., :1]
+        return speech
 
 
 class PoseDecoderGraph(nn.Module):
@@ -155,14 +164,6 @@ def export_graphs(generator: GestureGenerator, folder: Path) -> None:
 
 
 # -- manifest ---------------------------------------------------------------------------------------
-
-
-def stream_stats(stats: dict[str, Any], kind: str) -> dict[str, list[float]]:
-    """mean/std of an input stream; a combined audio kind ("mfcc+prosody") concatenates its parts."""
-    if kind in stats:
-        return {"mean": list(stats[kind]["mean"]), "std": list(stats[kind]["std"])}
-    parts = [stats[p] for p in kind.split("+")]
-    return {"mean": [v for p in parts for v in p["mean"]], "std": [v for p in parts for v in p["std"]]}
 
 
 def training_summary(run: TrainedRun) -> dict[str, Any]:
@@ -209,8 +210,8 @@ def build_manifest(
         },
         "text_encoder": text_encoder,
         "normalisation": {
-            "text": stream_stats(stats, "text"),
-            "audio": stream_stats(stats, c.audio_kind),
+            "text": audio_statistics(stats, "text"),  # one stream: its own mean and std
+            "audio": audio_statistics(stats, c.audio_kind),
             "motion": {"mean": list(motion["mean"]), "std": list(motion["std"]), "scale": list(motion["scale"])},
         },
         "mean_pose": list(run.dataset.get("mean_pose", motion["mean"])),
@@ -323,7 +324,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     try:
         export_bundle(args.run, args.out, name=args.name, version=args.version, force=args.force)
-    except SystemExit as exc:
+    except (SystemExit, GestureError) as exc:  # a bundle the runtime refuses is a failed export, not a crash
         print(f"export failed: {exc}", file=sys.stderr)
         return 1
     print(f"wrote {args.out}")

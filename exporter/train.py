@@ -126,7 +126,8 @@ def train_step(
     """One D update then one G update on a batch; returns every loss term."""
     mc = gen.config
     real = batch.motion  # (B, L, 45) normalised
-    noise = torch.randn(batch.text.shape[:2] + (mc.noise_dim,), device=real.device)
+    # Padding outside the clip carries no noise, as encode_speech pads text, audio and noise with zeros.
+    noise = torch.randn(batch.text.shape[:2] + (mc.noise_dim,), device=real.device) * batch.inside
     context = gen.speech_input(batch.text, batch.audio, noise)  # (B, L + 29, input_dim)
     fake = gen(context, batch.previous, real, feedback, naive=config.encoder == "naive")  # (B, L, 45)
     text, audio = segment_speech(batch, mc)

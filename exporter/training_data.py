@@ -37,9 +37,10 @@ class Batch:
     audio: torch.Tensor  # (B, L + window - 1, Da)
     previous: torch.Tensor  # (B, previous_poses * 45) true poses before the segment, oldest first
     motion: torch.Tensor  # (B, L, 45) true poses of the segment
+    inside: torch.Tensor  # (B, L + window - 1, 1) 1 for context frames inside the clip, 0 for padding
 
     def to(self, device: torch.device) -> Batch:
-        return Batch(*(t.to(device) for t in (self.text, self.audio, self.previous, self.motion)))
+        return Batch(*(t.to(device) for t in (self.text, self.audio, self.previous, self.motion, self.inside)))
 
 
 def read_dataset_json(features: Path) -> dict[str, Any]:
@@ -51,8 +52,11 @@ def read_dataset_json(features: Path) -> dict[str, Any]:
 
 
 def normaliser(stats: dict[str, Any], kind: str) -> tuple[np.ndarray, np.ndarray]:
-    """(mean, divisor) of a stream: std for speech, scale for motion; tiny divisors become 1."""
-    from exporter.dataset import audio_statistics  # the lead's one definition of combined audio kinds
+    """(mean, divisor) of a stream, exactly as the bundle's runtime divides: std for speech, scale for motion.
+
+    `exporter dataset` floors std and scale, so no divisor is zero; training and serving share these numbers.
+    """
+    from exporter.dataset import audio_statistics  # the one definition of combined audio kinds
 
     if kind == "motion":
         mean, div = stats["motion"]["mean"], stats["motion"]["scale"]
@@ -61,8 +65,7 @@ def normaliser(stats: dict[str, Any], kind: str) -> tuple[np.ndarray, np.ndarray
     else:
         combined = audio_statistics(stats, kind)
         mean, div = combined["mean"], combined["std"]
-    div_arr = np.asarray(div, dtype=np.float32)
-    return np.asarray(mean, dtype=np.float32), np.where(div_arr < 1e-8, 1.0, div_arr).astype(np.float32)
+    return np.asarray(mean, dtype=np.float32), np.asarray(div, dtype=np.float32)
 
 
 def load_clips(features: Path, dataset: dict[str, Any], split: str, audio_kind: str) -> list[Clip]:
@@ -90,7 +93,8 @@ class SegmentSampler:
         self.after = c.future - 1
         # Padding once per clip turns every sample into plain slices.
         self.padded = [
-            (self._pad(k.text), self._pad(k.audio), self._pad(k.motion)) for k in clips
+            (self._pad(k.text), self._pad(k.audio), self._pad(k.motion), self._pad(np.ones((len(k.motion), 1), np.float32)))
+            for k in clips
         ]
         self.index = [
             (i, start) for i, k in enumerate(clips) for start in range(0, len(k.motion) - frames + 1, hop)
@@ -110,13 +114,14 @@ class SegmentSampler:
 
     def batch(self, ids: list[int]) -> Batch:
         c, n = self.config, self.frames
-        texts, audios, prevs, motions = [], [], [], []
+        texts, audios, prevs, motions, insides = [], [], [], [], []
         for i in ids:
             clip, start = self.index[i]
-            text, audio, motion = self.padded[clip]
+            text, audio, motion, inside = self.padded[clip]
             s = start + self.before  # segment start in padded coordinates
             texts.append(text[s - c.past : s + n + c.future - 1])
             audios.append(audio[s - c.past : s + n + c.future - 1])
+            insides.append(inside[s - c.past : s + n + c.future - 1])
             prevs.append(motion[s - c.previous_poses : s].reshape(-1))
             motions.append(motion[s : s + n])
-        return Batch(*(torch.from_numpy(np.stack(x)) for x in (texts, audios, prevs, motions)))
+        return Batch(*(torch.from_numpy(np.stack(x)) for x in (texts, audios, prevs, motions, insides)))

@@ -100,3 +100,28 @@ def test_export_command_missing_text_encoder_fails(tmp_path: Path, capsys: pytes
     assert export.run(args) == 1
     assert "exporter text-encoder" in capsys.readouterr().err
     assert not (tmp_path / "store" / "m").exists()
+
+
+@pytest.mark.parametrize(
+    "ablation",
+    [{"use_text": False}, {"use_audio": False}, {"use_gru": False}, {"use_film": False},
+     {"audio_kind": "mel+prosody", "audio_dim": 66}],
+    ids=["no-text", "no-audio", "no-gru", "no-film", "mel+prosody"],
+)
+def test_export_every_ablation_gives_a_servable_bundle(tmp_path: Path, ablation: dict) -> None:
+    config = ModelConfig(**(TINY | ablation))
+    generator = make_run(tmp_path / "run", config)
+    if config.audio_kind != "mfcc":  # the run's statistics must cover the parts of the audio kind
+        stats_path = tmp_path / "run" / "stats.json"
+        stats = json.loads(stats_path.read_text())
+        stats["stats"] |= {"mel": {"mean": [0.0] * 64, "std": [1.0] * 64}, "prosody": {"mean": [0.0] * 2, "std": [1.0] * 2}}
+        stats["audio_kind"] = config.audio_kind
+        stats_path.write_text(json.dumps(stats))
+    build_tiny_text_encoder(tmp_path / "store" / "text-encoders" / "tiny-text", dim=8)
+    parity = export.export_bundle(tmp_path / "run", tmp_path / "store" / "ablated")
+    assert parity <= 1e-4
+    model = GestureModel.load(tmp_path / "store" / "ablated")
+    speech = export.parity_inputs(config, 40, seed=1)
+    frames = model.generate_all(speech, seed=2)
+    expected = export.torch_rollout(generator, speech, 2, model._scale, model._mean)
+    assert frames.shape == (40, 45) and np.abs(frames - expected).max() <= 1e-4

@@ -12,7 +12,7 @@ import asyncio
 import contextvars
 import threading
 from collections.abc import AsyncIterator, Callable, Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, ParamSpec, Protocol, TypeVar
 
 from app.errors import ServiceBusy
@@ -102,7 +102,14 @@ class InferencePool:
             self._queued.dec()
             self._release()
             raise ServiceBusy("The service is shutting down.", retry_after=self.retry_after) from exc
+        # A job cancelled while it waits (its request went away) never runs _job: give its place back here.
+        future.add_done_callback(self._forget_if_cancelled)
         return asyncio.wrap_future(future)
+
+    def _forget_if_cancelled(self, future: Future[Any]) -> None:
+        if future.cancelled():
+            self._queued.dec()
+            self._release()
 
     async def run(self, fn: Callable[..., T], *args: Any) -> T:
         """Run ``fn(*args)`` in a worker; raises ServiceBusy at once when the pool is full."""

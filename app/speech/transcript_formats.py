@@ -158,7 +158,7 @@ def _read_whisper(document: dict[str, Any]) -> Read:
     if key is not None:
         located = [(f"word {w}", item) for w, item in enumerate(_dicts(document[key], f'"{key}"'))]
     else:
-        segments = _dicts(document["segments"], '"segments"')
+        segments = _dicts(document.get("segments"), '"segments"')
         if segments and not any("words" in s for s in segments):
             raise InvalidTranscript(
                 "The Whisper JSON has segments but no word times; run Whisper with word_timestamps=True, call the "

@@ -40,7 +40,7 @@ def read_aws(document: dict[str, Any]) -> Read:
     words: list[RawWord] = []
     notes: list[str] = []
     for i, item in enumerate(_list(document["results"]["items"], '"results.items"')):
-        alternatives = item.get("alternatives") or [{}]
+        alternatives = _list(item.get("alternatives") or [{}], f'"alternatives" of item {i}')
         content = str(alternatives[0].get("content", "")).strip() if isinstance(alternatives[0], dict) else ""
         if item.get("type") == "punctuation" or not content:
             continue  # punctuation has no time of its own

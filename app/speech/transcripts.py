@@ -78,15 +78,28 @@ def decode_text(data: bytes | str) -> tuple[str, list[str]]:
 
 def parse_transcript(data: bytes | str, *, duration: float | None = None) -> Transcript:
     """Parse a transcript in any supported format and check its times against the audio ``duration``."""
-    from app.speech import (
-        transcript_formats as formats,  # the readers; imported here to avoid a cycle
-    )
-    from app.speech import transcript_subtitles as subtitles
-
     text, notes = decode_text(data)
     stripped = text.strip()
     if not stripped:
         return Transcript(words=(), format="empty", skipped=tuple(notes))
+    try:
+        fmt, raw, skipped = _read(stripped, text)
+    except (KeyError, IndexError, TypeError, AttributeError, ValueError, RecursionError) as exc:
+        # A reader met a layout its format never has (a list where an object belongs, a missing key):
+        # that is a malformed transcript, so the client hears what to send instead of getting a 500.
+        raise InvalidTranscript(
+            f"The transcript has the outline of a known format but not its structure ({type(exc).__name__}: {exc}); "
+            f'send it as the tool wrote it, or as [{{"word", "start", "end"}}] with times in seconds.'
+        ) from exc
+    words = validate_words(raw, duration=duration)
+    return Transcript(words=words, format=fmt, skipped=tuple(notes + skipped))
+
+
+def _read(stripped: str, text: str) -> tuple[str, list[RawWord], list[str]]:
+    """(format, words, notes) from the reader the text's first characters and keys point to."""
+    from app.speech import transcript_formats as formats
+    from app.speech import transcript_subtitles as subtitles
+
     if stripped[0] in "[{":
         fmt, raw, skipped = formats.read_json(_load_json(stripped))
     elif formats.is_textgrid(stripped):
@@ -100,8 +113,7 @@ def parse_transcript(data: bytes | str, *, duration: float | None = None) -> Tra
         fmt, raw, skipped = subtitles.read_subtitles(stripped)
     else:
         fmt, raw, skipped = formats.read_tsv(text)
-    words = validate_words(raw, duration=duration)
-    return Transcript(words=words, format=fmt, skipped=tuple(notes + skipped))
+    return fmt, raw, skipped
 
 
 def _load_json(text: str) -> object:

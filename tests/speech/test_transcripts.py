@@ -285,3 +285,35 @@ def test_validate_small_overrun_is_clamped_large_is_rejected() -> None:
 
 def test_validate_zero_length_word_is_kept() -> None:
     assert parse_transcript(service(("a", 0.5, 0.5))).words == (Word("a", 0.5, 0.5),)
+
+
+def test_parse_transcript_mutated_documents_raise_only_invalid_transcript() -> None:
+    """Seeded mutations of every JSON layout: a malformed transcript is a 422, never another exception."""
+    import random
+
+    layouts = [
+        [{"word": "hi", "start": 0.1, "end": 0.4}],
+        {"results": [{"alternatives": [{"words": [{"word": "hi", "startTime": "0.1s", "endTime": "0.4s"}]}]}]},
+        {"words": [{"word": "hi", "case": "success", "start": 0.1, "end": 0.4}]},
+        {"segments": [{"words": [{"word": "hi", "start": 0.1, "end": 0.4}]}], "word_segments": None},
+        {"results": {"items": [{"type": "pronunciation", "start_time": "0.1", "end_time": "0.4",
+                                "alternatives": [{"content": "hi"}]}]}},
+        {"monologues": [{"elements": [{"type": "text", "value": "hi", "ts": 0.1, "end_ts": 0.4}]}]},
+    ]
+    junk: list[object] = [None, 5, "x", [], {}, {"a": 1}, [1, 2], -1.0, True, "0.4s"]
+    rng = random.Random(7)
+
+    def mutate(node: object) -> object:
+        if isinstance(node, dict) and node and rng.random() < 0.7:
+            key = rng.choice(list(node))
+            return {**node, key: rng.choice(junk) if rng.random() < 0.5 else mutate(node[key])}
+        if isinstance(node, list) and node and rng.random() < 0.7:
+            return [mutate(node[0])] + node[1:]
+        return rng.choice(junk)
+
+    for _ in range(600):
+        document = mutate(rng.choice(layouts))
+        try:
+            parse_transcript(json.dumps(document), duration=5.0)
+        except InvalidTranscript:
+            pass

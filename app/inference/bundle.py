@@ -15,6 +15,8 @@ from typing import Any
 import onnxruntime as ort
 
 from app.errors import InvalidBundle
+from app.speech.acoustic import AUDIO_FEATURES
+from app.speech.audio import FPS, HOP, SAMPLE_RATE
 
 SCHEMA_VERSION = 1
 MANIFEST = "manifest.json"
@@ -109,6 +111,23 @@ def check_manifest(manifest: Mapping[str, Any], *, where: str = MANIFEST) -> Non
     for key, dim in dims.items():
         if dim != manifest["pose_dim"]:
             raise InvalidBundle(f"{where}: {key} gives {dim} pose values but pose_dim is {manifest['pose_dim']}.")
+    check_feature_settings(manifest, where=where)
+
+
+def check_feature_settings(manifest: Mapping[str, Any], *, where: str = MANIFEST) -> None:
+    """The bundle must have been trained on the features this service computes; anything else would be
+    served silently misaligned, so it is refused at load time instead of failing request by request."""
+    features = manifest["features"]
+    expected = {"fps": (manifest["fps"], FPS), "features.sample_rate": (features.get("sample_rate"), SAMPLE_RATE),
+                "features.hop": (features.get("hop", HOP), HOP)}
+    kind = features.get("audio_kind")
+    if kind not in AUDIO_FEATURES:
+        raise InvalidBundle(f"{where}: features.audio_kind {kind!r} is not one of {sorted(AUDIO_FEATURES)}.")
+    expected["features.audio_dim"] = (features.get("audio_dim"), AUDIO_FEATURES[kind])
+    for key, (found, wanted) in expected.items():
+        if found != wanted:
+            raise InvalidBundle(f"{where}: {key} is {found!r} but this service computes {wanted!r}; "
+                                "retrain the model on features built by this version.")
 
 
 def verify_files(folder: Path, expected: Mapping[str, str], *, what: str = "bundle") -> None:

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import onnxruntime as ort
 
-from app.errors import InvalidBundle
+from app.errors import InvalidBundle, InvalidMotion
 from app.inference.bundle import (
     POSE_DECODER,
     SKELETON,
@@ -27,6 +27,7 @@ from app.inference.bundle import (
     verify_bundle,
 )
 from app.inference.features import FeatureExtractor, SpeechFeatures
+from app.motion.joints import select_joints
 from app.motion.bvh import Motion, read_bvh
 from app.speech.audio import Audio
 from app.speech.text import TextEncoder
@@ -87,6 +88,11 @@ class GestureModel:
         _check_io(decoder, ("speech", "previous"), "pose", folder / POSE_DECODER)
         try:
             template = read_bvh(folder / SKELETON)
+            # Every driven joint must exist with three rotation channels, or encoding fails per request.
+            for index in select_joints(template.skeleton, manifest["joints"]):
+                joint = template.skeleton.joints[index]
+                if len(joint.rotation_order) != 3:
+                    raise InvalidMotion(f"joint {joint.name} has rotation channels {joint.rotation_order!r}, not three")
         except Exception as exc:  # InvalidMotion or OSError: either way the bundle cannot be served
             raise InvalidBundle(f"{folder / SKELETON} is not a usable skeleton template: {exc}") from exc
         text_encoder = None

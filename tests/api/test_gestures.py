@@ -35,7 +35,7 @@ def test_gestures_bvh_full_skeleton_exact_frame_time(http: httpx.Client, wav_2s:
     assert "Frame Time: 0.050000" in response.text
     assert {"Spine", "Head", "LeftHand", "RightHand"} <= set(motion.skeleton.names)
     assert response.headers["X-Gesture-Seed"] == "1"
-    assert response.headers["X-Gesture-Transcript"] == "genea-tsv" or response.headers["X-Gesture-Transcript"]
+    assert response.headers["X-Gesture-Transcript"] == "genea-tsv"
 
 
 @pytest.mark.parametrize("fps", [30, 60])

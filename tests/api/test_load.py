@@ -87,12 +87,11 @@ def test_load_full_queue_is_503_with_retry_after_and_health_answers(gated, wav_2
         assert busy.headers["Retry-After"] == "3"
         assert busy.headers["content-type"] == "application/problem+json"
         assert busy.json()["code"] == "busy"
-        t0 = time.perf_counter()
+        # Each of these would time out (2 s) if it queued behind the held worker.
         assert client.get("/health/live").status_code == 200
         assert client.get("/health/ready").json()["admitted"] == 1
         assert client.get("/v2/health/ready").json() == {"ready": True}
         metrics = client.get("/metrics").text
-        assert time.perf_counter() - t0 < 1.0  # none of these waited for the busy worker
         assert "gesture_inference_running 1.0" in metrics
         assert "gesture_inference_rejected_total 1.0" in metrics
     release.set()
@@ -128,7 +127,16 @@ def test_load_graceful_shutdown_lets_inflight_request_finish(gated, wav_2s: byte
     worker.start()
     assert started.wait(10)
     srv.server.should_exit = True  # what SIGTERM does
-    time.sleep(0.2)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:  # shutdown has begun once the listener refuses new connections
+        try:
+            httpx.get(srv.url + "/health/live", timeout=1)
+        except httpx.TransportError:
+            break
+        time.sleep(0.05)
+    else:
+        pytest.fail("the server kept accepting connections after shutdown began")
+    assert worker.is_alive()  # ...while the request in flight is still held
     release.set()
     worker.join(20)
     assert results["r"].status_code == 200

@@ -10,7 +10,7 @@ import pytest
 
 from app.errors import InvalidBundle
 from app.inference import GestureModel
-from app.inference.bundle import MANIFEST, session_options, verify_bundle
+from app.inference.bundle import MANIFEST, session_options, sha256_file, verify_bundle
 
 
 def _edit_manifest(bundle: Path, change) -> None:  # noqa: ANN001 - a small callback
@@ -100,3 +100,27 @@ def test_verify_bundle_no_folder(tmp_path: Path) -> None:
 def test_session_options_fixed_pools() -> None:
     options = session_options(3)
     assert (options.intra_op_num_threads, options.inter_op_num_threads) == (3, 1)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda m: m.__setitem__("fps", 30), "fps is 30"),
+        (lambda m: m["features"].__setitem__("sample_rate", 22050), "sample_rate is 22050"),
+        (lambda m: m["features"].__setitem__("audio_kind", "spectrogram"), "audio_kind 'spectrogram'"),
+        (lambda m: m["features"].__setitem__("audio_dim", 13), "audio_dim is 13"),
+    ],
+    ids=["fps", "sample-rate", "audio-kind", "audio-dim"],
+)
+def test_verify_bundle_refuses_features_this_service_does_not_compute(tiny_bundle: Path, change, message: str) -> None:  # noqa: ANN001
+    _edit_manifest(tiny_bundle, change)
+    with pytest.raises(InvalidBundle, match=message):
+        verify_bundle(tiny_bundle)
+
+
+def test_load_refuses_skeleton_without_a_driven_joint(tiny_bundle: Path) -> None:
+    text = (tiny_bundle / "skeleton.bvh").read_text().replace("LeftForeArm", "LeftElbow")
+    (tiny_bundle / "skeleton.bvh").write_text(text)
+    _edit_manifest(tiny_bundle, lambda m: m["files"].__setitem__("skeleton.bvh", sha256_file(tiny_bundle / "skeleton.bvh")))
+    with pytest.raises(InvalidBundle, match="LeftForeArm"):
+        GestureModel.load(tiny_bundle)

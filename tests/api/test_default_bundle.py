@@ -1,0 +1,88 @@
+"""The committed default bundle, served as the README says (`python -m app`, no flags), on real inputs."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from app.inference import GestureModel
+from app.inference.bundle import verify_bundle
+from app.motion.bvh import read_bvh
+from app.settings import DEFAULT_MODEL_STORE
+from tests.api.conftest import REPO, Server, speech_wav
+
+BUNDLES = sorted(p.parent for p in DEFAULT_MODEL_STORE.glob("*/manifest.json") if not p.parent.name.startswith("."))
+STORE_LIMIT_BYTES = 40 * 1024 * 1024
+
+
+def test_default_store_holds_a_valid_bundle_under_40_mib() -> None:
+    assert BUNDLES, f"no bundle committed under {DEFAULT_MODEL_STORE}"
+    for bundle in BUNDLES:
+        manifest = verify_bundle(bundle)  # schema and every sha256, text encoder included
+        assert manifest["features"]["text_dim"] == 384 and len(manifest["joints"]) == 15
+        assert (bundle / "MODEL_CARD.md").is_file(), f"{bundle.name} has no model card"
+    tracked = subprocess.run(["git", "ls-files", "-z", "model_store"], cwd=REPO, capture_output=True, check=True)
+    files = [REPO / name for name in tracked.stdout.decode().split("\0") if name]
+    assert sum(f.stat().st_size for f in files) < STORE_LIMIT_BYTES
+
+
+def test_default_bundle_records_its_evaluation() -> None:
+    for bundle in BUNDLES:
+        table = json.loads((bundle / "manifest.json").read_text())["metrics"]["evaluation"]
+        for row in ("ground_truth", "model", "mean_pose"):
+            assert set(table[row]) == {"acceleration", "jerk", "rmse"}
+
+
+@pytest.fixture(scope="module")
+def served() -> Iterator[Server]:
+    """`python -m app` exactly as the README runs it: the committed store, default settings."""
+    srv = Server([sys.executable, "-m", "app", "--port", "{port}"], env={})
+    try:
+        srv.wait_ready(timeout=60)
+        yield srv
+    finally:
+        srv.stop()
+
+
+def test_default_bundle_serves_bvh_for_a_real_transcript(served: Server, genea_dir: Path) -> None:
+    """The GENEA 2020 Google-ASR transcript (26 s) with speech-like audio, as the README's curl sends it."""
+    transcript = (genea_dir / "transcript_genea2020_google_asr.json").read_bytes()
+    response = httpx.post(served.url + "/v1/gestures", params={"seed": 7, "fps": 30}, timeout=60,
+                          files={"audio": ("speech.wav", speech_wav(27.0, rate=44100)),
+                                 "transcript": ("words.json", transcript)})
+    assert response.status_code == 200, response.text
+    assert response.headers["X-Gesture-Transcript"] == "google-asr-json"
+    motion = read_bvh(response.text)
+    assert motion.fps == 30 and motion.n_frames == int(response.headers["X-Gesture-Frames"])
+    assert {"Hips", "RightForeArm", "LeftHand", "Head"} <= set(motion.skeleton.names)
+    assert np.isfinite(motion.values).all() and motion.values.std(axis=0).max() > 0.5  # it moves
+
+
+def test_default_bundle_same_seed_same_motion_and_text_matters(served: Server) -> None:
+    wav = speech_wav(6.0)
+    words = json.dumps([{"word": w, "start": 0.5 * i, "end": 0.5 * i + 0.4}
+                        for i, w in enumerate("I think all of you know this is not big".split())])
+
+    def frames(transcript: str | None, seed: int) -> np.ndarray:
+        files = {"audio": ("a.wav", wav)} | ({"transcript": ("t.json", transcript)} if transcript else {})
+        response = httpx.post(served.url + "/v1/gestures", params={"format": "json", "seed": seed},
+                              files=files, timeout=60)
+        assert response.status_code == 200, response.text
+        return np.asarray(response.json()["frames"])
+
+    first = frames(words, 3)
+    assert np.array_equal(first, frames(words, 3))
+    assert not np.array_equal(first, frames(words, 4))
+    assert not np.allclose(first, frames(None, 3))  # the words change the motion
+
+
+def test_default_bundle_loads_in_the_runtime() -> None:
+    model = GestureModel.load(BUNDLES[0])
+    assert model.text_encoder is not None and model.template.skeleton.index("Hips") == 0

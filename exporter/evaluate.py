@@ -33,13 +33,19 @@ def features_folder_clips(folder: Path, models: list[GestureModel]) -> Iterator[
     """Test-split clips of a features folder, normalised for each model."""
     document = json.loads((folder / "dataset.json").read_text())
     for model in models:
+        if not model.manifest["features"]["use_text"]:
+            continue  # a no-text model ignores the stored word vectors
         encoder = model.manifest["text_encoder"]["id"]
-        if model.manifest["features"]["use_text"] and document["text_encoder"]["id"] != encoder:
+        if document["text_encoder"]["id"] != encoder:
             raise SystemExit(
                 f"{folder} was built with text encoder {document['text_encoder']['id']!r}, "
                 f"{model.name} uses {encoder!r}"
             )
-    for stem in document["splits"].get("test") or sorted(document["clips"]):
+    stems = document["splits"].get("test") or []
+    if not stems:
+        # Falling back to other splits would report training-set numbers as if they were test numbers.
+        raise SystemExit(f"{folder} has no test split; rebuild it with more clips or evaluate a GENEA-layout folder")
+    for stem in stems:
         with np.load(folder / "clips" / f"{stem}.npz") as clip:
             streams = dict(clip)
         duration = len(streams["motion"]) / models[0].fps

@@ -102,6 +102,9 @@ class ModelStore:
 
     def get(self, name: str | None) -> GestureModel:
         """The model a request asked for (None = default), or the error that says why it cannot run."""
+        if name is None and (self.default is None or self.default not in self.bundles):
+            # Nothing the client sent is wrong: the deployment has no default model to run.
+            raise ModelNotReady(self.readiness()[1])
         name = name or self.default
         status = self.bundles.get(name or "")
         if status is None:

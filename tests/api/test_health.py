@@ -6,7 +6,7 @@ from pathlib import Path
 
 import httpx
 
-from tests.api.conftest import AppFactory
+from tests.api.conftest import AppFactory, speech_wav
 
 
 def test_health_live_and_ready(http: httpx.Client) -> None:
@@ -33,6 +33,9 @@ def test_health_not_ready_on_empty_store(make_client: AppFactory, tmp_path: Path
     client = make_client(model_store=tmp_path, default_model=None)
     response = client.get("/health/ready")
     assert response.status_code == 503 and str(tmp_path) in response.json()["detail"]
+    work = client.post("/v1/gestures", files={"audio": ("a.wav", speech_wav(1.0))})
+    assert work.status_code == 503 and work.json()["code"] == "model-not-ready"  # not the client's fault
+    assert str(tmp_path) in work.json()["detail"]
 
 
 def test_models_list_and_detail(http: httpx.Client) -> None:

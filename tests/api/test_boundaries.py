@@ -20,6 +20,17 @@ def test_boundaries_app_main_loads_no_torch() -> None:
     assert out.stdout.strip() == "[]"
 
 
+@pytest.mark.slow  # a fresh interpreter: a second or two
+def test_boundaries_libraries_load_no_web_framework_and_no_torch() -> None:
+    """app.speech, app.motion and app.inference are plain libraries: no FastAPI, Starlette, torch."""
+    libraries = "app.speech.audio, app.speech.acoustic, app.speech.text, app.speech.transcripts, " \
+                "app.motion.bvh, app.motion.features, app.motion.kinematics, app.inference"
+    code = (f"import sys, {libraries}; "
+            "print(sorted(m for m in ('fastapi', 'starlette', 'torch', 'transformers') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
 def test_settings_from_environment(monkeypatch, tmp_path: Path) -> None:  # noqa: ANN001
     monkeypatch.setenv("GESTURE_MODEL_STORE", str(tmp_path))
     monkeypatch.setenv("GESTURE_API_KEYS", "a, b")

@@ -74,8 +74,8 @@ def read_run(folder: Path) -> TrainedRun:
     if not checkpoint_path.is_file():
         raise SystemExit(f"{checkpoint_path} not found: is {folder} a run folder written by `exporter train`?")
     checkpoint = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
-    state = _first(checkpoint, ("generator",), checkpoint_path)
-    config = ModelConfig.from_dict(dict(_first(checkpoint, ("model_config",), checkpoint_path)))
+    state = _required(checkpoint, "generator", checkpoint_path)
+    config = ModelConfig.from_dict(dict(_required(checkpoint, "model_config", checkpoint_path)))
     stats_path = folder / "stats.json"
     if not stats_path.is_file():
         raise SystemExit(f"{stats_path} not found (normalisation statistics); re-run `exporter train`.")
@@ -93,11 +93,10 @@ def read_run(folder: Path) -> TrainedRun:
     return TrainedRun(folder, config, state, dataset, skeleton, _jsonable(train_config), _jsonable(summary))
 
 
-def _first(mapping: dict[str, Any], keys: tuple[str, ...], where: Path) -> Any:
-    for key in keys:
-        if key in mapping:
-            return mapping[key]
-    raise SystemExit(f"{where} has none of the keys {list(keys)}; was it written by `exporter train`?")
+def _required(mapping: dict[str, Any], key: str, where: Path) -> Any:
+    if key not in mapping:
+        raise SystemExit(f"{where} has no {key!r}; was it written by `exporter train`?")
+    return mapping[key]
 
 
 def _jsonable(value: Any) -> Any:

@@ -23,6 +23,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from app.speech.acoustic import AUDIO_FEATURES
+
 # Widths from the paper's tables; fixed because the ONNX graphs and the runtime rely on them.
 SPEECH_DIM = 256  # encode_speech output per frame (Linear 512->256)
 PROJECT_DIM = 512  # Linear 3840->512
@@ -38,16 +40,8 @@ D_CONVS = (  # (kernel, stride, out channels) of the discriminator's six Conv1d 
 D_HEAD = (512, 256)  # Linear 1024->512->256->1
 LEAKY_SLOPE = 0.2
 
-# Fallback when app.speech.acoustic is not importable (same numbers as its AUDIO_FEATURES).
-_AUDIO_DIMS = {"mfcc": 26, "mel": 64, "prosody": 2, "mfcc+prosody": 28, "mel+prosody": 66}
-
-
 def audio_dims() -> dict[str, int]:
-    """Audio feature kind -> width; the serving side's table when available, so the two cannot drift."""
-    try:
-        from app.speech.acoustic import AUDIO_FEATURES  # imported lazily: it pulls librosa
-    except ImportError:
-        return dict(_AUDIO_DIMS)
+    """Audio feature kind -> width: the serving side's table, so the model and the features cannot drift."""
     return dict(AUDIO_FEATURES)
 
 

@@ -13,7 +13,6 @@ threshold wins; if none does the float model is written.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import importlib.metadata
 import inspect
 import json
@@ -28,6 +27,7 @@ import numpy as np
 import torch
 from tokenizers import Tokenizer
 
+from app.inference.bundle import sha256_file
 from app.speech.text import FILLER_WORDS, Forward, TextEncoder
 
 DEFAULT_OUT = Path("model_store/text-encoders/all-minilm-l6-v2")
@@ -172,7 +172,7 @@ def export_text_encoder(source: Path, out: Path, *, encoder_id: str, max_length:
         "silence": {"definition": "zeros: no contextual word vector lies near the origin", "vector": zeros.tolist()},
         "filler": {"definition": "mean of the filler words each encoded alone; shared by all of them",
                    "words": sorted(FILLER_WORDS), "vector": [round(float(x), 6) for x in filler]},
-        "files": {name: sha256(out / name) for name in ("model.onnx", "tokenizer.json")},
+        "files": {name: sha256_file(out / name) for name in ("model.onnx", "tokenizer.json")},
         "versions": {p: importlib.metadata.version(p) for p in ("torch", "transformers", "onnxruntime", "tokenizers")},
     }
     (out / "encoder.json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
@@ -264,5 +264,4 @@ def cosines(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (a * b).sum(axis=1) / np.maximum(norms, 1e-12)
 
 
-def sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+

@@ -255,8 +255,7 @@ def train(
         disc.load_state_dict(state["discriminator"])
         opt_g.load_state_dict(state["optimizer_g"])
         opt_d.load_state_dict(state["optimizer_d"])
-        torch.set_rng_state(state["rng"]["torch"])
-        start = state["epoch"] + 1
+        start = state["epoch"] + 1  # seed_epoch re-derives every random stream: no RNG state to restore
     write_run_files(out, features, dataset, config)
     checkpoints.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = list(state["log"]) if state is not None else []
@@ -292,7 +291,6 @@ def train(
         state = {
             "epoch": epoch, "generator": gen.state_dict(), "discriminator": disc.state_dict(),
             "optimizer_g": opt_g.state_dict(), "optimizer_d": opt_d.state_dict(),
-            "rng": {"torch": torch.get_rng_state(), "numpy": rng.bit_generator.state},
             "model_config": mc.to_dict(), "train_config": config.to_dict(), "log": rows,
         }
         save_checkpoint(checkpoints / f"epoch_{epoch:03d}.pt", state)

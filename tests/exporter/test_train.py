@@ -80,7 +80,7 @@ def test_train_writes_checkpoints_log_and_run_files(features: Path, tmp_path: Pa
     assert all(r[c] != "" for r in log for c in LOG_COLUMNS), "every loss and validation column is filled"
     state = load_checkpoint(run / "checkpoints" / "last.pt")
     assert state["epoch"] == 2 and state["model_config"]["text_dim"] == TEXT_DIM
-    assert set(state) >= {"generator", "discriminator", "optimizer_g", "optimizer_d", "rng", "train_config"}
+    assert set(state) >= {"generator", "discriminator", "optimizer_g", "optimizer_d", "train_config", "model_config"}
     config = json.loads((run / "config.json").read_text())
     assert TrainConfig.from_dict(config["train"]).model.text_dim == TEXT_DIM
     stats = json.loads((run / "stats.json").read_text())

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import sys
 import tempfile
@@ -288,6 +289,10 @@ def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, versi
     out.parent.mkdir(parents=True, exist_ok=True)
     # Beside the destination, so the final rename is atomic and "../text-encoders" resolves the same.
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    # mkdtemp makes the folder private (0700); a bundle is read by the service's own user (the container's).
+    umask = os.umask(0)
+    os.umask(umask)
+    staging.chmod(0o777 & ~umask)
     try:
         export_graphs(generator, staging)
         shutil.copyfile(run.skeleton, staging / SKELETON)

@@ -125,3 +125,10 @@ def test_export_every_ablation_gives_a_servable_bundle(tmp_path: Path, ablation:
     frames = model.generate_all(speech, seed=2)
     expected = export.torch_rollout(generator, speech, 2, model._scale, model._mean)
     assert frames.shape == (40, 45) and np.abs(frames - expected).max() <= 1e-4
+
+
+def test_export_bundle_is_readable_by_other_users(exported: tuple[Path, GestureGenerator, float]) -> None:
+    """The container runs the service as its own user: the bundle folder must not stay mkdtemp-private."""
+    bundle, _, _ = exported
+    assert bundle.stat().st_mode & 0o005 == 0o005  # others may list and enter it
+    assert all(f.stat().st_mode & 0o004 for f in bundle.iterdir())

@@ -73,7 +73,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     problems.install(app)
     app.include_router(gestures.router)
     app.include_router(models.router)
-    # A jobs router (/v1/jobs, batch work under settings.data_dir) joins here in a later issue.
+    # A jobs router (/v1/jobs, batch work under settings.data_dir) belongs here.
     app.include_router(health.router)
     app.include_router(metrics.router)
 

@@ -2,7 +2,7 @@
 
 The routers in app/api only parse the request and call :class:`GestureService`; everything that decides
 what is generated (limits, model choice, seeds, encoding) lives here so it can be tested without HTTP and
-reused by the batch jobs of a later issue.
+reused by batch jobs.
 """
 
 from __future__ import annotations

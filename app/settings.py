@@ -30,7 +30,7 @@ class Settings(BaseSettings):
     default_model: str | None = Field(
         None, description="Bundle used when a request names none; unset = the first valid bundle by name."
     )
-    data_dir: Path = Field(Path("var"), description="Job state and results (batch jobs, a later issue).")
+    data_dir: Path = Field(Path("var"), description="Job state and results of batch jobs.")
 
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=0, le=65535)

@@ -71,7 +71,7 @@ class GestureModel:
         self._mean = np.asarray(motion["mean"], dtype=np.float64)
         if self._scale.shape != (self.pose_dim,) or self._mean.shape != (self.pose_dim,):
             raise InvalidBundle(f"normalisation.motion of {folder} does not have {self.pose_dim} values.")
-        # The mean pose normalised; the contract makes it zeros, but a bundle may record another start.
+        # The mean pose normalised: zeros when the manifest's mean pose is the motion mean, as exported.
         start = (np.asarray(manifest["mean_pose"], dtype=np.float64) - self._mean) / self._scale
         self._start = start.astype(np.float32)
 
@@ -161,7 +161,7 @@ class GestureModel:
 
 
 def _check_io(session: ort.InferenceSession, inputs: tuple[str, ...], output: str, path: Path) -> None:
-    """Refuse a graph whose input/output names differ from the contract instead of failing per request."""
+    """Refuse a graph whose input/output names differ from the bundle format instead of failing per request."""
     have = {i.name for i in session.get_inputs()}
     outs = {o.name for o in session.get_outputs()}
     if set(inputs) - have or output not in outs:

@@ -159,7 +159,7 @@ def validate_words(raw: Sequence[RawWord], *, duration: float | None = None) -> 
                 f"{END_OVERRUN_TOLERANCE} s tolerated; check that the transcript belongs to this audio.",
                 index=index,
             )
-    # Stable sort keeps the file's order for words with equal starts; indices stay the original ones for messages.
+    # Sorted by (start, end); a stable sort keeps the file's order for identical times. Indices stay the original ones for messages.
     order = sorted(range(len(raw)), key=lambda i: (raw[i].start, raw[i].end))
     for previous, current in zip(order, order[1:]):
         a, b = raw[previous], raw[current]

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import io
-import os
 from collections.abc import Callable
 
 import soundfile as sf
@@ -17,7 +16,7 @@ import soxr
 
 from app.speech.acoustic import all_audio_frames, audio_frames, mel_frames, mfcc_frames, prosody_frames
 from app.speech.audio import SAMPLE_RATE, decode_wav, probe_wav
-from benchmarks.timing import speechlike, timed
+from benchmarks.timing import print_steps, speechlike
 
 
 def main() -> None:
@@ -46,12 +45,7 @@ def main() -> None:
         "audio_frames('mfcc+prosody')": lambda: audio_frames(audio, "mfcc+prosody"),
         "all_audio_frames (mfcc, mel, prosody)": lambda: all_audio_frames(audio),
     }
-    print(f"{args.seconds:g} s of audio, {args.repeats} warm runs, {os.cpu_count()} CPUs, "
-          f"load average {os.getloadavg()[0]:.2f}")
-    print(f"{'step':48s} {'best ms':>9s} {'median ms':>10s} {'best CPU ms':>12s}")
-    for name, step in steps.items():
-        best, median, cpu = timed(step, args.repeats)
-        print(f"{name:48s} {best:9.2f} {median:10.2f} {cpu:12.2f}")
+    print_steps(f"{args.seconds:g} s of audio", steps, args.repeats)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import io
 import json
-import os
 from pathlib import Path
 
 import soundfile as sf
@@ -24,7 +23,7 @@ from app.speech.acoustic import mfcc_frames
 from app.speech.audio import decode_wav, frame_count
 from app.speech.text import TextEncoder, text_frames
 from app.speech.transcripts import parse_transcript
-from benchmarks.timing import speechlike, timed
+from benchmarks.timing import print_steps, speechlike
 
 STORE = Path(__file__).resolve().parents[1] / "model_store"
 WORDS = "so I think that all of you know this is not the whole story but here we go".split()
@@ -86,12 +85,8 @@ def main() -> None:
             "features_to_motion at 30 FPS": lambda: features_to_motion(motion, model.template, out_fps=30),
             "write_bvh (full skeleton, 30 FPS)": lambda: write_bvh(features_to_motion(motion, model.template, out_fps=30)),
         }
-    print(f"{args.seconds:g} s utterance, {args.repeats} warm runs, {os.cpu_count()} CPUs, "
-          f"load average {os.getloadavg()[0]:.2f}" + ("" if bundle else "; no bundle found: generator not timed"))
-    print(f"{'step':52s} {'best ms':>9s} {'median ms':>10s} {'best CPU ms':>12s}")
-    for name, step in steps.items():
-        best, median, cpu = timed(step, args.repeats)
-        print(f"{name:52s} {best:9.2f} {median:10.2f} {cpu:12.2f}")
+    title = f"{args.seconds:g} s utterance" + ("" if bundle else " (no bundle found: generator not timed)")
+    print_steps(title, steps, args.repeats)
 
 
 if __name__ == "__main__":

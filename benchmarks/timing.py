@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -30,3 +31,13 @@ def timed(step: Callable[[], object], repeats: int) -> tuple[float, float, float
         cpus.append((time.process_time() - cpu) * 1e3)
         walls.append((time.perf_counter() - wall) * 1e3)
     return min(walls), statistics.median(walls), min(cpus)
+
+
+def print_steps(title: str, steps: dict[str, Callable[[], object]], repeats: int) -> None:
+    """Time each step warm and print one table row per step, under a line naming the machine's state."""
+    print(f"{title}, {repeats} warm runs, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
+    width = max(len(name) for name in steps) + 2
+    print(f"{'step':{width}s} {'best ms':>9s} {'median ms':>10s} {'best CPU ms':>12s}")
+    for name, step in steps.items():
+        best, median, cpu = timed(step, repeats)
+        print(f"{name:{width}s} {best:9.2f} {median:10.2f} {cpu:12.2f}")

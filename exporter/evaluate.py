@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
+from app.errors import GestureError
 from app.inference.features import SpeechFeatures
 from app.inference.generator import GestureModel
 from app.motion.bvh import read_bvh
@@ -60,10 +62,15 @@ def genea_folder_clips(folder: Path, models: list[GestureModel]) -> Iterator[Cli
     """Every clip of a GENEA-layout folder, with speech features computed by each bundle itself."""
     clips, _, _ = find_clips(folder)
     for clip in clips:
-        audio = decode_wav(clip.audio)
-        transcript = parse_transcript(clip.transcript.read_bytes(), duration=audio.duration) if clip.transcript else None
-        speech = [m.speech_features(audio, transcript) for m in models]
-        motion = motion_features(read_bvh(clip.motion))
+        try:
+            audio = decode_wav(clip.audio)
+            words = clip.transcript.read_bytes() if clip.transcript else None
+            transcript = parse_transcript(words, duration=audio.duration) if words is not None else None
+            speech = [m.speech_features(audio, transcript) for m in models]
+            motion = motion_features(read_bvh(clip.motion))
+        except GestureError as exc:  # one unusable clip is reported and skipped, as `exporter dataset` does
+            print(f"{clip.stem}: skipped: {exc}", file=sys.stderr)
+            continue
         n = min(min(s.frames for s in speech), len(motion))
         yield clip.stem, [s.cut(0, n) for s in speech], motion[:n]
 

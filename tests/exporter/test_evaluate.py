@@ -65,3 +65,16 @@ def test_evaluate_command_writes_json_and_records_metrics(corpus: Path, bundles:
 def test_evaluate_too_short_data_exits_with_reason(corpus: Path, bundles: list[Path]) -> None:
     with pytest.raises(SystemExit, match="no clip of at least"):
         evaluate([GestureModel.load(bundles[0])], corpus, samples=2, segment_seconds=600.0, seed=0)
+
+
+def test_evaluate_skips_a_clip_it_cannot_read(corpus: Path, bundles: list[Path], tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    import shutil
+
+    copy = tmp_path / "corpus"
+    shutil.copytree(corpus, copy)
+    broken = sorted((copy / "Transcripts").iterdir())[0]
+    broken.write_text('[{"word": "late", "start": 90.0, "end": 91.0}]')  # after the end of its audio
+    table = evaluate([GestureModel.load(bundles[0])], copy, samples=10, segment_seconds=5.0, seed=0)
+    assert table["samples"] == 3  # the other clip's three segments
+    assert f"{broken.stem}: skipped" in capsys.readouterr().err

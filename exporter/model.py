@@ -45,6 +45,14 @@ def audio_dims() -> dict[str, int]:
     return dict(AUDIO_FEATURES)
 
 
+def check_known_keys(config_class: type, data: dict[str, Any]) -> None:
+    """A configuration read from JSON names only fields of its dataclass; a typo must not be silently ignored."""
+    known = {f.name for f in fields(config_class)}
+    unknown = set(data) - known
+    if unknown:
+        raise ValueError(f"unknown {config_class.__name__} keys {sorted(unknown)}; known: {sorted(known)}")
+
+
 @dataclass
 class ModelConfig:
     """Everything that shapes the networks; every ablation of the paper is a setting here."""
@@ -86,10 +94,7 @@ class ModelConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ModelConfig:
         """From JSON; unknown keys are an error so a typo is not silently ignored."""
-        known = {f.name for f in fields(cls)}
-        unknown = set(data) - known
-        if unknown:
-            raise ValueError(f"unknown ModelConfig keys {sorted(unknown)}; known: {sorted(known)}")
+        check_known_keys(cls, data)
         if "audio_kind" in data and "audio_dim" not in data:
             data = {**data, "audio_dim": audio_dims()[data["audio_kind"]]}
         return cls(**data)

@@ -21,7 +21,7 @@ import json
 import os
 import shutil
 import time
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +30,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from exporter.model import GestureDiscriminator, GestureGenerator, ModelConfig, audio_dims
+from exporter.model import GestureDiscriminator, GestureGenerator, ModelConfig, audio_dims, check_known_keys
 from exporter.training_data import Batch, Clip, SegmentSampler, load_clips, read_dataset_json
 
 LOG_COLUMNS = (
@@ -68,10 +68,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = set(data) - known
-        if unknown:
-            raise ValueError(f"unknown TrainConfig keys {sorted(unknown)}; known: {sorted(known)}")
+        check_known_keys(cls, data)
         data = dict(data)
         if "model" in data:
             data["model"] = ModelConfig.from_dict(data["model"])

@@ -1,5 +1,6 @@
-"""`python -m app [--host H] [--port P] [--model-store DIR]`: serve with uvicorn (flags override GESTURE_*).
+"""`python -m app [serve|worker] [--host H] [--port P] [--model-store DIR]`: serve with uvicorn, or run job workers.
 
+Flags override GESTURE_* settings. `python -m app worker` runs job items only (no HTTP);
 `python -m app --write-openapi openapi/openapi.json` writes the OpenAPI document instead of serving.
 """
 
@@ -14,11 +15,15 @@ from typing import Any
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m app", description=__doc__.splitlines()[0])
+    parser.add_argument("command", nargs="?", choices=["serve", "worker"], default="serve",
+                        help="serve (HTTP, with GESTURE_JOB_WORKERS job workers) or worker (job items only)")
     parser.add_argument("--host", help="bind address (GESTURE_HOST, default 127.0.0.1)")
     parser.add_argument("--port", type=int, help="port (GESTURE_PORT, default 8000; 0 = any free port)")
     parser.add_argument("--model-store", type=Path, help="folder of bundles (GESTURE_MODEL_STORE)")
     parser.add_argument("--default-model", help="bundle used when a request names none")
     parser.add_argument("--workers", type=int, help="inference threads (GESTURE_WORKERS)")
+    parser.add_argument("--job-workers", type=int, help="job worker threads (GESTURE_JOB_WORKERS)")
+    parser.add_argument("--data-dir", type=Path, help="job state and results (GESTURE_DATA_DIR)")
     parser.add_argument("--log-level", help="debug, info, warning (GESTURE_LOG_LEVEL)")
     parser.add_argument("--write-openapi", type=Path, metavar="PATH", help="write openapi.json and exit")
     return parser.parse_args(argv)
@@ -46,10 +51,15 @@ def main(argv: list[str] | None = None) -> int:
     from app.settings import Settings
 
     flags = {"host": args.host, "port": args.port, "model_store": args.model_store,
-             "default_model": args.default_model, "workers": args.workers, "log_level": args.log_level}
+             "default_model": args.default_model, "workers": args.workers, "log_level": args.log_level,
+             "job_workers": args.job_workers, "data_dir": args.data_dir}
     overrides: dict[str, Any] = {k: v for k, v in flags.items() if v is not None}
     settings = Settings(**overrides)
     log_config = configure_logging(settings.log_level)
+    if args.command == "worker":
+        from app.worker import run_worker
+
+        return run_worker(settings)
     uvicorn.run(
         create_app(settings),
         host=settings.host,

@@ -79,3 +79,51 @@ class ServiceBusy(GestureError):
     status = 503
     code = "busy"
     title = "The service is busy"
+
+
+class Cancelled(GestureError):
+    """The work was stopped because its client left or its job was cancelled (nginx's 499)."""
+
+    status = 499
+    code = "cancelled"
+    title = "The request was cancelled"
+
+
+class JobNotFound(GestureError):
+    """No such job, or one made with another API key (the two are not told apart)."""
+
+    status = 404
+    code = "job-not-found"
+    title = "No such job"
+
+
+class InvalidJob(GestureError):
+    """The parts of a batch submission do not pair up, or a name is not usable."""
+
+    status = 422
+    code = "invalid-job"
+    title = "The job could not be accepted"
+
+
+class IdempotencyKeyReused(GestureError):
+    """The same Idempotency-Key came with another request (draft-ietf-httpapi-idempotency-key-header)."""
+
+    status = 422
+    code = "idempotency-key-reused"
+    title = "The idempotency key belongs to another request"
+
+
+class Conflict(GestureError):
+    """The request conflicts with the resource's state (a key still being accepted, a finished job)."""
+
+    status = 409
+    code = "conflict"
+    title = "The request conflicts with the current state"
+
+
+class JobsUnavailable(GestureError):
+    """The job store or queue cannot be reached (Redis down, data directory not writable)."""
+
+    status = 503
+    code = "jobs-unavailable"
+    title = "Batch jobs are not available"

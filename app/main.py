@@ -13,18 +13,19 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.utils import get_openapi
 
 from app import __version__
-from app.api import gestures, health, metrics, models, problems
+from app.api import gestures, health, jobs, metrics, models, problems
 from app.api.deps import Runtime
 from app.api.metrics import Metrics
 from app.api.middleware import BodyLimitMiddleware, RequestContextMiddleware
 from app.api.schemas import GestureMotion, Problem
 from app.pool import InferencePool
 from app.inference.store import ModelStore
+from app.jobs import build_jobs
 from app.service import GestureService, Limits
 from app.settings import Settings
 
 log = logging.getLogger("app")
-EXPOSED_HEADERS = ["Location", "Retry-After", "X-Request-ID", "X-Gesture-Seed", "X-Gesture-Model",
+EXPOSED_HEADERS = ["Location", "Retry-After", "Content-Disposition", "Idempotent-Replayed", "X-Request-ID", "X-Gesture-Seed", "X-Gesture-Model",
                    "X-Gesture-Transcript", "X-Gesture-Frames", "X-Gesture-FPS"]
 
 
@@ -47,6 +48,26 @@ async def _load_models(runtime: Runtime) -> None:
     runtime.metrics.models_failed.set(states.count("failed"))
     ok, why = runtime.store.readiness()
     (log.info if ok else log.warning)("readiness", extra={"ready": ok, "detail": why})
+    if runtime.runner is not None:  # items need the models: workers start once they are loaded
+        runtime.runner.start()
+
+
+def open_jobs(runtime: Runtime) -> None:
+    """Open the job store and queue; on failure the service still serves /v1/gestures and jobs answer 503."""
+    try:
+        runtime.jobs, runtime.runner = build_jobs(runtime.settings, runtime.service,
+                                                  on_item=lambda status: runtime.metrics.job_items.labels(status).inc())
+    except Exception:
+        log.exception("the job store could not be opened; /v1/jobs answers 503",
+                      extra={"jobs_url": _redact(runtime.settings.jobs_url), "data_dir": str(runtime.settings.data_dir)})
+
+
+def _redact(url: str | None) -> str | None:
+    """A URL without its password, for logs."""
+    if url and "@" in url:
+        scheme, rest = url.split("://", 1)
+        return f"{scheme}://***@{rest.rsplit('@', 1)[1]}"
+    return url
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -57,10 +78,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         runtime.store.discover()
+        await asyncio.to_thread(open_jobs, runtime)
         loading = asyncio.create_task(_load_models(runtime))
         yield
         # uvicorn has already let in-flight requests finish (graceful shutdown); wait for any job still running.
         await loading
+        if runtime.runner is not None:  # running items go back to the queue for another worker
+            await asyncio.to_thread(runtime.runner.stop, settings.shutdown_grace_seconds)
         await asyncio.to_thread(runtime.pool.close, True)
 
     app = FastAPI(
@@ -73,12 +97,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     problems.install(app)
     app.include_router(gestures.router)
     app.include_router(models.router)
-    # A jobs router (/v1/jobs, batch work under settings.data_dir) belongs here.
+    app.include_router(jobs.router)
     app.include_router(health.router)
     app.include_router(metrics.router)
 
     # Last added = outermost: request context wraps CORS wraps the body limit wraps the routes.
-    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes)
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes,
+                       per_path={"/v1/jobs": (settings.max_job_upload_bytes, "GESTURE_MAX_JOB_UPLOAD_BYTES")})
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware,

@@ -16,7 +16,7 @@ from typing import Any, Literal
 import numpy as np
 
 from app.encoding import FrameEncoder, bvh_text, dumps, sse_event
-from app.errors import GestureError, OverLimit
+from app.errors import Cancelled, GestureError, OverLimit
 from app.inference.generator import GestureModel
 from app.inference.store import ModelStore
 from app.pool import InferencePool
@@ -149,9 +149,46 @@ class GestureService:
         finally:
             self.on_frames(prepared.model.name, n)
 
-    def _render_whole(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions) -> Rendered:
+    def _events(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions,
+                should_stop: Callable[[], bool]) -> Iterator[dict[str, Any]]:
+        """The stream's objects: header (with the response headers), one per output frame, end."""
         prepared = self.prepare(audio, transcript, options)
-        features = np.asarray(list(self.frames(prepared)), dtype=np.float64).reshape(-1, prepared.model.pose_dim)
+        yield {"type": "header", **prepared.describe(), "headers": prepared.headers()}
+        encoder = FrameEncoder(prepared.model, prepared.speech.frames, options)
+        sent = 0
+        for frame in self.frames(prepared, should_stop):
+            for obj in encoder.push(frame):
+                sent += 1
+                yield obj
+        if should_stop():
+            return
+        for obj in encoder.finish():
+            sent += 1
+            yield obj
+        yield {"type": "end", "frame_count": sent}
+
+    def render_now(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions,
+                   should_stop: Callable[[], bool] = lambda: False) -> Rendered:
+        """Any format as one body, blocking: what POST /v1/gestures sends, byte for byte, and a job item keeps.
+
+        Raises :class:`Cancelled` when ``should_stop`` turns true, so a cut-short motion is never returned.
+        """
+        if options.format in ("jsonl", "sse"):
+            encode = event_encoder(options.format)
+            events = self._events(audio, transcript, options, should_stop)
+            header = next(events)
+            headers = header.pop("headers")
+            body = b"".join([encode(header), *map(encode, events)])
+            if should_stop():
+                raise Cancelled("The request was cancelled before its motion was complete.")
+            return Rendered(MEDIA_TYPES[options.format], headers, body=body)
+        prepared = self.prepare(audio, transcript, options)
+        if should_stop():
+            raise Cancelled("The request was cancelled before generation started.")
+        features = np.asarray(list(self.frames(prepared, should_stop)), dtype=np.float64)
+        if should_stop():
+            raise Cancelled("The request was cancelled before its motion was complete.")
+        features = features.reshape(-1, prepared.model.pose_dim)
         headers = prepared.headers()
         if options.format == "bvh":
             body = bvh_text(prepared.model, features, options.fps).encode()
@@ -167,29 +204,14 @@ class GestureService:
 
     async def render(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions) -> Rendered:
         """bvh / json: the whole motion, computed in the pool."""
-        return await self.pool.run(self._render_whole, audio, transcript, options)
+        return await self.pool.run(self.render_now, audio, transcript, options)
 
     async def stream(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions) -> Rendered:
         """jsonl / sse: errors before the first byte become problems; then one chunk per generated frame."""
-
-        def produce(should_stop: Callable[[], bool]) -> Iterator[dict[str, Any]]:
-            prepared = self.prepare(audio, transcript, options)
-            yield {"type": "header", **prepared.describe(), "headers": prepared.headers()}
-            encoder = FrameEncoder(prepared.model, prepared.speech.frames, options)
-            sent = 0
-            for frame in self.frames(prepared, should_stop):
-                for obj in encoder.push(frame):
-                    sent += 1
-                    yield obj
-            for obj in encoder.finish():
-                sent += 1
-                yield obj
-            yield {"type": "end", "frame_count": sent}
-
-        items = self.pool.iterate(produce)
+        items = self.pool.iterate(lambda should_stop: self._events(audio, transcript, options, should_stop))
         header = await anext(items)  # raises the pipeline's error before the response starts
         headers = header.pop("headers")
-        encode = sse_event if options.format == "sse" else (lambda obj: (dumps(obj) + "\n").encode())
+        encode = event_encoder(options.format)
 
         async def chunks() -> AsyncIterator[bytes]:
             try:
@@ -206,6 +228,11 @@ class GestureService:
         return Rendered(MEDIA_TYPES[options.format], headers, chunks=chunks())
 
 
+def event_encoder(format: str) -> Callable[[dict[str, Any]], bytes]:
+    """One stream object → its bytes: an SSE event, or one NDJSON line."""
+    return sse_event if format == "sse" else (lambda obj: (dumps(obj) + "\n").encode())
+
+
 __all__ = [
     "GestureOptions",
     "GestureService",
@@ -213,4 +240,5 @@ __all__ = [
     "MEDIA_TYPES",
     "Prepared",
     "Rendered",
+    "event_encoder",
 ]

@@ -46,6 +46,19 @@ class Settings(BaseSettings):
     retry_after_seconds: int = Field(2, ge=1, description="Retry-After sent with 503 when the queue is full.")
     shutdown_grace_seconds: float = Field(30.0, ge=0, description="How long shutdown waits for in-flight work.")
 
+    jobs_url: str | None = Field(
+        None, description="Job store and queue: unset = SQLite under data_dir (one machine); redis://host:port/db "
+        "for replicas that share Redis and the data directory.")
+    job_workers: int = Field(1, ge=0, description="Job worker threads in this process; 0 = an API-only replica.")
+    job_lease_seconds: float = Field(
+        30.0, gt=0, description="A running item's lease; an item whose worker stopped renewing it is run again.")
+    job_retention_seconds: float = Field(
+        7 * 24 * 3600.0, gt=0, description="Finished jobs and their files are removed after this long.")
+    max_job_items: int = Field(100, ge=1, description="Most items (audio files) in one job.")
+    max_job_audio_seconds: float = Field(3600.0, gt=0, description="Most seconds of audio in one job, all items.")
+    max_active_jobs: int = Field(50, ge=1, description="Jobs queued or running at once; beyond it POST → 503.")
+    max_job_upload_bytes: int = Field(512 * 1024 * 1024, ge=1, description="Whole body of POST /v1/jobs.")
+
     api_keys: CommaList = Field(
         default_factory=list, description="Accepted Bearer tokens, comma-separated; empty = no auth."
     )

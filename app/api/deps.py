@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import hmac
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
@@ -15,7 +16,8 @@ from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException
 from starlette.formparsers import MultiPartException
 
-from app.errors import Unauthorized
+from app.errors import JobsUnavailable, Unauthorized
+from app.jobs import JobManager, JobRunner
 from app.pool import InferencePool
 from app.inference.store import ModelStore
 from app.service import SEED_LIMIT, Format, GestureOptions, GestureService, Rotation
@@ -36,6 +38,8 @@ class Runtime:
     pool: InferencePool
     service: GestureService
     metrics: Metrics
+    jobs: JobManager | None = None  # opened at startup (it touches the data directory or Redis)
+    runner: JobRunner | None = None
 
 
 def get_runtime(request: Request) -> Runtime:
@@ -76,6 +80,27 @@ def require_api_key(
 
 
 Authorized = Depends(require_api_key)
+
+
+def api_owner(credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)],
+              runtime: RuntimeDep) -> str:
+    """Who owns what this request makes: a digest of its API key (never the key), "" when keys are off."""
+    if not runtime.settings.api_keys or credentials is None:
+        return ""
+    return hashlib.sha256(credentials.credentials.encode()).hexdigest()[:32]
+
+
+OwnerDep = Annotated[str, Depends(api_owner)]
+
+
+def get_jobs(runtime: RuntimeDep) -> JobManager:
+    if runtime.jobs is None:
+        raise JobsUnavailable("Batch jobs are not available yet (the job store is opening, or could not be "
+                            "opened: see the service log); retry shortly.", retry_after=2)
+    return runtime.jobs
+
+
+JobsDep = Annotated[JobManager, Depends(get_jobs)]
 
 
 class FrameRate(IntEnum):

@@ -46,6 +46,7 @@ def configure_logging(level: str = "info") -> dict[str, Any]:
         "handlers": {"stderr": {"class": "logging.StreamHandler", "formatter": "json", "stream": sys.stderr}},
         "loggers": {
             "app": {"handlers": ["stderr"], "level": level.upper(), "propagate": False},
+            "huey": {"handlers": ["stderr"], "level": "WARNING", "propagate": False},  # its "Executing" lines
             "uvicorn": {"handlers": ["stderr"], "level": level.upper(), "propagate": False},
             # The app writes its own access log (with route, status, duration and request id).
             "uvicorn.access": {"handlers": [], "level": "WARNING", "propagate": False},

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import asyncio
+import logging
+
 from fastapi import APIRouter
 from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry, Counter, Gauge, Histogram, generate_latest
 
-from app.api.deps import RuntimeDep
+from app.api.deps import Runtime, RuntimeDep
 
 # Seconds: from a health check (~1 ms) to a long utterance streamed at 60 FPS (~tens of seconds).
 LATENCY_BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 120.0)
@@ -34,6 +37,10 @@ class Metrics:
                               registry=r)
         self.models_ready = Gauge("gesture_models_ready", "Bundles loaded and served.", registry=r)
         self.models_failed = Gauge("gesture_models_failed", "Bundles that failed their checks.", registry=r)
+        self.jobs = Gauge("gesture_jobs", "Batch jobs in the job store by state.", ["state"], registry=r)
+        self.job_queue_depth = Gauge("gesture_job_queue_depth", "Job items waiting in the queue.", registry=r)
+        self.job_items = Counter("gesture_job_items_total", "Job items finished by this process, by status.",
+                                 ["status"], registry=r)
 
     def render(self) -> bytes:
         return generate_latest(self.registry)
@@ -52,4 +59,17 @@ router = APIRouter(tags=["operations"])
 )
 async def get_metrics(runtime: RuntimeDep) -> Response:
     """Prometheus text exposition (never waits on inference)."""
+    if runtime.jobs is not None:
+        await asyncio.to_thread(_observe_jobs, runtime)
     return Response(runtime.metrics.render(), media_type=CONTENT_TYPE_LATEST)
+
+
+def _observe_jobs(runtime: Runtime) -> None:
+    """Jobs by state and queue depth, read from the shared store at scrape time (so every replica agrees)."""
+    assert runtime.jobs is not None
+    try:
+        for state, count in runtime.jobs.counts().items():
+            runtime.metrics.jobs.labels(state).set(count)
+        runtime.metrics.job_queue_depth.set(runtime.jobs.queue.pending())
+    except Exception:  # the store is down: the rest of the metrics still answer
+        logging.getLogger("app.api").warning("job metrics unavailable", exc_info=True)

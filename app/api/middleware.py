@@ -85,9 +85,10 @@ class BodyLimitMiddleware:
     Runs before any multipart parsing, so an oversized upload is never spooled to disk.
     """
 
-    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
+    def __init__(self, app: ASGIApp, max_bytes: int, per_path: dict[str, tuple[int, str]] | None = None) -> None:
         self.app = app
         self.max_bytes = max_bytes
+        self.per_path = per_path or {}  # path → (limit, setting that raises it), e.g. the jobs endpoint
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -95,9 +96,10 @@ class BodyLimitMiddleware:
             return
         length = Headers(scope=scope).get("content-length")
         request_id = scope.get("state", {}).get("request_id")
-        if length is not None and length.isdigit() and int(length) > self.max_bytes:
-            await _send_problem(send, 413, "over-limit", "The input is over a limit", BodyTooLarge(self.max_bytes)
-                                .detail, request_id, limit=self.max_bytes, close=True)
+        max_bytes, setting = self.per_path.get(scope.get("path", ""), (self.max_bytes, "GESTURE_MAX_UPLOAD_BYTES"))
+        if length is not None and length.isdigit() and int(length) > max_bytes:
+            await _send_problem(send, 413, "over-limit", "The input is over a limit", BodyTooLarge(max_bytes, setting)
+                                .detail, request_id, limit=max_bytes, close=True)
             return
         received = 0
         started = False
@@ -107,8 +109,8 @@ class BodyLimitMiddleware:
             message = await receive()
             if message["type"] == "http.request":
                 received += len(message.get("body", b""))
-                if received > self.max_bytes:
-                    raise BodyTooLarge(self.max_bytes)
+                if received > max_bytes:
+                    raise BodyTooLarge(max_bytes, setting)
             return message
 
         async def send_wrapper(message: Message) -> None:
@@ -122,7 +124,7 @@ class BodyLimitMiddleware:
             if started:
                 raise
             await _send_problem(send, 413, "over-limit", "The input is over a limit", exc.detail, request_id,
-                                limit=self.max_bytes, close=True)
+                                limit=max_bytes, close=True)
 
 
 async def _send_problem(send: Send, status: int, code: str, title: str, detail: str, request_id: str | None,

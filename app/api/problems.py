@@ -39,11 +39,10 @@ _HTTP_TITLES = {
 class BodyTooLarge(StarletteHTTPException):
     """Raised by the body-limit middleware while the upload streams in."""
 
-    def __init__(self, limit: int) -> None:
+    def __init__(self, limit: int, setting: str = "GESTURE_MAX_UPLOAD_BYTES") -> None:
         super().__init__(
             413,
-            f"The request body is over the limit of {limit} bytes; send shorter audio or raise "
-            "GESTURE_MAX_UPLOAD_BYTES.",
+            f"The request body is over the limit of {limit} bytes; send shorter audio or raise {setting}.",
         )
         self.limit = limit
 

@@ -96,12 +96,52 @@ class OipReady(BaseModel):
     ready: bool
 
 
+JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+
+
+class JobItemView(BaseModel):
+    name: str = Field(description="The audio part's file stem; transcripts pair with it by the same stem.")
+    status: JobStatus
+    duration: float = Field(description="Seconds of audio.")
+    transcript: bool = Field(description="False: no transcript was sent; the item runs on the silence vector.")
+    seed: int
+    attempts: int = Field(description="Times a worker took the item up (more than 1 after a worker was lost).")
+    started: float | None = None
+    finished: float | None = None
+    error: dict[str, Any] | None = Field(None, description="Why the item failed: status, code, title, detail.")
+    result: str | None = Field(None, description="URL of the result once the item has succeeded.")
+    note: str | None = Field(None, description="What the service assumed, e.g. no transcript (silence vector).")
+
+
+class JobView(BaseModel):
+    """A batch job: its items, their states and results (times are Unix seconds)."""
+
+    id: str
+    status: JobStatus = Field(description="cancelled once asked; failed if any item failed; else from the items.")
+    created: float
+    started: float | None = None
+    finished: float | None = None
+    options: dict[str, Any] = Field(description="The query options of the submission (as for /v1/gestures).")
+    counts: dict[str, int] = Field(description="Items by status.")
+    items: list[JobItemView]
+    links: dict[str, str]
+
+
+class JobList(BaseModel):
+    jobs: list[JobView]
+    total: int = Field(description="Jobs of this key that match the filter.")
+    limit: int
+    offset: int
+    next: str | None = Field(description="URL of the next page, or null.")
+
+
 def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
     """OpenAPI ``responses`` entries for error statuses, all application/problem+json."""
     text = {
         400: "The request body could not be parsed.",
         401: "Missing or wrong Bearer token.",
-        404: "No such model.",
+        404: "No such model or job.",
+        409: "The resource's state does not allow it (a job already finished, a key still being accepted).",
         413: "Upload, audio duration or word count over a limit.",
         415: "The body is not multipart/form-data.",
         422: "Invalid parameters, audio or transcript.",

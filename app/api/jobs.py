@@ -1,0 +1,194 @@
+"""Batch jobs (/v1/jobs): submit many utterances, poll, cancel, delete, download results (thin over JobManager)."""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import json
+import zipfile
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Header, Query, Request
+from fastapi.responses import FileResponse, JSONResponse, Response
+from starlette.datastructures import UploadFile
+from starlette.exceptions import HTTPException
+from starlette.formparsers import MultiPartException
+
+from app.api.deps import Authorized, JobsDep, OptionsDep, OwnerDep
+from app.api.schemas import JobList, JobView, problem_responses
+from app.errors import InvalidJob
+from app.jobs.files import RESULT_SUFFIX
+from app.jobs.manager import JobManager, Part
+from app.jobs.models import STATUSES, Job
+from app.service import MEDIA_TYPES
+
+router = APIRouter(prefix="/v1", tags=["jobs"], dependencies=[Authorized])
+
+SUBMIT_BODY: dict[str, Any] = {
+    "required": True,
+    "content": {
+        "multipart/form-data": {
+            "schema": {
+                "type": "object",
+                "required": ["audio"],
+                "properties": {
+                    "audio": {"type": "array", "items": {"type": "string", "format": "binary"},
+                              "description": "WAV files, one per item; the file name's stem names the item."},
+                    "transcript": {"type": "array", "items": {"type": "string", "format": "binary"},
+                                   "description": "Transcripts (any format /v1/gestures reads), paired with the "
+                                   "audio of the same stem (a.wav + a.json); an audio without one runs on the "
+                                   "silence vector."},
+                },
+            },
+        }
+    },
+}
+
+
+def job_view(job: Job) -> JobView:
+    base = f"/v1/jobs/{job.id}"
+    items = [{"name": i.name, "status": i.status, "duration": i.duration, "transcript": i.has_transcript,
+              "seed": i.seed, "attempts": i.attempts, "started": i.started, "finished": i.finished,
+              "error": i.error, "result": f"{base}/items/{i.name}" if i.status == "succeeded" else None,
+              "note": None if i.has_transcript else "No transcript part named like this audio: the item runs on "
+                                                      "the silence vector."}
+             for i in job.items]
+    return JobView(id=job.id, status=job.status, created=job.created, started=job.started, finished=job.finished,
+                   options=job.options, counts=job.counts(), items=items,  # type: ignore[arg-type]
+                   links={"self": base, "results": f"{base}/results.zip"})
+
+
+def _idempotency_key(raw: str | None) -> str | None:
+    """The header is a structured-field string ("..."); bare tokens are accepted too."""
+    if raw is None:
+        return None
+    key = raw.strip()
+    if len(key) >= 2 and key[0] == key[-1] == '"':
+        key = key[1:-1]
+    if not key or len(key) > 255 or not all(32 < ord(c) < 127 for c in key):
+        raise InvalidJob("The Idempotency-Key must be 1–255 visible ASCII characters, e.g. a UUID.")
+    return key
+
+
+async def _parts(request: Request, max_items: int) -> tuple[list[Part], Any]:
+    content_type = request.headers.get("content-type", "")
+    if not content_type.startswith("multipart/form-data"):
+        raise HTTPException(415, "Send multipart/form-data with 'audio' file parts (and 'transcript' parts paired "
+                                 f"by file name); got {content_type or 'no content type'}.")
+    try:
+        form = await request.form(max_files=2 * max_items + 2, max_fields=8)
+    except MultiPartException as exc:
+        raise HTTPException(400, f"The multipart body could not be parsed: {exc.message}") from exc
+    parts: list[Part] = []
+    for field, value in form.multi_items():
+        if field not in ("audio", "transcript"):
+            await form.close()
+            raise InvalidJob(f"Unknown part {field!r}: a job takes only 'audio' and 'transcript' file parts.")
+        if not isinstance(value, UploadFile):
+            await form.close()
+            raise InvalidJob(f"'{field}' must be a file part with a file name (curl -F {field}=@name.ext); "
+                             "the name pairs audio with its transcript.")
+        parts.append(Part(field, value.filename or "", value.file))
+    return parts, form
+
+
+@router.post(
+    "/jobs", operation_id="createJob", summary="Submit a batch job", status_code=202, response_model=JobView,
+    openapi_extra={"requestBody": SUBMIT_BODY},
+    responses={202: {"description": "Accepted; poll Location.",
+                     "headers": {"Location": {"schema": {"type": "string"}},
+                                 "Retry-After": {"schema": {"type": "integer"}}}},
+               **problem_responses(400, 401, 404, 409, 413, 415, 422, 503)},
+)
+async def create_job(request: Request, options: OptionsDep, jobs: JobsDep, owner: OwnerDep,
+                     idempotency_key: Annotated[str | None, Header(
+                         description="Same key and payload: the same job; another payload: 422.")] = None,
+                     ) -> JSONResponse:
+    """Audio parts (and transcripts paired by file stem) with the query options of /v1/gestures."""
+    key = _idempotency_key(idempotency_key)
+    await asyncio.to_thread(jobs.check_capacity)  # before the body is read
+    parts, form = await _parts(request, jobs.limits.max_items)
+    try:
+        job, created = await asyncio.to_thread(jobs.accept, owner, options, parts, key)
+    finally:
+        await form.close()
+    waiting = sum(i.duration for i in job.items)
+    headers = {"Location": f"/v1/jobs/{job.id}", "Retry-After": str(max(1, min(30, round(waiting / 20))))}
+    if not created:
+        headers["Idempotent-Replayed"] = "true"
+    return JSONResponse(job_view(job).model_dump(), status_code=202, headers=headers)
+
+
+@router.get("/jobs", operation_id="listJobs", summary="List your jobs", response_model=JobList,
+            responses=problem_responses(401, 422))
+async def list_jobs(request: Request, jobs: JobsDep, owner: OwnerDep,
+                    status: Annotated[str | None, Query(description="Only jobs in this state.",
+                                                        pattern="^(" + "|".join(STATUSES) + ")$")] = None,
+                    limit: Annotated[int, Query(ge=1, le=100)] = 20,
+                    offset: Annotated[int, Query(ge=0, le=1_000_000)] = 0) -> JobList:
+    """Newest first, ``limit`` at a time."""
+    page, total = await asyncio.to_thread(jobs.page, owner, status, limit, offset)
+    following = None
+    if offset + limit < total:
+        following = str(request.url.include_query_params(offset=offset + limit).replace(scheme=None, netloc=None))
+    return JobList(jobs=[job_view(j) for j in page], total=total, limit=limit, offset=offset, next=following)
+
+
+@router.get("/jobs/{job_id}", operation_id="getJob", summary="A job's status", response_model=JobView,
+            responses=problem_responses(401, 404))
+async def get_job(job_id: str, jobs: JobsDep, owner: OwnerDep) -> JobView:
+    """Status, counts, times, and per item its status, error and result link."""
+    return job_view(await asyncio.to_thread(jobs.get, owner, job_id))
+
+
+@router.post("/jobs/{job_id}/cancel", operation_id="cancelJob", summary="Cancel a job", response_model=JobView,
+             responses=problem_responses(401, 404, 409))
+async def cancel_job(job_id: str, jobs: JobsDep, owner: OwnerDep) -> JobView:
+    """Queued items are cancelled at once, running ones at their next frame; finished results stay."""
+    return job_view(await asyncio.to_thread(jobs.cancel, owner, job_id))
+
+
+@router.delete("/jobs/{job_id}", operation_id="deleteJob", summary="Delete a job and its results",
+               status_code=204, response_class=Response, responses=problem_responses(401, 404))
+async def delete_job(job_id: str, jobs: JobsDep, owner: OwnerDep) -> Response:
+    await asyncio.to_thread(jobs.delete, owner, job_id)
+    return Response(status_code=204)
+
+
+@router.get("/jobs/{job_id}/items/{name}", operation_id="getJobItem", summary="One item's result",
+            response_class=Response,
+            responses={200: {"description": "The motion in the job's format, byte for byte what /v1/gestures "
+                                            "returns for the same audio, transcript, options and seed.",
+                             "content": {"text/plain": {"schema": {"type": "string"}},
+                                         "application/json": {"schema": {"type": "object"}},
+                                         "application/x-ndjson": {"schema": {"type": "string"}},
+                                         "text/event-stream": {"schema": {"type": "string"}}}},
+                       **problem_responses(401, 404, 409)})
+async def get_job_item(job_id: str, name: str, jobs: JobsDep, owner: OwnerDep) -> Response:
+    item, path = await asyncio.to_thread(jobs.result, owner, job_id, name)
+    fmt = next(f for f, suffix in RESULT_SUFFIX.items() if item.result and item.result.endswith(suffix))
+    headers = dict(item.headers) | {"Content-Disposition": f'attachment; filename="{item.result}"'}
+    return FileResponse(path, media_type=MEDIA_TYPES[fmt], headers=headers)
+
+
+@router.get("/jobs/{job_id}/results.zip", operation_id="getJobResults", summary="All results as a zip",
+            response_class=Response,
+            responses={200: {"description": "Every succeeded item's result and job.json (the job's status).",
+                             "content": {"application/zip": {"schema": {"type": "string", "format": "binary"}}}},
+                       **problem_responses(401, 404)})
+async def get_job_results(job_id: str, jobs: JobsDep, owner: OwnerDep) -> Response:
+    body = await asyncio.to_thread(_zip, jobs, owner, job_id)
+    return Response(body, media_type="application/zip",
+                    headers={"Content-Disposition": f'attachment; filename="job-{job_id}.zip"'})
+
+
+def _zip(jobs: JobManager, owner: str, job_id: str) -> bytes:
+    job = jobs.get(owner, job_id)
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("job.json", json.dumps(job_view(job).model_dump(), indent=2))
+        for item in job.items:
+            path = jobs.files.result(job.id, item.result) if item.result else None
+            if item.status == "succeeded" and path is not None and path.is_file():
+                archive.write(path, item.result)
+    return buffer.getvalue()

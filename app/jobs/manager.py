@@ -1,0 +1,272 @@
+"""Batch jobs without HTTP: accept a submission, look jobs up for their owner, cancel, delete, find results.
+
+Accepting is ordered so that nothing half-made is ever visible or lost: the parts are copied to a
+staging folder (hashed on the way for the idempotency fingerprint), the WAV headers are checked, the
+folder is renamed to the job's, the job document is inserted, and only then are its items enqueued.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import re
+import secrets
+import shutil
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import BinaryIO
+
+from app.errors import (
+    Conflict,
+    GestureError,
+    IdempotencyKeyReused,
+    InvalidJob,
+    JobNotFound,
+    OverLimit,
+    ServiceBusy,
+)
+from app.jobs.files import JobFiles
+from app.jobs.models import ACTIVE, TERMINAL, Item, Job
+from app.jobs.queue import ItemQueue
+from app.jobs.store import JobStore
+from app.service import SEED_LIMIT, GestureOptions
+from app.speech.audio import probe_wav
+
+log = logging.getLogger("app.jobs")
+# A stem is a file name without its folder: letters, digits and . _ - space, not starting with a dot.
+_SAFE_STEM = re.compile(r"^[\w\-][\w.\- ]{0,127}$")
+_CHUNK = 1 << 20
+
+
+@dataclass(frozen=True)
+class JobLimits:
+    max_items: int = 100
+    max_audio_seconds: float = 3600.0  # per job, all items together
+    max_item_seconds: float = 300.0  # per item, as for POST /v1/gestures
+    max_active_jobs: int = 50  # queued or running; beyond it 503
+    retry_after: int = 5
+
+
+@dataclass(frozen=True)
+class Part:
+    """One uploaded file of a submission: its form field, its file name as sent, and its content."""
+
+    field: str  # "audio" or "transcript"
+    filename: str
+    file: BinaryIO
+
+
+def stem_of(filename: str) -> str:
+    """The pairing name: the file name without its last suffix ("take 1.wav" → "take 1")."""
+    return filename.rsplit(".", 1)[0] if "." in filename[1:] else filename
+
+
+def pair_parts(parts: list[Part], max_items: int) -> list[tuple[str, Part, Part | None]]:
+    """(name, audio, transcript or None) per audio stem; a 422 naming every part that does not fit."""
+    audio: dict[str, Part] = {}
+    transcripts: dict[str, Part] = {}
+    problems: list[str] = []
+    for part in parts:
+        stem = stem_of(part.filename)
+        if not part.filename or "/" in part.filename or "\\" in part.filename or not _SAFE_STEM.match(stem):
+            problems.append(f"{part.field} file name {part.filename!r} is not usable as an item name (send a "
+                            "plain file name of letters, digits, '.', '_', '-' or spaces, up to 128 characters)")
+            continue
+        seen = audio if part.field == "audio" else transcripts
+        if stem in seen:
+            problems.append(f"two {part.field} parts share the name {stem!r}; give each item its own file name")
+        seen[stem] = part
+    problems += [f"transcript {transcripts[s].filename!r} has no audio part named {s!r}.wav"
+                 for s in transcripts if s not in audio]
+    if problems:
+        raise InvalidJob("The job's parts do not pair up by file name: " + "; ".join(problems) + ".",
+                         problems=problems)
+    if not audio:
+        raise InvalidJob("The job has no audio: send one or more file parts named 'audio' "
+                         "(curl -F audio=@a.wav -F transcript=@a.json -F audio=@b.wav ...).")
+    if len(audio) > max_items:
+        raise OverLimit(f"The job has {len(audio)} items; the limit is {max_items}. Split it into several jobs.",
+                        limit=max_items)
+    return [(stem, audio[stem], transcripts.get(stem)) for stem in sorted(audio)]
+
+
+class JobManager:
+    """The job API's logic over a store, a queue and the data directory."""
+
+    def __init__(self, store: JobStore, queue: ItemQueue, files: JobFiles, limits: JobLimits,
+                 check_model: Callable[[str | None], None] = lambda name: None) -> None:
+        self.store = store
+        self.queue = queue
+        self.files = files
+        self.limits = limits
+        self.check_model = check_model  # raises ModelNotFound / ModelNotReady before anything is stored
+
+    # -- accepting ----------------------------------------------------------------------------------
+
+    def check_capacity(self) -> None:
+        """503 before the upload is read when the queue already holds the most jobs allowed."""
+        active = sum(row.status in ACTIVE for row in self.store.index())
+        if active >= self.limits.max_active_jobs:
+            raise ServiceBusy(f"{active} jobs are queued or running, the most this service holds; retry after "
+                              f"{self.limits.retry_after} s.", retry_after=self.limits.retry_after)
+
+    def accept(self, owner: str, options: GestureOptions, parts: list[Part],
+               idempotency_key: str | None = None) -> tuple[Job, bool]:
+        """(the job, True if it is new); blocking (copies and hashes files)."""
+        self.check_model(options.model)
+        self.check_capacity()
+        items = pair_parts(parts, self.limits.max_items)
+        staging = self.files.root / f".staging-{uuid.uuid4().hex}"
+        try:
+            digest = hashlib.sha256(json.dumps(asdict(options), sort_keys=True).encode())
+            for name, audio, transcript in items:
+                digest.update(b"\0item\0" + name.encode())
+                digest.update(_copy(audio.file, staging / "input" / f"{name}.wav"))
+                if transcript is not None:
+                    digest.update(b"\0transcript\0" + _copy(transcript.file, staging / "input" / f"{name}.transcript"))
+            fingerprint = digest.hexdigest()
+            if idempotency_key is not None:
+                earlier = self._claim_key(owner, idempotency_key, fingerprint)
+                if earlier is not None:
+                    return earlier, False
+            try:
+                job = self._make_job(owner, options, items, staging, idempotency_key)
+            except BaseException:
+                if idempotency_key is not None:
+                    self.store.drop_key(owner, idempotency_key)
+                raise
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
+        return job, True
+
+    def _claim_key(self, owner: str, key: str, fingerprint: str) -> Job | None:
+        record = self.store.claim_key(owner, key, fingerprint, now=time.time(), stale_after=120.0)
+        if record is None:
+            return None
+        if record.fingerprint != fingerprint:
+            raise IdempotencyKeyReused(
+                f"The Idempotency-Key {key!r} was used for a different request (other files or options); "
+                "send a new key for a new job.")
+        if record.job_id is None:
+            raise Conflict(f"A request with the Idempotency-Key {key!r} is still being accepted; retry in a moment.",
+                           retry_after=1)
+        job = self.store.get(record.job_id)
+        if job is None:  # the job expired or was deleted: the key is free again
+            self.store.drop_key(owner, key)
+            return self._claim_key(owner, key, fingerprint)
+        return job
+
+    def _make_job(self, owner: str, options: GestureOptions, items: list[tuple[str, Part, Part | None]],
+                  staging: Path, idempotency_key: str | None) -> Job:
+        job_items: list[Item] = []
+        total = 0.0
+        for name, _, transcript in items:
+            try:
+                info = probe_wav(staging / "input" / f"{name}.wav", max_duration=self.limits.max_item_seconds)
+            except GestureError as exc:
+                raise type(exc)(f"Item {name!r}: {exc.detail}", item=name, **exc.extra) from exc
+            total += info.duration
+            seed = options.seed if options.seed is not None else secrets.randbelow(SEED_LIMIT)
+            job_items.append(Item(name=name, seed=seed, duration=round(info.duration, 6),
+                                  has_transcript=transcript is not None))
+        if total > self.limits.max_audio_seconds:
+            raise OverLimit(f"The job's audio is {total:.1f} s in all; the limit is "
+                            f"{self.limits.max_audio_seconds:g} s per job. Split it into several jobs.",
+                            limit=self.limits.max_audio_seconds)
+        job = Job(id=uuid.uuid4().hex, owner=owner, options=asdict(options), items=job_items,
+                  idempotency_key=idempotency_key)
+        folder = self.files.folder(job.id)
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        staging.rename(folder)
+        try:
+            self.store.insert(job)
+        except BaseException:
+            self.files.remove(job.id)
+            raise
+        if idempotency_key is not None:
+            self.store.bind_key(owner, idempotency_key, job.id)
+        for item in job.items:  # a crash before this loop ends leaves items the reaper re-enqueues
+            self.queue.put(job.id, item.name)
+        log.info("job accepted", extra={"job": job.id, "items": len(job.items), "audio_seconds": round(total, 2)})
+        return job
+
+    # -- reading and changing -----------------------------------------------------------------------
+
+    def get(self, owner: str, job_id: str) -> Job:
+        job = self.store.get(job_id) if _looks_like_id(job_id) else None
+        if job is None or job.owner != owner:
+            raise JobNotFound(f"There is no job {job_id!r} (it may have expired or been deleted); "
+                              "list yours with GET /v1/jobs.")
+        return job
+
+    def page(self, owner: str, status: str | None, limit: int, offset: int) -> tuple[list[Job], int]:
+        rows = [r for r in self.store.index() if r.owner == owner and (status is None or r.status == status)]
+        return self.store.get_many([r.id for r in rows[offset:offset + limit]]), len(rows)
+
+    def cancel(self, owner: str, job_id: str) -> Job:
+        job = self.get(owner, job_id)
+        if job.status in TERMINAL and not job.cancel_requested:
+            raise Conflict(f"Job {job_id} has already {job.status}; there is nothing to cancel.", status=job.status)
+
+        def change(job: Job) -> None:
+            now = time.time()
+            job.cancel_requested = True
+            for item in job.items:
+                if item.status == "queued":
+                    item.status, item.finished = "cancelled", now
+            job.touch_times(now)  # running items stop at their next frame and become cancelled
+
+        updated = self.store.update(job_id, change)
+        if updated is None:
+            raise JobNotFound(f"Job {job_id} was deleted meanwhile.")
+        log.info("job cancelled", extra={"job": job_id})
+        return updated[0]
+
+    def delete(self, owner: str, job_id: str) -> None:
+        """Cancel what still runs, forget the job, remove its files."""
+        job = self.get(owner, job_id)
+        if job.status in ACTIVE:
+            self.cancel(owner, job_id)
+        self.store.delete(job_id)
+        self.files.remove(job_id)
+        log.info("job deleted", extra={"job": job_id})
+
+    def result(self, owner: str, job_id: str, name: str) -> tuple[Item, Path]:
+        job = self.get(owner, job_id)
+        item = job.item(name) or job.item(stem_of(name))
+        if item is None:
+            names = ", ".join(i.name for i in job.items[:20])
+            raise JobNotFound(f"Job {job_id} has no item {name!r}; its items are: {names}.")
+        if item.status != "succeeded" or item.result is None:
+            raise Conflict(f"Item {item.name!r} is {item.status}; its result exists once it has succeeded.",
+                           status=item.status)
+        return item, self.files.result(job_id, item.result)
+
+    def counts(self) -> dict[str, int]:
+        out = {s: 0 for s in ("queued", "running", "succeeded", "failed", "cancelled")}
+        for row in self.store.index():
+            out[row.status] = out.get(row.status, 0) + 1
+        return out
+
+
+def _looks_like_id(job_id: str) -> bool:
+    return len(job_id) == 32 and all(c in "0123456789abcdef" for c in job_id)
+
+
+def _copy(source: BinaryIO, path: Path) -> bytes:
+    """Copy an upload to ``path`` in chunks; returns the sha256 of its bytes."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    digest = hashlib.sha256()
+    source.seek(0)
+    with open(path, "wb") as out:
+        while chunk := source.read(_CHUNK):
+            digest.update(chunk)
+            out.write(chunk)
+    return digest.digest()
+
+
+__all__ = ["JobLimits", "JobManager", "Part", "pair_parts", "stem_of"]

@@ -1,0 +1,116 @@
+"""Redis job store: several replicas share it; documents change under WATCH / MULTI (optimistic locking)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from typing import TypeVar
+
+import redis
+
+from app.jobs.models import Job
+from app.jobs.store import IndexRow, KeyRecord
+
+T = TypeVar("T")
+PREFIX = "gesture:jobs:"
+
+
+class RedisJobStore:
+    """``{prefix}doc:{id}`` holds the job, ``{prefix}index`` a hash of index rows, ``{prefix}key:...`` the keys."""
+
+    def __init__(self, url: str, prefix: str = PREFIX) -> None:
+        self.redis = redis.Redis.from_url(url, socket_timeout=10, socket_connect_timeout=5, health_check_interval=30)
+        self.prefix = prefix
+        self._index = prefix + "index"
+
+    def _doc(self, job_id: str) -> str:
+        return f"{self.prefix}doc:{job_id}"
+
+    def _key(self, owner: str, key: str) -> str:
+        return f"{self.prefix}key:{owner}:{key}"
+
+    @staticmethod
+    def _index_row(job: Job) -> str:
+        return json.dumps({"owner": job.owner, "status": job.status, "created": job.created,
+                           "finished": job.finished})
+
+    def insert(self, job: Job) -> None:
+        with self.redis.pipeline() as pipe:
+            pipe.set(self._doc(job.id), json.dumps(job.to_dict()), nx=True)
+            pipe.hset(self._index, job.id, self._index_row(job))
+            pipe.execute()
+
+    def get(self, job_id: str) -> Job | None:
+        raw = self.redis.get(self._doc(job_id))
+        return Job.from_dict(json.loads(raw)) if raw else None
+
+    def get_many(self, job_ids: list[str]) -> list[Job]:
+        if not job_ids:
+            return []
+        raws = self.redis.mget([self._doc(i) for i in job_ids])
+        return [Job.from_dict(json.loads(raw)) for raw in raws if raw]
+
+    def update(self, job_id: str, change: Callable[[Job], T]) -> tuple[Job, T] | None:
+        key = self._doc(job_id)
+        with self.redis.pipeline() as pipe:
+            while True:
+                try:
+                    pipe.watch(key)
+                    raw = pipe.get(key)
+                    if raw is None:
+                        pipe.unwatch()
+                        return None
+                    job = Job.from_dict(json.loads(raw))
+                    value = change(job)
+                    pipe.multi()
+                    pipe.set(key, json.dumps(job.to_dict()))
+                    pipe.hset(self._index, job_id, self._index_row(job))
+                    pipe.execute()
+                    return job, value
+                except redis.WatchError:  # another replica changed it first: read again
+                    continue
+
+    def delete(self, job_id: str) -> None:
+        job = self.get(job_id)
+        with self.redis.pipeline() as pipe:
+            pipe.delete(self._doc(job_id))
+            pipe.hdel(self._index, job_id)
+            if job is not None and job.idempotency_key is not None:
+                pipe.delete(self._key(job.owner, job.idempotency_key))
+            pipe.execute()
+
+    def index(self) -> list[IndexRow]:
+        rows = [IndexRow(id=k.decode(), **json.loads(v)) for k, v in self.redis.hgetall(self._index).items()]
+        return sorted(rows, key=lambda row: row.created, reverse=True)
+
+    def claim_key(self, owner: str, key: str, fingerprint: str, *, now: float, stale_after: float) -> KeyRecord | None:
+        name = self._key(owner, key)
+        fresh = json.dumps({"fingerprint": fingerprint, "job_id": None, "created": now})
+        with self.redis.pipeline() as pipe:
+            while True:
+                try:
+                    pipe.watch(name)
+                    raw = pipe.get(name)
+                    if raw is not None:
+                        record = KeyRecord(**json.loads(raw))
+                        if not (record.job_id is None and now - record.created > stale_after):
+                            pipe.unwatch()
+                            return record
+                    pipe.multi()
+                    pipe.set(name, fresh)
+                    pipe.execute()
+                    return None
+                except redis.WatchError:
+                    continue
+
+    def bind_key(self, owner: str, key: str, job_id: str) -> None:
+        name = self._key(owner, key)
+        raw = self.redis.get(name)
+        if raw is not None:
+            self.redis.set(name, json.dumps(json.loads(raw) | {"job_id": job_id}))
+
+    def drop_key(self, owner: str, key: str) -> None:
+        self.redis.delete(self._key(owner, key))
+
+    def close(self) -> None:
+        self.redis.close()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -16,3 +17,11 @@ def genea_dir() -> Path:
     if not (GENEA_DIR / "sample_genea2020_skeleton.bvh").is_file():
         pytest.skip(f"GENEA reference data not found at {GENEA_DIR}")
     return GENEA_DIR
+
+
+@pytest.fixture(scope="session")
+def redis_url(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """A real redis-server for this test session (see tests/fixtures/redis_server.py)."""
+    from tests.fixtures.redis_server import redis_server
+
+    yield from redis_server(tmp_path_factory.mktemp("redis"))

@@ -147,13 +147,13 @@ class JobManager:
         record = self.store.claim_key(owner, key, fingerprint, now=time.time(), stale_after=120.0)
         if record is None:
             return None
+        if record.job_id is None:
+            raise Conflict(f"A request with the Idempotency-Key {key!r} is still being accepted; retry in a moment.",
+                           retry_after=1)
         if record.fingerprint != fingerprint:
             raise IdempotencyKeyReused(
                 f"The Idempotency-Key {key!r} was used for a different request (other files or options); "
                 "send a new key for a new job.")
-        if record.job_id is None:
-            raise Conflict(f"A request with the Idempotency-Key {key!r} is still being accepted; retry in a moment.",
-                           retry_after=1)
         job = self.store.get(record.job_id)
         if job is None:  # the job expired or was deleted: the key is free again
             self.store.drop_key(owner, key)

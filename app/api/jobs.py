@@ -6,6 +6,7 @@ import asyncio
 import io
 import json
 import zipfile
+from urllib.parse import urlencode
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, Query, Request
@@ -121,7 +122,7 @@ async def create_job(request: Request, options: OptionsDep, jobs: JobsDep, owner
 
 @router.get("/jobs", operation_id="listJobs", summary="List your jobs", response_model=JobList,
             responses=problem_responses(401, 422))
-async def list_jobs(request: Request, jobs: JobsDep, owner: OwnerDep,
+async def list_jobs(jobs: JobsDep, owner: OwnerDep,
                     status: Annotated[str | None, Query(description="Only jobs in this state.",
                                                         pattern="^(" + "|".join(STATUSES) + ")$")] = None,
                     limit: Annotated[int, Query(ge=1, le=100)] = 20,
@@ -130,7 +131,8 @@ async def list_jobs(request: Request, jobs: JobsDep, owner: OwnerDep,
     page, total = await asyncio.to_thread(jobs.page, owner, status, limit, offset)
     following = None
     if offset + limit < total:
-        following = str(request.url.include_query_params(offset=offset + limit).replace(scheme=None, netloc=None))
+        query = {"limit": limit, "offset": offset + limit} | ({"status": status} if status else {})
+        following = "/v1/jobs?" + urlencode(query)  # relative: the Host header is not echoed
     return JobList(jobs=[job_view(j) for j in page], total=total, limit=limit, offset=offset, next=following)
 
 

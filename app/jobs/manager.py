@@ -210,7 +210,7 @@ class JobManager:
     def cancel(self, owner: str, job_id: str) -> Job:
         job = self.get(owner, job_id)
         if job.status in TERMINAL and not job.cancel_requested:
-            raise Conflict(f"Job {job_id} has already {job.status}; there is nothing to cancel.", status=job.status)
+            raise Conflict(f"Job {job_id} has already {job.status}; there is nothing to cancel.", state=job.status)
 
         def change(job: Job) -> None:
             now = time.time()
@@ -243,7 +243,7 @@ class JobManager:
             raise JobNotFound(f"Job {job_id} has no item {name!r}; its items are: {names}.")
         if item.status != "succeeded" or item.result is None:
             raise Conflict(f"Item {item.name!r} is {item.status}; its result exists once it has succeeded.",
-                           status=item.status)
+                           state=item.status)
         return item, self.files.result(job_id, item.result)
 
     def counts(self) -> dict[str, int]:

@@ -111,10 +111,11 @@ class Server:
 
 
 @pytest.fixture(scope="session")
-def server(model_store: Path) -> Iterator[Server]:
+def server(model_store: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     """The real service (uvicorn, `python -m app`) on loopback, serving the tiny store."""
+    data = tmp_path_factory.mktemp("server-data")
     srv = Server([sys.executable, "-m", "app", "--port", "{port}", "--model-store", str(model_store),
-                  "--default-model", "tiny"], SERVER_ENV)
+                  "--default-model", "tiny"], SERVER_ENV | {"GESTURE_DATA_DIR": str(data)})
     try:
         srv.wait_ready()
         yield srv
@@ -137,12 +138,13 @@ AppFactory = Callable[..., TestClient]
 
 
 @pytest.fixture
-def make_client(model_store: Path) -> Iterator[AppFactory]:
+def make_client(model_store: Path, tmp_path: Path) -> Iterator[AppFactory]:
     """In-process apps (lifespan run, bundles loaded) for settings the shared server does not have."""
     clients: list[TestClient] = []
 
     def make(**overrides: object) -> TestClient:
-        settings = Settings(**({"model_store": model_store, "default_model": "tiny"} | overrides))
+        defaults = {"model_store": model_store, "default_model": "tiny", "data_dir": tmp_path / f"data{len(clients)}"}
+        settings = Settings(**(defaults | overrides))
         client = TestClient(create_app(settings), raise_server_exceptions=False)
         client.__enter__()
         clients.append(client)

@@ -41,9 +41,10 @@ def test_default_bundle_records_its_evaluation() -> None:
 
 
 @pytest.fixture(scope="module")
-def served() -> Iterator[Server]:
-    """`python -m app` exactly as the README runs it: the committed store, default settings."""
-    srv = Server([sys.executable, "-m", "app", "--port", "{port}"], env={})
+def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """`python -m app` as the README runs it: the committed store, default settings (job files in a tmp dir)."""
+    data = tmp_path_factory.mktemp("default-data")
+    srv = Server([sys.executable, "-m", "app", "--port", "{port}"], env={"GESTURE_DATA_DIR": str(data)})
     try:
         srv.wait_ready(timeout=60)
         yield srv

@@ -1,0 +1,184 @@
+"""/v1/jobs through a real server: submit, poll, results byte for byte, errors, idempotency, limits, keys."""
+
+from __future__ import annotations
+
+import io
+import time
+import zipfile
+from typing import Any
+
+import httpx
+import pytest
+
+from tests.api.conftest import AppFactory, speech_wav, words_json, words_tsv
+from tests.api.test_errors import assert_problem
+
+
+def job_files(names: tuple[str, ...] = ("a", "b"), seconds: float = 1.0,
+              transcripts: tuple[str, ...] = ("a",)) -> list[tuple[str, tuple[str, bytes | str, str]]]:
+    files: list[tuple[str, tuple[str, bytes | str, str]]] = [
+        ("audio", (f"{n}.wav", speech_wav(seconds, seed=i), "audio/wav")) for i, n in enumerate(names)]
+    files += [("transcript", (f"{n}.tsv", words_tsv(3, seconds), "text/tab-separated-values")) for n in transcripts]
+    return files
+
+
+def wait_for(client: httpx.Client | Any, job_id: str, timeout: float = 30.0, headers: dict | None = None) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        job = client.get(f"/v1/jobs/{job_id}", headers=headers or {}).json()
+        if job["status"] not in ("queued", "running"):
+            return job
+        time.sleep(0.05)
+    raise AssertionError(f"job {job_id} still {job['status']} after {timeout} s")
+
+
+@pytest.mark.parametrize("fmt", ["bvh", "json", "jsonl", "sse"])
+def test_jobs_results_equal_the_synchronous_endpoint(http: httpx.Client, fmt: str) -> None:
+    submitted = http.post("/v1/jobs", params={"format": fmt, "seed": 11, "fps": 30}, files=job_files())
+    assert submitted.status_code == 202, submitted.text
+    job = submitted.json()
+    assert submitted.headers["Location"] == f"/v1/jobs/{job['id']}" and int(submitted.headers["Retry-After"]) >= 1
+    assert job["status"] in ("queued", "running", "succeeded") and job["options"]["format"] == fmt
+    done = wait_for(http, job["id"])
+    assert done["status"] == "succeeded" and done["counts"]["succeeded"] == 2
+    assert done["created"] <= done["started"] <= done["finished"]
+    a, b = done["items"]
+    assert (a["transcript"], b["transcript"]) == (True, False) and "silence" in b["note"]
+    for index, item in enumerate(done["items"]):
+        result = http.get(item["result"])
+        assert result.status_code == 200
+        files = {"audio": ("x.wav", speech_wav(1.0, seed=index), "audio/wav")}
+        if item["transcript"]:
+            files["transcript"] = ("x.tsv", words_tsv(3, 1.0), "text/plain")
+        sync = http.post("/v1/gestures", params={"format": fmt, "seed": 11, "fps": 30}, files=files)
+        assert result.content == sync.content
+        assert result.headers["content-type"] == sync.headers["content-type"]
+        assert result.headers["X-Gesture-Seed"] == "11"
+
+
+def test_jobs_results_zip_holds_every_result_and_the_status(http: httpx.Client) -> None:
+    job = http.post("/v1/jobs", params={"format": "bvh", "seed": 1}, files=job_files()).json()
+    wait_for(http, job["id"])
+    archive = zipfile.ZipFile(io.BytesIO(http.get(f"/v1/jobs/{job['id']}/results.zip").content))
+    assert sorted(archive.namelist()) == ["a.bvh", "b.bvh", "job.json"]
+    assert archive.read("a.bvh") == http.get(f"/v1/jobs/{job['id']}/items/a").content
+    assert archive.read("a.bvh").startswith(b"HIERARCHY")
+
+
+def test_jobs_list_pages_and_filters(http: httpx.Client) -> None:
+    ids = [http.post("/v1/jobs", params={"seed": n}, files=job_files(("a",))).json()["id"] for n in range(3)]
+    for job_id in ids:
+        wait_for(http, job_id)
+    page = http.get("/v1/jobs", params={"limit": 2}).json()
+    assert page["limit"] == 2 and page["total"] >= 3 and len(page["jobs"]) == 2 and page["next"]
+    assert [j["id"] for j in page["jobs"]] == ids[::-1][:2]  # newest first
+    following = http.get(page["next"]).json()
+    assert following["offset"] == 2 and following["jobs"][0]["id"] == ids[0]
+    assert all(j["status"] == "succeeded" for j in http.get("/v1/jobs", params={"status": "succeeded"}).json()["jobs"])
+    assert http.get("/v1/jobs", params={"status": "cancelled"}).json()["total"] == 0
+    assert_problem(http.get("/v1/jobs", params={"status": "done"}), 422, "invalid-request")
+
+
+def test_jobs_delete_removes_job_and_results(http: httpx.Client) -> None:
+    job = http.post("/v1/jobs", files=job_files(("a",))).json()
+    wait_for(http, job["id"])
+    assert http.delete(f"/v1/jobs/{job['id']}").status_code == 204
+    assert_problem(http.get(f"/v1/jobs/{job['id']}"), 404, "job-not-found")
+    assert_problem(http.get(f"/v1/jobs/{job['id']}/items/a"), 404, "job-not-found")
+    assert_problem(http.delete(f"/v1/jobs/{job['id']}"), 404, "job-not-found")
+
+
+def test_jobs_cancel_a_queued_job(make_client: AppFactory) -> None:
+    client = make_client(job_workers=0)  # an API-only replica: nothing runs, so the job stays queued
+    job = client.post("/v1/jobs", files=job_files()).json()
+    cancelled = client.post(f"/v1/jobs/{job['id']}/cancel")
+    assert cancelled.status_code == 200
+    assert cancelled.json()["status"] == "cancelled" and cancelled.json()["counts"]["cancelled"] == 2
+    assert_problem(client.get(f"/v1/jobs/{job['id']}/items/a"), 409, "conflict")
+    assert client.post(f"/v1/jobs/{job['id']}/cancel").status_code == 200  # cancelling twice is harmless
+
+
+def test_jobs_cancel_a_finished_job_is_409(http: httpx.Client) -> None:
+    job = http.post("/v1/jobs", files=job_files(("a",))).json()
+    wait_for(http, job["id"])
+    assert_problem(http.post(f"/v1/jobs/{job['id']}/cancel"), 409, "conflict")
+
+
+@pytest.mark.parametrize(("files", "named"), [
+    ([("audio", ("a.wav", speech_wav(1.0), "audio/wav")), ("transcript", ("b.json", words_json(2, 1), "text/plain"))],
+     "'b.json' has no audio"),
+    ([("audio", ("a.wav", speech_wav(1.0), "audio/wav")), ("audio", ("a.wav", speech_wav(1.0), "audio/wav"))],
+     "share the name 'a'"),
+    ([("audio", ("../up.wav", speech_wav(1.0), "audio/wav"))], "'../up.wav'"),
+    ([("audio", ("a.wav", speech_wav(1.0), "audio/wav")), ("notes", ("n.txt", b"x", "text/plain"))], "'notes'"),
+    ([("audio", ("ok.wav", speech_wav(1.0), "audio/wav")), ("audio", ("bad.wav", b"fLaC....", "audio/flac"))],
+     "Item 'bad'"),
+])
+def test_jobs_bad_parts_are_422_naming_them(http: httpx.Client, files: list, named: str) -> None:
+    response = http.post("/v1/jobs", files=files)
+    assert response.status_code == 422, response.text
+    assert named in response.json()["detail"]
+
+
+def test_jobs_transcript_as_text_field_is_422(http: httpx.Client) -> None:
+    response = http.post("/v1/jobs", files=job_files(("a",), transcripts=()), data={"transcript": "[]"})
+    assert "file part" in assert_problem(response, 422, "invalid-job")["detail"]
+
+
+def test_jobs_unknown_model_is_404_before_anything_is_stored(http: httpx.Client) -> None:
+    assert_problem(http.post("/v1/jobs", params={"model": "nope"}, files=job_files()), 404, "model-not-found")
+
+
+def test_jobs_idempotency_key_three_cases(make_client: AppFactory) -> None:
+    client = make_client(job_workers=0)
+    first = client.post("/v1/jobs", files=job_files(), headers={"Idempotency-Key": '"order-42"'})
+    again = client.post("/v1/jobs", files=job_files(), headers={"Idempotency-Key": '"order-42"'})
+    assert first.status_code == again.status_code == 202
+    assert again.json()["id"] == first.json()["id"] and again.headers["Idempotent-Replayed"] == "true"
+    assert client.get("/v1/jobs").json()["total"] == 1
+    other = client.post("/v1/jobs", params={"fps": 60}, files=job_files(), headers={"Idempotency-Key": "order-42"})
+    assert_problem(other, 422, "idempotency-key-reused")
+    jobs = client.app.state.runtime.jobs  # a request still being accepted under the key holds it
+    jobs.store.claim_key("", "order-43", "in-flight", now=time.time(), stale_after=60)
+    assert_problem(client.post("/v1/jobs", files=job_files(), headers={"Idempotency-Key": "order-43"}),
+                   409, "conflict")
+    assert_problem(client.post("/v1/jobs", files=job_files(), headers={"Idempotency-Key": "bad key"}),
+                   422, "invalid-job")
+
+
+def test_jobs_limits(make_client: AppFactory) -> None:
+    client = make_client(job_workers=0, max_job_items=2, max_job_audio_seconds=2.5, max_active_jobs=2,
+                         retry_after_seconds=4)
+    assert_problem(client.post("/v1/jobs", files=job_files(("a", "b", "c"))), 413, "over-limit")
+    assert_problem(client.post("/v1/jobs", files=job_files(("a", "b"), seconds=1.5)), 413, "over-limit")
+    for _ in range(2):
+        assert client.post("/v1/jobs", files=job_files(("a",))).status_code == 202
+    full = client.post("/v1/jobs", files=job_files(("a",)))
+    assert_problem(full, 503, "busy")
+    assert full.headers["Retry-After"] == "4"
+    small = make_client(job_workers=0, max_job_upload_bytes=10_000)
+    assert_problem(small.post("/v1/jobs", files=job_files(("a",))), 413, "over-limit")
+
+
+def test_jobs_exist_only_for_the_key_that_made_them(make_client: AppFactory) -> None:
+    client = make_client(api_keys=["alice-key", "bob-key"])
+    alice, bob = {"Authorization": "Bearer alice-key"}, {"Authorization": "Bearer bob-key"}
+    assert_problem(client.post("/v1/jobs", files=job_files()), 401, "unauthorized")
+    job = client.post("/v1/jobs", files=job_files(), headers=alice).json()
+    wait_for(client, job["id"], headers=alice)
+    base = f"/v1/jobs/{job['id']}"
+    for method, path in (("GET", base), ("GET", base + "/items/a"), ("GET", base + "/results.zip"),
+                         ("POST", base + "/cancel"), ("DELETE", base)):
+        assert_problem(client.request(method, path, headers=bob), 404, "job-not-found")
+    assert client.get("/v1/jobs", headers=bob).json()["total"] == 0
+    assert client.get("/v1/jobs", headers=alice).json()["total"] == 1
+    assert client.get(base + "/items/a", headers=alice).status_code == 200
+
+
+def test_jobs_appear_in_metrics(http: httpx.Client) -> None:
+    job = http.post("/v1/jobs", files=job_files(("a",))).json()
+    wait_for(http, job["id"])
+    text = http.get("/metrics").text
+    assert 'gesture_jobs{state="succeeded"}' in text and "gesture_job_queue_depth" in text
+    assert 'gesture_job_items_total{status="succeeded"}' in text
+    assert 'route="/v1/jobs/{job_id}"' in text  # templates, not ids, as labels

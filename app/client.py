@@ -2,6 +2,7 @@
 
     python -m app.client speech.wav --transcript words.tsv -o out.bvh
     python -m app.client speech.wav --format jsonl --fps 30 --seed 7 -o frames.jsonl
+    python -m app.client batch corpus/ --out motion/         # a folder through /v1/jobs, resumable
 
 From Python::
 
@@ -122,7 +123,13 @@ class GestureClient:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m app.client", description="Speech in, gestures out.")
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["batch"]:  # python -m app.client batch DIR --out DIR
+        from app.batch_client import main as batch_main
+
+        return batch_main(argv[1:])
+    parser = argparse.ArgumentParser(prog="python -m app.client", description="Speech in, gestures out "
+                                     "(`python -m app.client batch DIR --out DIR` for a folder).")
     parser.add_argument("audio", type=Path, help="WAV file")
     parser.add_argument("--transcript", type=Path, help="words with times (JSON, GENEA TSV, Gentle JSON)")
     parser.add_argument("-o", "--output", type=Path, help="output file (default: stdout)")
@@ -135,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fps", type=int, choices=[20, 30, 60], default=20)
     parser.add_argument("--rotation", choices=["euler", "expmap", "quaternion"], default="euler")
     parser.add_argument("--positions", action="store_true")
-    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(argv)
     suffix = args.output.suffix.lstrip(".") if args.output else ""
     fmt = args.format or (suffix if suffix in ("bvh", "json", "jsonl") else "bvh")
     options = {"seed": args.seed, "model": args.model, "fps": args.fps, "rotation": args.rotation,

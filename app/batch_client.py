@@ -1,0 +1,150 @@
+"""`python -m app.client batch DIR --out DIR`: a folder of speech in, a folder of motion out, through /v1/jobs.
+
+The folder is a GENEA release (``Audio/`` + ``Transcripts/``, or ``wav/`` + ``tsv/``) or WAVs beside their
+transcripts; files pair by stem. The job's Idempotency-Key is a digest of the contents and options, so a
+second run (after a crash, a lost connection or Ctrl-C) finds the same job and downloads only what is
+missing instead of submitting again. Needs only httpx.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any, TextIO
+
+import httpx
+
+TRANSCRIPT_SUFFIXES = (".json", ".tsv", ".textgrid", ".srt", ".vtt", ".txt")
+DONE = ("succeeded", "failed", "cancelled")
+
+
+class BatchError(Exception):
+    """The folder cannot be submitted as it is (the message says why)."""
+
+
+def collect(folder: Path) -> list[tuple[str, Path, Path | None]]:
+    """(stem, wav, transcript or None) for every WAV under ``folder``; stems must be unique."""
+    wavs: dict[str, Path] = {}
+    transcripts: dict[str, Path] = {}
+    for path in sorted(folder.rglob("*")):
+        if not path.is_file() or path.name.startswith("."):
+            continue
+        suffix = path.suffix.lower()
+        target = wavs if suffix == ".wav" else transcripts if suffix in TRANSCRIPT_SUFFIXES else None
+        if target is None:
+            continue
+        if path.stem in target:
+            raise BatchError(f"two files named {path.stem!r}: {target[path.stem]} and {path}")
+        target[path.stem] = path
+    if not wavs:
+        raise BatchError(f"no .wav files under {folder}")
+    return [(stem, wav, transcripts.get(stem)) for stem, wav in sorted(wavs.items())]
+
+
+def content_key(items: list[tuple[str, Path, Path | None]], params: dict[str, Any]) -> str:
+    """The same folder and options always give the same key: a resubmission finds the earlier job."""
+    digest = hashlib.sha256(json.dumps(params, sort_keys=True).encode())
+    for stem, wav, transcript in items:
+        digest.update(stem.encode() + b"\0" + hashlib.sha256(wav.read_bytes()).digest())
+        if transcript is not None:
+            digest.update(hashlib.sha256(transcript.read_bytes()).digest())
+    return "batch-" + digest.hexdigest()[:40]
+
+
+def progress(job: dict[str, Any], out: TextIO) -> None:
+    counts, total = job["counts"], len(job["items"])
+    done = sum(counts[s] for s in DONE)
+    bar = "#" * round(30 * done / total)
+    out.write(f"\r[{bar:<30}] {done}/{total} done ({counts['succeeded']} ok, {counts['failed']} failed, "
+              f"{counts['running']} running)  ")
+    out.flush()
+
+
+def run_batch(url: str, folder: Path, out_dir: Path, params: dict[str, Any], api_key: str | None = None,
+              poll: float = 1.0, stream: TextIO = sys.stderr) -> int:
+    """Submit (or find) the job, wait with a progress bar, download every result; 0 when all succeeded."""
+    items = collect(folder)
+    key = content_key(items, params)
+    headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with httpx.Client(base_url=url, headers=headers, timeout=600) as http:
+        files: list[tuple[str, tuple[str, bytes, str]]] = []
+        for stem, wav, transcript in items:
+            files.append(("audio", (f"{stem}.wav", wav.read_bytes(), "audio/wav")))
+            if transcript is not None:
+                files.append(("transcript", (stem + transcript.suffix, transcript.read_bytes(), "text/plain")))
+        response = http.post("/v1/jobs", params=params, files=files, headers={"Idempotency-Key": f'"{key}"'})
+        if response.status_code != 202:
+            stream.write(f"error: {response.status_code} {_detail(response)}\n")
+            return 1
+        job = response.json()
+        resumed = response.headers.get("Idempotent-Replayed") == "true"
+        stream.write(f"job {job['id']} ({len(items)} items){', resumed' if resumed else ''}\n")
+        while True:
+            progress(job, stream)
+            for item in job["items"]:
+                _download(http, item, out_dir)
+            if job["status"] in DONE:
+                break
+            time.sleep(poll)
+            job = http.get(f"/v1/jobs/{job['id']}").json()
+        stream.write("\n")
+        for item in job["items"]:
+            if item["status"] != "succeeded":
+                reason = (item.get("error") or {}).get("detail", item["status"])
+                stream.write(f"{item['name']}: {item['status']}: {reason}\n")
+        return 0 if job["status"] == "succeeded" else 1
+
+
+def _download(http: httpx.Client, item: dict[str, Any], out_dir: Path) -> None:
+    if item["status"] != "succeeded" or not item["result"]:
+        return
+    name = item["name"]
+    existing = [p for p in out_dir.glob(f"{name}.*") if p.stem == name]
+    if existing:
+        return  # downloaded by an earlier run
+    response = http.get(item["result"])
+    response.raise_for_status()
+    disposition = response.headers.get("Content-Disposition", "")
+    filename = disposition.split("filename=")[-1].strip('"') if "filename=" in disposition else name
+    target = out_dir / Path(filename).name
+    partial = target.with_name(f".{target.name}.partial")
+    partial.write_bytes(response.content)
+    os.replace(partial, target)
+
+
+def _detail(response: httpx.Response) -> str:
+    try:
+        return str(response.json().get("detail", response.text))
+    except ValueError:
+        return response.text
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="python -m app.client batch", description=__doc__.splitlines()[0])
+    parser.add_argument("folder", type=Path, help="WAVs with transcripts by stem, or a GENEA release folder")
+    parser.add_argument("--out", type=Path, required=True, help="folder for the results (one file per item)")
+    parser.add_argument("--url", default="http://127.0.0.1:8000", help="service base URL")
+    parser.add_argument("--api-key", help="Bearer token when the service requires one")
+    parser.add_argument("--format", choices=["bvh", "json", "jsonl"], default="bvh")
+    parser.add_argument("--seed", type=int, default=0, help="one seed for every item (default 0: reproducible)")
+    parser.add_argument("--model")
+    parser.add_argument("--fps", type=int, choices=[20, 30, 60], default=20)
+    parser.add_argument("--rotation", choices=["euler", "expmap", "quaternion"], default="euler")
+    args = parser.parse_args(argv)
+    params: dict[str, Any] = {"format": args.format, "seed": args.seed, "fps": args.fps, "rotation": args.rotation}
+    if args.model:
+        params["model"] = args.model
+    try:
+        return run_batch(args.url, args.folder, args.out, params, api_key=args.api_key)
+    except BatchError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except httpx.HTTPError as exc:
+        print(f"\nerror: cannot reach {args.url}: {exc}; run the same command again to resume", file=sys.stderr)
+        return 2

@@ -1,0 +1,66 @@
+"""`python -m app.client batch`: a GENEA-layout folder through a real server, resumed without resubmitting."""
+
+from __future__ import annotations
+
+import io
+import subprocess
+import sys
+from pathlib import Path
+
+import httpx
+import pytest
+
+from app.batch_client import BatchError, collect, run_batch
+from tests.api.conftest import REPO, Server, speech_wav, words_tsv
+
+
+@pytest.fixture
+def genea_folder(tmp_path: Path) -> Path:
+    """GENEA 2022 layout: wav/ and tsv/ with the same stems; one recording has no transcript."""
+    for n in range(3):
+        (tmp_path / "corpus" / "wav").mkdir(parents=True, exist_ok=True)
+        (tmp_path / "corpus" / "wav" / f"rec_{n}.wav").write_bytes(speech_wav(1.0, seed=n))
+    (tmp_path / "corpus" / "tsv").mkdir()
+    for n in range(2):
+        (tmp_path / "corpus" / "tsv" / f"rec_{n}.tsv").write_text(words_tsv(3, 1.0))
+    return tmp_path / "corpus"
+
+
+def test_collect_pairs_by_stem_across_folders(genea_folder: Path) -> None:
+    pairs = collect(genea_folder)
+    assert [(s, w.parent.name, t.parent.name if t else None) for s, w, t in pairs] == [
+        ("rec_0", "wav", "tsv"), ("rec_1", "wav", "tsv"), ("rec_2", "wav", None)]
+    (genea_folder / "rec_0.wav").write_bytes(b"")
+    with pytest.raises(BatchError, match="two files named 'rec_0'"):
+        collect(genea_folder)
+
+
+def test_batch_downloads_every_result_and_resumes(server: Server, http: httpx.Client, genea_folder: Path,
+                                                 tmp_path: Path) -> None:
+    out = tmp_path / "motion"
+    log = io.StringIO()
+    assert run_batch(server.url, genea_folder, out, {"format": "bvh", "seed": 4}, poll=0.05, stream=log) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["rec_0.bvh", "rec_1.bvh", "rec_2.bvh"]
+    sync = http.post("/v1/gestures", params={"seed": 4}, files={
+        "audio": ("x.wav", speech_wav(1.0, seed=0), "audio/wav"), "transcript": ("x.tsv", words_tsv(3, 1.0))})
+    assert (out / "rec_0.bvh").read_bytes() == sync.content
+    assert "3/3 done" in log.getvalue() and "resumed" not in log.getvalue()
+    jobs_before = http.get("/v1/jobs").json()["total"]
+
+    (out / "rec_1.bvh").unlink()  # as if the first run had stopped before this download
+    again = io.StringIO()
+    assert run_batch(server.url, genea_folder, out, {"format": "bvh", "seed": 4}, poll=0.05, stream=again) == 0
+    assert "resumed" in again.getvalue()
+    assert http.get("/v1/jobs").json()["total"] == jobs_before  # nothing resubmitted
+    assert (out / "rec_1.bvh").is_file()
+
+
+def test_batch_command_line(server: Server, genea_folder: Path, tmp_path: Path) -> None:
+    done = subprocess.run([sys.executable, "-m", "app.client", "batch", str(genea_folder), "--out",
+                           str(tmp_path / "o"), "--url", server.url, "--format", "json"],
+                          cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert len(list((tmp_path / "o").glob("*.json"))) == 3
+    missing = subprocess.run([sys.executable, "-m", "app.client", "batch", str(tmp_path / "nothing"), "--out",
+                              str(tmp_path / "o2"), "--url", server.url], cwd=REPO, capture_output=True, text=True)
+    assert missing.returncode == 1 and "no .wav files" in missing.stderr

@@ -65,12 +65,13 @@ REQUEST_BODY: dict[str, Any] = {
             "description": "The motion in the requested format.",
             "headers": _HEADERS,
             "content": {
-                "text/plain": {"schema": {"type": "string"},
-                               "description": "format=bvh: BVH of the bundle's full skeleton, frame time 1/fps."},
+                # A media type object has no description (OpenAPI 3.1): it goes on the schema.
+                "text/plain": {"schema": {"type": "string", "description": "format=bvh: BVH of the bundle's full "
+                                                                           "skeleton, frame time 1/fps."}},
                 "application/json": {"schema": {"$ref": "#/components/schemas/GestureMotion"}},
-                "application/x-ndjson": {"schema": {"type": "string"}, "description": _STREAM_HELP},
-                "text/event-stream": {"schema": {"type": "string"},
-                                      "description": "The same objects as SSE events named header, frame, end."},
+                "application/x-ndjson": {"schema": {"type": "string", "description": _STREAM_HELP}},
+                "text/event-stream": {"schema": {"type": "string", "description": "The same objects as SSE "
+                                                                                  "events named header, frame, end."}},
             },
         },
         **problem_responses(400, 401, 404, 413, 415, 422, 503),

@@ -28,3 +28,19 @@ def test_openapi_documents_inputs_media_types_and_problems() -> None:
     assert {"Problem", "GestureMotion"} <= set(spec["components"]["schemas"])
     ids = [op["operationId"] for path in spec["paths"].values() for op in path.values()]
     assert len(ids) == len(set(ids)) and "createGestures" in ids
+
+
+def test_openapi_document_is_valid() -> None:
+    """openapi-spec-validator accepts the committed document (a media type has no description, for one)."""
+    from openapi_spec_validator import validate
+
+    validate(json.loads(COMMITTED.read_text(encoding="utf-8")))
+
+
+def test_openapi_documents_the_jobs_api() -> None:
+    spec = json.loads(openapi_text())
+    ids = {op["operationId"] for path in spec["paths"].values() for op in path.values()}
+    assert {"createJob", "listJobs", "getJob", "cancelJob", "deleteJob", "getJobItem", "getJobResults"} <= ids
+    post = spec["paths"]["/v1/jobs"]["post"]
+    assert set(post["responses"]["202"]["headers"]) == {"Location", "Retry-After"}
+    assert {"409", "413", "422", "503"} <= set(post["responses"])

@@ -92,6 +92,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=__version__,
         summary="Speech in, upper-body gestures out: BVH, JSON, or frames streamed as they are generated.",
         lifespan=lifespan,
+        # No trailing-slash redirects: Starlette builds them from the Host header (an open redirect).
+        redirect_slashes=False,
     )
     app.state.runtime = runtime
     problems.install(app)

@@ -1,49 +1,92 @@
-"""Liveness and readiness, plus the Open Inference Protocol (v2) aliases; never behind auth or the pool."""
+"""Liveness and readiness, plus the Open Inference Protocol (v2) aliases; never behind auth or the pool.
+
+These are open endpoints: they say each bundle's state but not its error text or any path (those are
+for the log and the authenticated /v1/models). GET and HEAD both answer, for probes and load balancers.
+"""
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 
 from app.api.deps import RuntimeDep
 from app.api.problems import problem_response
-from app.api.schemas import Liveness, OipLive, OipReady, Readiness, problem_responses
+from app.api.schemas import Liveness, OipLive, OipModelReady, OipReady, Readiness, problem_responses
 
 router = APIRouter(tags=["health"])
 _NOT_READY = problem_responses(503)
+F = TypeVar("F", bound=Callable[..., Any])
 
 
-@router.get("/health/live", operation_id="getLiveness", summary="Liveness", response_model=Liveness)
+def probe(path: str, **options: Any) -> Callable[[F], F]:
+    """GET as documented, and HEAD (same handler, left out of the schema so operation ids stay unique)."""
+
+    def register(endpoint: F) -> F:
+        router.get(path, **options)(endpoint)
+        router.head(path, include_in_schema=False, response_model=None)(endpoint)
+        return endpoint
+
+    return register
+
+
+def _public_models(runtime: RuntimeDep) -> list[dict[str, Any]]:
+    return [{k: v for k, v in s.summary().items() if k != "error"} for s in runtime.store.bundles.values()]
+
+
+def _not_ready(request: Request, runtime: RuntimeDep, why: str, **extra: Any) -> JSONResponse:
+    """503; Retry-After only while loading: a bundle that failed its checks will not be ready in a second."""
+    headers = {"Retry-After": "1"} if runtime.store.retryable else None
+    return problem_response(request, 503, "not-ready", "The service is not ready", why, headers, **extra)
+
+
+@probe("/health/live", operation_id="getLiveness", summary="Liveness",
+                  response_model=Liveness)
 async def live() -> Liveness:
     """The process answers (it does not look at models)."""
     return Liveness()
 
 
-@router.get("/health/ready", operation_id="getReadiness", summary="Readiness", response_model=Readiness,
-            responses=_NOT_READY)
+@probe("/health/ready", operation_id="getReadiness", summary="Readiness",
+                  response_model=Readiness, responses=_NOT_READY)
 async def ready(request: Request, runtime: RuntimeDep) -> Readiness | JSONResponse:
     """Ready when the default model is loaded; otherwise 503 saying why (and each bundle's state)."""
     ok, why = runtime.store.readiness()
-    models = [s.summary() for s in runtime.store.bundles.values()]
+    models = _public_models(runtime)
     if not ok:
-        return problem_response(request, 503, "not-ready", "The service is not ready", why,
-                                {"Retry-After": "1"}, models=models)
+        return _not_ready(request, runtime, why, models=models)
     pool = runtime.pool
     return Readiness(detail=why, default_model=runtime.store.default, models=models, workers=pool.workers,
                      capacity=pool.capacity, admitted=pool.admitted)
 
 
-@router.get("/v2/health/live", operation_id="getOipLiveness", summary="Liveness (Open Inference Protocol)",
-            response_model=OipLive)
+@probe("/v2/health/live", operation_id="getOipLiveness",
+                  summary="Liveness (Open Inference Protocol)", response_model=OipLive)
 async def oip_live() -> OipLive:
     return OipLive(live=True)
 
 
-@router.get("/v2/health/ready", operation_id="getOipReadiness", summary="Readiness (Open Inference Protocol)",
-            response_model=OipReady, responses=_NOT_READY)
+@probe("/v2/health/ready", operation_id="getOipReadiness",
+                  summary="Readiness (Open Inference Protocol)", response_model=OipReady, responses=_NOT_READY)
 async def oip_ready(request: Request, runtime: RuntimeDep) -> OipReady | JSONResponse:
     ok, why = runtime.store.readiness()
     if not ok:
-        return problem_response(request, 503, "not-ready", "The service is not ready", why,
-                                {"Retry-After": "1"}, ready=False)
+        return _not_ready(request, runtime, why, ready=False)
     return OipReady(ready=True)
+
+
+@probe("/v2/models/{name}/ready", operation_id="getOipModelReady",
+                  summary="One model's readiness (Open Inference Protocol)", response_model=OipModelReady,
+                  responses=problem_responses(404, 503))
+async def oip_model_ready(name: str, request: Request, runtime: RuntimeDep) -> OipModelReady | JSONResponse:
+    status = runtime.store.bundles.get(name)
+    if status is None:
+        return problem_response(request, 404, "model-not-found", "No such model",
+                                f"There is no model {name[:128]!r}; the bundles are listed by GET /v1/models.")
+    if status.state != "ready":
+        headers = {"Retry-After": "1"} if status.state == "loading" else None
+        return problem_response(request, 503, "not-ready", "The model is not ready",
+                                f"Model {name!r} is {status.state}.", headers, name=name, ready=False)
+    return OipModelReady(name=name, ready=True)

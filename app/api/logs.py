@@ -11,9 +11,12 @@ import time
 from typing import Any
 
 request_id_var: contextvars.ContextVar[str | None] = contextvars.ContextVar("request_id", default=None)
+trace_id_var: contextvars.ContextVar[str | None] = contextvars.ContextVar("trace_id", default=None)
 
 # Attributes every LogRecord has; anything else was passed with ``extra=`` and is logged as a field.
-_STANDARD = set(logging.LogRecord("", 0, "", 0, "", None, None).__dict__) | {"message", "asctime", "taskName"}
+# uvicorn's color_message repeats the message with ANSI colours: never wanted in JSON.
+_STANDARD = set(logging.LogRecord("", 0, "", 0, "", None, None).__dict__) | {"message", "asctime", "taskName",
+                                                                              "color_message"}
 
 
 class JsonFormatter(logging.Formatter):
@@ -29,6 +32,9 @@ class JsonFormatter(logging.Formatter):
         request_id = request_id_var.get()
         if request_id:
             entry["request_id"] = request_id
+        trace_id = trace_id_var.get()
+        if trace_id:  # from the caller's traceparent header, so logs join the caller's trace
+            entry["trace_id"] = trace_id
         for key, value in record.__dict__.items():
             if key not in _STANDARD and not key.startswith("_"):
                 entry[key] = value
@@ -47,11 +53,13 @@ def configure_logging(level: str = "info") -> dict[str, Any]:
         "loggers": {
             "app": {"handlers": ["stderr"], "level": level.upper(), "propagate": False},
             "huey": {"handlers": ["stderr"], "level": "WARNING", "propagate": False},  # its "Executing" lines
+            "py.warnings": {"handlers": ["stderr"], "level": "WARNING", "propagate": False},  # numpy's, as JSON
             "uvicorn": {"handlers": ["stderr"], "level": level.upper(), "propagate": False},
             # The app writes its own access log (with route, status, duration and request id).
             "uvicorn.access": {"handlers": [], "level": "WARNING", "propagate": False},
         },
     }
     logging.config.dictConfig(config)
+    logging.captureWarnings(True)  # warnings.warn (numpy, librosa) become log records, one JSON line each
     return config
 

@@ -7,7 +7,16 @@ import logging
 
 from fastapi import APIRouter
 from fastapi.responses import Response
-from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry, Counter, Gauge, Histogram, generate_latest
+from prometheus_client import (
+    CONTENT_TYPE_LATEST,
+    CollectorRegistry,
+    Counter,
+    Gauge,
+    Histogram,
+    ProcessCollector,
+    disable_created_metrics,
+    generate_latest,
+)
 
 from app.api.deps import Runtime, RuntimeDep
 
@@ -19,8 +28,10 @@ class Metrics:
     """The service's collectors, registered on their own registry."""
 
     def __init__(self) -> None:
+        disable_created_metrics()  # no *_created series: they double the output and no dashboard reads them
         self.registry = CollectorRegistry(auto_describe=True)
         r = self.registry
+        ProcessCollector(registry=r)  # process_resident_memory_bytes, process_cpu_seconds_total, open fds
         self.requests = Counter("gesture_http_requests_total", "HTTP requests by route template and status.",
                                 ["method", "route", "status"], registry=r)
         self.latency = Histogram("gesture_http_request_duration_seconds",
@@ -49,6 +60,7 @@ class Metrics:
 router = APIRouter(tags=["operations"])
 
 
+@router.head("/metrics", include_in_schema=False)
 @router.get(
     "/metrics",
     operation_id="getMetrics",

@@ -12,21 +12,34 @@ import time
 import uuid
 
 from starlette.datastructures import Headers, MutableHeaders
+from starlette.requests import ClientDisconnect
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from app.api.logs import request_id_var
+from app.api.logs import request_id_var, trace_id_var
 from app.api.metrics import Metrics
 from app.api.problems import BodyTooLarge, problem_body
 
 log = logging.getLogger("app.access")
 _SANE_ID = re.compile(r"^[A-Za-z0-9._:\-]{1,128}$")
+_TRACEPARENT = re.compile(r"^[0-9a-f]{2}-([0-9a-f]{32})-([0-9a-f]{16})-[0-9a-f]{2}$")  # W3C Trace Context
+METHODS = frozenset({"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"})
+# Pages FastAPI serves itself (no route template in the scope); any other unrouted path is "unmatched".
+_FIXED_PATHS = frozenset({"/docs", "/docs/oauth2-redirect", "/redoc", "/openapi.json"})
 
 
 def route_label(scope: Scope) -> str:
     """The route template ("/v1/models/{name}") so label cardinality stays bounded."""
     route = scope.get("route")
     path = getattr(route, "path", None)
-    return path if isinstance(path, str) else "unmatched"
+    if isinstance(path, str):
+        return path
+    return scope.get("path", "") if scope.get("path", "") in _FIXED_PATHS else "unmatched"
+
+
+def method_label(scope: Scope) -> str:
+    """A made-up method ("FOO") is "other": every label value comes from a fixed set."""
+    method = scope.get("method", "")
+    return method if method in METHODS else "other"
 
 
 class RequestContextMiddleware:
@@ -40,10 +53,13 @@ class RequestContextMiddleware:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        incoming = Headers(scope=scope).get("x-request-id", "")
+        headers = Headers(scope=scope)
+        incoming = headers.get("x-request-id", "")
         request_id = incoming if _SANE_ID.match(incoming) else uuid.uuid4().hex
         scope.setdefault("state", {})["request_id"] = request_id
         token = request_id_var.set(request_id)
+        trace = _TRACEPARENT.match(headers.get("traceparent", "").strip().lower())
+        trace_token = trace_id_var.set(trace.group(1) if trace else None)
         start = time.perf_counter()
         status = 500
         started = False
@@ -59,23 +75,28 @@ class RequestContextMiddleware:
         self.metrics.in_flight_requests.inc()
         try:
             await self.app(scope, receive, send_wrapper)
+        except ClientDisconnect:  # the client hung up during its upload: its doing, not ours (nginx's 499)
+            status = 499
         except Exception:
             log.exception("unhandled error", extra={"path": scope.get("path")})
             if not started:
                 await _send_problem(send, 500, "internal-error", "Internal error",
-                                    "The server failed on this request; report the request id.", request_id)
+                                    "The server failed on this request; report the request id.", request_id,
+                                    instance=scope.get("path"))
                 status = 500
             else:
                 raise
         finally:
             elapsed = time.perf_counter() - start
             route = route_label(scope)
-            method = scope.get("method", "")
+            method = method_label(scope)
             self.metrics.in_flight_requests.dec()
             self.metrics.requests.labels(method, route, str(status)).inc()
             self.metrics.latency.labels(method, route).observe(elapsed)
-            log.info("request", extra={"method": method, "route": route, "path": scope.get("path"),
-                                       "status": status, "duration_ms": round(elapsed * 1000, 2)})
+            log.info("request", extra={"method": scope.get("method", "")[:16], "route": route,
+                                       "path": scope.get("path", "")[:256], "status": status,
+                                       "duration_ms": round(elapsed * 1000, 2)})
+            trace_id_var.reset(trace_token)
             request_id_var.reset(token)
 
 
@@ -99,7 +120,7 @@ class BodyLimitMiddleware:
         max_bytes, setting = self.per_path.get(scope.get("path", ""), (self.max_bytes, "GESTURE_MAX_UPLOAD_BYTES"))
         if length is not None and length.isdigit() and int(length) > max_bytes:
             await _send_problem(send, 413, "over-limit", "The input is over a limit", BodyTooLarge(max_bytes, setting)
-                                .detail, request_id, limit=max_bytes, close=True)
+                                .detail, request_id, limit=max_bytes, close=True, instance=scope.get("path"))
             return
         received = 0
         started = False
@@ -124,14 +145,14 @@ class BodyLimitMiddleware:
             if started:
                 raise
             await _send_problem(send, 413, "over-limit", "The input is over a limit", exc.detail, request_id,
-                                limit=max_bytes, close=True)
+                                limit=max_bytes, close=True, instance=scope.get("path"))
 
 
 async def _send_problem(send: Send, status: int, code: str, title: str, detail: str, request_id: str | None,
-                        close: bool = False, **extra: object) -> None:
+                        close: bool = False, instance: str | None = None, **extra: object) -> None:
     import json
 
-    body = json.dumps(problem_body(status, code, title, detail, request_id, **extra)).encode()
+    body = json.dumps(problem_body(status, code, title, detail, request_id, instance=instance, **extra)).encode()
     headers = [(b"content-type", b"application/problem+json"), (b"content-length", str(len(body)).encode())]
     if close:  # the rest of the body will not be read: the connection cannot be reused
         headers.append((b"connection", b"close"))

@@ -51,9 +51,12 @@ class ProblemResponse(JSONResponse):
     media_type = PROBLEM_MEDIA_TYPE
 
 
-def problem_body(status: int, code: str, title: str, detail: str, request_id: str | None, **extra: Any) -> dict:
+def problem_body(status: int, code: str, title: str, detail: str, request_id: str | None,
+                 instance: str | None = None, **extra: Any) -> dict:
     body: dict[str, Any] = {"type": TYPE_PREFIX + code, "title": title, "status": status, "detail": detail,
                             "code": code}
+    if instance:  # the path that failed, relative (never built from the Host header)
+        body["instance"] = instance
     if request_id:
         body["request_id"] = request_id
     body.update({k: v for k, v in extra.items() if k not in body})
@@ -70,7 +73,9 @@ def problem_response(
     **extra: Any,
 ) -> ProblemResponse:
     request_id = getattr(request.state, "request_id", None) if request is not None else None
-    return ProblemResponse(problem_body(status, code, title, detail, request_id, **extra), status, headers=headers)
+    instance = request.url.path if request is not None else None
+    return ProblemResponse(problem_body(status, code, title, detail, request_id, instance, **extra), status,
+                           headers=headers)
 
 
 def gesture_error_response(request: Request | None, exc: GestureError) -> ProblemResponse:
@@ -106,9 +111,11 @@ async def _http_error(request: Request, exc: Exception) -> ProblemResponse:
     code, title = _HTTP_TITLES.get(exc.status_code, ("http-error", "HTTP error"))
     detail = str(exc.detail)
     if exc.status_code == 404 and detail == "Not Found":
-        detail = f"There is no resource at {request.url.path}; see /docs for the API."
+        path = request.url.path
+        hint = f" (without the trailing slash: {path.rstrip('/')})" if path.endswith("/") and len(path) > 1 else ""
+        detail = f"There is no resource at {path[:200]}{hint}; see /docs for the API."
     elif exc.status_code == 405:
-        detail = f"{request.method} is not allowed on {request.url.path}."
+        detail = f"{request.method[:16]} is not allowed on {request.url.path[:200]}."
     extra = {"limit": exc.limit} if isinstance(exc, BodyTooLarge) else {}
     return problem_response(request, exc.status_code, code, title, detail, dict(exc.headers or {}) or None, **extra)
 

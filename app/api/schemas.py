@@ -96,6 +96,11 @@ class OipReady(BaseModel):
     ready: bool
 
 
+class OipModelReady(BaseModel):
+    name: str
+    ready: bool
+
+
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from app.errors import GestureError, ModelNotFound, ModelNotReady
+from app.errors import GestureError, InvalidBundle, ModelNotFound, ModelNotReady
 from app.inference.generator import GestureModel
 
 log = logging.getLogger("app.store")
@@ -64,8 +64,16 @@ class ModelStore:
     def load(self) -> None:
         """Load every bundle (blocking: run it off the event loop)."""
         self.discover()
+        escaping = self._links_out()
         for status in self.bundles.values():
             try:
+                outside = [p for p in escaping if p.is_relative_to(status.folder)
+                           or p.is_relative_to(self.folder / "text-encoders")]
+                if outside:
+                    raise InvalidBundle(
+                        f"Bundle {status.name!r} has links that lead out of the model store "
+                        f"({', '.join(str(p.relative_to(self.folder)) for p in outside[:5])}); copy the files in "
+                        "instead of linking them.")
                 status.model = GestureModel.load(status.folder, threads=self.threads)
                 status.state = "ready"
             except GestureError as exc:
@@ -77,6 +85,24 @@ class ModelStore:
             else:
                 log.info("bundle loaded", extra={"bundle": status.name, "version": status.model.version})
         self.loaded = True
+
+    def _links_out(self) -> list[Path]:
+        """Symbolic links anywhere in the store whose target is outside it: never followed, never served."""
+        root = self.folder.resolve()
+        found = []
+        for path in self.folder.rglob("*"):
+            if path.is_symlink() and not path.resolve().is_relative_to(root):
+                found.append(path)
+        for child in self.folder.iterdir() if self.folder.is_dir() else []:
+            if child.is_symlink() and child not in found and not child.resolve().is_relative_to(root):
+                found.append(child)  # rglob does not descend into a linked folder, but the link itself counts
+        return found
+
+    @property
+    def retryable(self) -> bool:
+        """Not ready *yet* (still loading), as opposed to not ready until someone fixes the bundle."""
+        status = self.bundles.get(self.default or "")
+        return not self.loaded or (status is not None and status.state == "loading")
 
     @property
     def default(self) -> str | None:
@@ -91,13 +117,15 @@ class ModelStore:
         if not self.loaded:
             return False, "Model bundles are still loading."
         name = self.default
+        # Said on an open endpoint: no paths and no library error text (those are in the log and /v1/models).
         if name is None:
-            return False, f"No bundle (a folder with manifest.json) was found in {self.folder}."
+            return False, "No bundle (a folder with manifest.json) was found in the model store (GESTURE_MODEL_STORE)."
         status = self.bundles.get(name)
         if status is None:
-            return False, f"The default model {name!r} is not in {self.folder}; set GESTURE_DEFAULT_MODEL."
+            return False, f"The default model {name!r} is not in the model store; set GESTURE_DEFAULT_MODEL."
         if status.state != "ready":
-            return False, f"The default model {name!r} failed its checks: {status.error}"
+            return False, (f"The default model {name!r} failed its checks; the reason is in the service log and "
+                           "in GET /v1/models.")
         return True, f"Serving {name} {status.model.version if status.model else ''}".strip()
 
     def get(self, name: str | None) -> GestureModel:

@@ -23,6 +23,7 @@ FPS = 20  # model frame rate (paper, Section III.B)
 SAMPLE_RATE = 16000  # internal sample rate of every feature
 HOP = SAMPLE_RATE // FPS  # 800 samples between frame centres
 
+MIN_DURATION = 1 / FPS  # one model frame: anything shorter would be a motion of one made-up frame
 MIN_SAMPLE_RATE = 8000
 MAX_SAMPLE_RATE = 96000
 MAX_CHANNELS = 8
@@ -30,6 +31,9 @@ WAV_CONTAINERS = frozenset({"WAV", "WAVEX", "RF64"})
 # Linear PCM, float and the two G.711 companded codecs: what libsndfile decodes losslessly and fast.
 SUPPORTED_SUBTYPES = frozenset({"PCM_U8", "PCM_16", "PCM_24", "PCM_32", "FLOAT", "DOUBLE", "ULAW", "ALAW"})
 _FLOAT_SUBTYPES = frozenset({"FLOAT", "DOUBLE"})
+# Float audio is full scale at ±1; louder than 60 dB over that is not a recording but garbage (1e19 overflows
+# the power spectrum), while clipped or unnormalised exports stay far below it.
+MAX_FLOAT_PEAK = 1000.0
 # How libsndfile hands each codec over fastest: (numpy dtype, factor to full scale ±1).
 _READ_AS: dict[str, tuple[str, float]] = {
     "PCM_U8": ("int16", 2.0**-15), "PCM_16": ("int16", 2.0**-15), "ULAW": ("int16", 2.0**-15),
@@ -117,6 +121,13 @@ def _probe(blob: bytes, max_duration: float | None) -> tuple[WavInfo, bytes]:
     if frames <= 0:
         raise InvalidAudio("The WAV file contains no audio samples; upload a recording of the speech.", reason="empty")
     duration = frames / rate
+    if duration < MIN_DURATION:
+        raise InvalidAudio(
+            f"The audio is {duration * 1000:.2f} ms long; the shortest the model can use is one frame, "
+            f"{MIN_DURATION * 1000:g} ms. Send a longer recording.",
+            reason="too-short",
+            duration=duration,
+        )
     if max_duration is not None and duration > max_duration:
         raise OverLimit(
             f"The audio is {duration:.2f} s long; the limit is {max_duration:g} s. "
@@ -142,13 +153,22 @@ def decode_wav(data: bytes | Path, *, max_duration: float | None = None) -> Audi
         ) from exc
     if samples.shape[0] == 0:
         raise InvalidAudio("The WAV file contains no audio samples; upload a recording of the speech.", reason="empty")
-    # Integer codecs cannot hold NaN/inf; only float files need the (cheap) scan.
-    if info.subtype in _FLOAT_SUBTYPES and not np.isfinite(samples).all():
-        raise InvalidAudio(
-            "The float WAV contains NaN or infinite sample values; re-export it from the source, "
-            "e.g. as 16-bit PCM: `ffmpeg -i in.wav -c:a pcm_s16le out.wav`.",
-            reason="non-finite",
-        )
+    # Integer codecs cannot hold NaN/inf or values past full scale; only float files need the (cheap) scan.
+    if info.subtype in _FLOAT_SUBTYPES:
+        if not np.isfinite(samples).all():
+            raise InvalidAudio(
+                "The float WAV contains NaN or infinite sample values; re-export it from the source, "
+                "e.g. as 16-bit PCM: `ffmpeg -i in.wav -c:a pcm_s16le out.wav`.",
+                reason="non-finite",
+            )
+        peak = float(np.abs(samples).max())
+        if peak > MAX_FLOAT_PEAK:
+            raise InvalidAudio(
+                f"The float WAV has samples up to {peak:.3g}; float audio is full scale at ±1 and this file is "
+                f"over ±{MAX_FLOAT_PEAK:g}. Normalise it, e.g. `ffmpeg -i in.wav -af loudnorm -c:a pcm_s16le out.wav`.",
+                reason="out-of-range",
+                peak=peak,
+            )
     mono = _downmix(samples, scale)
     if info.sample_rate != SAMPLE_RATE:
         mono = soxr.resample(mono, info.sample_rate, SAMPLE_RATE, quality="HQ")

@@ -13,6 +13,7 @@ from typing import Any
 from app.errors import InvalidTranscript
 from app.speech import transcript_services as services
 from app.speech.transcripts import RawWord
+from app.speech.transcripts import seconds as _seconds
 
 Read = tuple[str, list[RawWord], list[str]]
 
@@ -27,27 +28,6 @@ _GOOGLE_END = ("end_time", "endTime", "endOffset", "end_offset")
 _DIARISATION_KEYS = ("speakerTag", "speaker_tag", "speakerLabel", "speaker_label")
 # Interval labels that aligners write for silence rather than for a word.
 _SILENCE_LABELS = frozenset({"", "sil", "sp", "<sil>", "<eps>", "<p:>", "#"})
-
-
-def _seconds(value: object, what: str) -> float:
-    """A time as seconds from a number, a numeric string ("0.4", "0.400s") or a protobuf Duration object."""
-    if isinstance(value, bool):
-        raise InvalidTranscript(f"{what} is {value!r}; give the time in seconds as a number.")
-    if isinstance(value, int | float):
-        return float(value)
-    if isinstance(value, str):
-        text = value.strip()
-        text = text[:-1] if text.endswith("s") else text
-        try:
-            return float(text)
-        except ValueError as exc:
-            raise InvalidTranscript(f'{what} is "{value}"; give the time in seconds, e.g. 1.25 or "1.250s".') from exc
-    if isinstance(value, dict) and ("seconds" in value or "nanos" in value):
-        try:
-            return float(value.get("seconds", 0)) + float(value.get("nanos", 0)) / 1e9
-        except (TypeError, ValueError) as exc:
-            raise InvalidTranscript(f"{what} is {value!r}; seconds and nanos must be numbers.") from exc
-    raise InvalidTranscript(f"{what} is {value!r}; give the time in seconds as a number.")
 
 
 def _text(value: object, what: str) -> str:

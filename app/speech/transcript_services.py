@@ -10,18 +10,9 @@ from typing import Any
 
 from app.errors import InvalidTranscript
 from app.speech.transcripts import RawWord
+from app.speech.transcripts import seconds as _number
 
 Read = tuple[str, list[RawWord], list[str]]
-
-
-def _number(value: object, what: str, scale: float = 1.0) -> float:
-    """Seconds from a number or numeric string (AWS writes "1.25"), times ``scale`` (ms → s)."""
-    if isinstance(value, bool) or not isinstance(value, int | float | str):
-        raise InvalidTranscript(f"{what} is {value!r}; it must be a time in seconds.")
-    try:
-        return float(value) * scale
-    except ValueError as exc:
-        raise InvalidTranscript(f'{what} is "{value}"; it must be a time in seconds.') from exc
 
 
 def _list(value: object, what: str) -> list[dict[str, Any]]:

@@ -54,6 +54,42 @@ class RawWord:
     where: str
 
 
+MAX_SECONDS = 1e7  # about 116 days: any time past it is a mistake, not a recording
+
+
+def seconds(value: object, what: str, scale: float = 1.0) -> float:
+    """A client's time as finite seconds: the one door every transcript number comes in by.
+
+    Takes a number, a numeric string ("0.4", "0.400s") or a protobuf Duration ({"seconds", "nanos"}),
+    times ``scale`` (1e-3 for milliseconds). A 400-digit integer, NaN or Infinity is a 422, never an
+    OverflowError.
+    """
+    if isinstance(value, bool):
+        raise InvalidTranscript(f"{what} is {value!r}; give the time in seconds as a number.")
+    try:
+        if isinstance(value, dict) and ("seconds" in value or "nanos" in value):
+            parts = [value.get("seconds", 0), value.get("nanos", 0)]
+            if not all(isinstance(p, int | float | str) and not isinstance(p, bool) for p in parts):
+                raise InvalidTranscript(f"{what} is {value!r}; seconds and nanos must be numbers.")
+            number = float(parts[0]) + float(parts[1]) / 1e9
+        elif isinstance(value, int | float):
+            number = float(value)
+        elif isinstance(value, str):
+            text = value.strip()
+            number = float(text[:-1] if text.endswith("s") else text)
+        else:
+            raise InvalidTranscript(f"{what} is {value!r}; give the time in seconds as a number.")
+    except (ValueError, OverflowError) as exc:
+        shown = str(value) if len(str(value)) <= 40 else str(value)[:37] + "..."
+        raise InvalidTranscript(f'{what} is "{shown}", which is not a usable time; give it in seconds, '
+                                'e.g. 1.25 or "1.250s".') from exc
+    number *= scale
+    if not math.isfinite(number) or abs(number) > MAX_SECONDS:
+        shown = str(value) if len(str(value)) <= 40 else str(value)[:37] + "..."
+        raise InvalidTranscript(f"{what} is {shown}, which is not a time within a recording; give it in seconds.")
+    return number
+
+
 def decode_text(data: bytes | str) -> tuple[str, list[str]]:
     """Bytes to text: UTF-8 (BOM or not), UTF-16 with a BOM (Praat's choice), else Windows-1252 with a note."""
     if isinstance(data, str):

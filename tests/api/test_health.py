@@ -19,12 +19,16 @@ def test_health_live_and_ready(http: httpx.Client) -> None:
     assert http.get("/v2/health/ready").json() == {"ready": True}
 
 
-def test_health_not_ready_when_default_fails_says_why(make_client: AppFactory) -> None:
+def test_health_not_ready_when_default_fails_says_why(make_client: AppFactory, model_store: Path) -> None:
     client = make_client(default_model="broken")
     response = client.get("/health/ready")
     assert response.status_code == 503
     assert response.headers["content-type"] == "application/problem+json"
-    assert "broken" in response.json()["detail"] and "sha256" in response.json()["detail"]
+    assert "Retry-After" not in response.headers  # a failed bundle is not ready in a second
+    body = response.text
+    assert "broken" in response.json()["detail"] and "GET /v1/models" in response.json()["detail"]
+    assert str(model_store) not in body and "sha256" not in body  # the open endpoint leaks no paths or errors
+    assert "sha256" in client.get("/v1/models").text  # the details are where they belong
     assert client.get("/v2/health/ready").json()["ready"] is False
     assert client.get("/health/live").status_code == 200
 
@@ -32,10 +36,10 @@ def test_health_not_ready_when_default_fails_says_why(make_client: AppFactory) -
 def test_health_not_ready_on_empty_store(make_client: AppFactory, tmp_path: Path) -> None:
     client = make_client(model_store=tmp_path, default_model=None)
     response = client.get("/health/ready")
-    assert response.status_code == 503 and str(tmp_path) in response.json()["detail"]
+    assert response.status_code == 503 and "GESTURE_MODEL_STORE" in response.json()["detail"]
+    assert str(tmp_path) not in response.text
     work = client.post("/v1/gestures", files={"audio": ("a.wav", speech_wav(1.0))})
     assert work.status_code == 503 and work.json()["code"] == "model-not-ready"  # not the client's fault
-    assert str(tmp_path) in work.json()["detail"]
 
 
 def test_models_list_and_detail(http: httpx.Client) -> None:
@@ -69,3 +73,51 @@ def test_metrics_registry_is_per_app(make_client: AppFactory) -> None:
     assert 'route="/health/live"' in a.get("/metrics").text
     assert 'route="/health/live"' not in b.get("/metrics").text  # b served nothing but this scrape
     assert a.app.state.runtime.metrics.registry is not b.app.state.runtime.metrics.registry
+
+
+def test_health_and_metrics_answer_head(http: httpx.Client) -> None:
+    for path in ("/health/live", "/health/ready", "/v2/health/live", "/v2/health/ready", "/metrics"):
+        response = http.head(path)
+        assert response.status_code == 200 and response.content == b"", path
+
+
+def test_oip_model_ready(http: httpx.Client) -> None:
+    assert http.get("/v2/models/tiny/ready").json() == {"name": "tiny", "ready": True}
+    broken = http.get("/v2/models/broken/ready")
+    assert broken.status_code == 503 and "Retry-After" not in broken.headers and "sha256" not in broken.text
+    assert http.get("/v2/models/nope/ready").status_code == 404
+
+
+def test_metrics_labels_come_from_fixed_sets(http: httpx.Client) -> None:
+    for n in range(20):
+        http.request(f"BREW{n}", "/v1/models")
+        http.get(f"/no/such/path/{n}")
+    http.get("/docs")
+    text = http.get("/metrics").text
+    assert "BREW" not in text and 'method="other"' in text
+    assert "/no/such/path" not in text and 'route="unmatched"' in text
+    assert 'route="/docs"' in text
+
+
+def test_metrics_process_series_and_no_created(http: httpx.Client) -> None:
+    text = http.get("/metrics").text
+    assert "process_resident_memory_bytes" in text and "process_cpu_seconds_total" in text
+    assert "_created" not in text
+
+
+def test_store_refuses_links_out_of_the_store(tmp_path: Path, make_client: AppFactory) -> None:
+    from tests.fixtures.tiny_bundle import build_tiny_bundle
+
+    store, outside = tmp_path / "store", tmp_path / "outside"
+    build_tiny_bundle(store, "tiny")
+    linked = build_tiny_bundle(outside, "elsewhere")
+    (store / "elsewhere").symlink_to(linked, target_is_directory=True)  # a whole bundle linked in
+    secret = tmp_path / "secret.txt"
+    secret.write_text("not for clients")
+    (store / "tiny" / "notes.txt").symlink_to(secret)  # a file inside a bundle linking out
+    client = make_client(model_store=store, default_model="tiny")
+    models = {m["name"]: m for m in client.get("/v1/models").json()["models"]}
+    assert models["elsewhere"]["state"] == "failed" and "out of the model store" in models["elsewhere"]["error"]
+    assert models["tiny"]["state"] == "failed" and "notes.txt" in models["tiny"]["error"]
+    ready = client.get("/health/ready")
+    assert ready.status_code == 503 and "failed its checks" in ready.json()["detail"]

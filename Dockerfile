@@ -7,6 +7,7 @@ FROM python:3.11-slim-bookworm AS build
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
 RUN python -m venv /opt/venv
 ENV PATH=/opt/venv/bin:$PATH
+RUN pip install --upgrade "pip>=25.3" "setuptools>=80"
 WORKDIR /src
 COPY pyproject.toml README.md ./
 COPY app ./app

@@ -67,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         log_config=log_config,
         # SIGTERM: stop accepting, let in-flight requests (streams included) finish for up to this long.
         timeout_graceful_shutdown=int(settings.shutdown_grace_seconds),
+        timeout_keep_alive=max(1, round(settings.keep_alive_seconds)),
         proxy_headers=False,
         server_header=False,
     )

@@ -29,8 +29,10 @@ def dumps(obj: Any) -> str:
 
 
 def sse_event(obj: dict[str, Any]) -> bytes:
-    """One server-sent event named after the object's ``type`` (header, frame, end, error)."""
-    return f"event: {obj['type']}\ndata: {dumps(obj)}\n\n".encode()
+    """One server-sent event named after the object's ``type`` (header, frame, end, error); frames carry
+    their index as the event ``id`` so a client knows where a stream it lost had got to."""
+    event_id = f"id: {obj['index']}\n" if obj.get("type") == "frame" else ""
+    return f"event: {obj['type']}\n{event_id}data: {dumps(obj)}\n\n".encode()
 
 
 def bvh_text(model: GestureModel, features: np.ndarray, fps: int) -> str:

@@ -105,7 +105,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     # Last added = outermost: request context wraps CORS wraps the body limit wraps the routes.
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes,
-                       per_path={"/v1/jobs": (settings.max_job_upload_bytes, "GESTURE_MAX_JOB_UPLOAD_BYTES")})
+                       per_path={"/v1/jobs": (settings.max_job_upload_bytes, "GESTURE_MAX_JOB_UPLOAD_BYTES")},
+                       stall_seconds=settings.body_timeout_seconds)
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware,

@@ -202,9 +202,10 @@ class GestureService:
             body = dumps(doc).encode()
         return Rendered(MEDIA_TYPES[options.format], headers, body=body)
 
-    async def render(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions) -> Rendered:
-        """bvh / json: the whole motion, computed in the pool."""
-        return await self.pool.run(self.render_now, audio, transcript, options)
+    async def render(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions,
+                     should_stop: Callable[[], bool] = lambda: False) -> Rendered:
+        """bvh / json: the whole motion, computed in the pool (stopped early when ``should_stop`` turns true)."""
+        return await self.pool.run(self.render_now, audio, transcript, options, should_stop)
 
     async def stream(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions) -> Rendered:
         """jsonl / sse: errors before the first byte become problems; then one chunk per generated frame."""

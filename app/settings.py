@@ -44,6 +44,8 @@ class Settings(BaseSettings):
     queue_size: int = Field(8, ge=0, description="Requests that may wait for a worker; beyond it → 503.")
     ort_threads: int = Field(1, ge=1, description="ONNX Runtime intra-op threads per session.")
     retry_after_seconds: int = Field(2, ge=1, description="Retry-After sent with 503 when the queue is full.")
+    keep_alive_seconds: float = Field(5.0, gt=0, description="Idle keep-alive connections are closed after this.")
+    body_timeout_seconds: float = Field(30.0, gt=0, description="An upload that sends nothing this long → 408.")
     shutdown_grace_seconds: float = Field(30.0, ge=0, description="How long shutdown waits for in-flight work.")
 
     jobs_url: str | None = Field(

@@ -58,6 +58,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for label, count, use_redis in (("one server, SQLite", 1, False), ("two replicas, Redis", 2, True)):
             data = Path(tmp) / label.replace(" ", "_").replace(",", "")
+            data.mkdir()
             redis_cm = redis_server(data) if use_redis else iter([None])
             url = next(redis_cm)
             servers = _servers(count, data, {"GESTURE_JOBS_URL": url} if url else {})

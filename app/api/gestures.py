@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 from fastapi.responses import Response, StreamingResponse
 
+from app.api.disconnect import unless_disconnected
 from app.api.deps import Authorized, OptionsDep, ServiceDep, UploadDep
 from app.api.schemas import problem_responses
 
@@ -77,11 +78,12 @@ REQUEST_BODY: dict[str, Any] = {
         **problem_responses(400, 401, 404, 413, 415, 422, 503),
     },
 )
-async def create_gestures(upload: UploadDep, options: OptionsDep, service: ServiceDep) -> Response:
+async def create_gestures(request: Request, upload: UploadDep, options: OptionsDep, service: ServiceDep) -> Response:
     """Speech (WAV + optional transcript) → BVH, JSON, or frames streamed as they are generated."""
     if options.format in ("jsonl", "sse"):
         rendered = await service.stream(upload.audio, upload.transcript, options)
         assert rendered.chunks is not None
         return StreamingResponse(rendered.chunks, media_type=rendered.media_type, headers=rendered.headers)
-    rendered = await service.render(upload.audio, upload.transcript, options)
+    rendered = await unless_disconnected(
+        request, lambda should_stop: service.render(upload.audio, upload.transcript, options, should_stop))
     return Response(rendered.body, media_type=rendered.media_type, headers=rendered.headers)

@@ -6,6 +6,7 @@ latency histogram measures until the last byte has left.
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import re
 import time
@@ -17,7 +18,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.api.logs import request_id_var, trace_id_var
 from app.api.metrics import Metrics
-from app.api.problems import BodyTooLarge, problem_body
+from app.api.problems import BodyStalled, BodyTooLarge, problem_body
 
 log = logging.getLogger("app.access")
 _SANE_ID = re.compile(r"^[A-Za-z0-9._:\-]{1,128}$")
@@ -106,10 +107,12 @@ class BodyLimitMiddleware:
     Runs before any multipart parsing, so an oversized upload is never spooled to disk.
     """
 
-    def __init__(self, app: ASGIApp, max_bytes: int, per_path: dict[str, tuple[int, str]] | None = None) -> None:
+    def __init__(self, app: ASGIApp, max_bytes: int, per_path: dict[str, tuple[int, str]] | None = None,
+                 stall_seconds: float = 30.0) -> None:
         self.app = app
         self.max_bytes = max_bytes
         self.per_path = per_path or {}  # path → (limit, setting that raises it), e.g. the jobs endpoint
+        self.stall_seconds = stall_seconds  # a body that sends nothing for this long is dropped (408)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -124,12 +127,19 @@ class BodyLimitMiddleware:
             return
         received = 0
         started = False
+        body_done = scope.get("method") in ("GET", "HEAD", "OPTIONS", "DELETE") and length in (None, "0")
 
         async def counting_receive() -> Message:
-            nonlocal received
-            message = await receive()
+            nonlocal received, body_done
+            if body_done:  # after the body only a disconnect can come: wait as long as it takes
+                return await receive()
+            try:
+                message = await asyncio.wait_for(receive(), self.stall_seconds)
+            except TimeoutError:
+                raise BodyStalled(self.stall_seconds) from None
             if message["type"] == "http.request":
                 received += len(message.get("body", b""))
+                body_done = not message.get("more_body", False)
                 if received > max_bytes:
                     raise BodyTooLarge(max_bytes, setting)
             return message
@@ -146,6 +156,11 @@ class BodyLimitMiddleware:
                 raise
             await _send_problem(send, 413, "over-limit", "The input is over a limit", exc.detail, request_id,
                                 limit=max_bytes, close=True, instance=scope.get("path"))
+        except BodyStalled as exc:
+            if started:
+                raise
+            await _send_problem(send, 408, "request-timeout", "The request body stalled", exc.detail, request_id,
+                                close=True, instance=scope.get("path"))
 
 
 async def _send_problem(send: Send, status: int, code: str, title: str, detail: str, request_id: str | None,

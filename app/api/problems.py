@@ -29,6 +29,7 @@ _HTTP_TITLES = {
     404: ("not-found", "No such resource"),
     405: ("method-not-allowed", "Method not allowed"),
     406: ("not-acceptable", "Not acceptable"),
+    408: ("request-timeout", "The request body stalled"),
     413: ("over-limit", "The input is over a limit"),
     415: ("unsupported-media-type", "Unsupported media type"),
     422: ("invalid-request", "The request is not valid"),
@@ -45,6 +46,14 @@ class BodyTooLarge(StarletteHTTPException):
             f"The request body is over the limit of {limit} bytes; send shorter audio or raise {setting}.",
         )
         self.limit = limit
+
+
+class BodyStalled(StarletteHTTPException):
+    """Raised by the body-limit middleware when an upload sends nothing for too long."""
+
+    def __init__(self, seconds: float) -> None:
+        super().__init__(408, f"The request body sent nothing for {seconds:g} s and was dropped; send it again "
+                              "without pausing (GESTURE_BODY_TIMEOUT_SECONDS).")
 
 
 class ProblemResponse(JSONResponse):

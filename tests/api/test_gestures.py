@@ -131,10 +131,12 @@ def test_gestures_sse_names_events(http: httpx.Client, wav_2s: bytes) -> None:
                      params={"format": "sse", "seed": 4, "fps": 60, "positions": "true"}) as response:
         assert response.headers["content-type"].startswith("text/event-stream")
         text = response.read().decode()
-    events = [block.split("\n") for block in text.strip().split("\n\n")]
-    names = [e[0].removeprefix("event: ") for e in events]
-    data = [json.loads(e[1].removeprefix("data: ")) for e in events]
+    events = [dict(line.split(": ", 1) for line in block.split("\n")) for block in text.strip().split("\n\n")]
+    names = [e["event"] for e in events]
+    data = [json.loads(e["data"]) for e in events]
     assert names[0] == "header" and names[-1] == "end" and set(names[1:-1]) == {"frame"}
+    assert [int(e["id"]) for e in events[1:-1]] == [d["index"] for d in data[1:-1]]  # frames carry their id
+    assert "id" not in events[0] and "id" not in events[-1]
     assert [d["index"] for d in data[1:-1]] == list(range(118))  # (40 - 1) · 3 + 1: no frame after the last model frame
     assert math.isclose(data[2]["time"], 1 / 60, abs_tol=1e-6)
     assert len(data[1]["positions"]) == JOINTS

@@ -1,0 +1,195 @@
+"""Hostile input and misbehaving clients through a real server: 4xx with a reason, and the next request served."""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import json
+import socket
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+import soundfile as sf
+
+from app.api.disconnect import unless_disconnected
+from app.errors import Cancelled
+from app.pool import InferencePool
+from tests.api.conftest import SERVER_ENV, Server, speech_wav
+from tests.api.test_errors import assert_problem
+
+HUGE = "9" * 400
+
+
+def _still_serving(http: httpx.Client, wav: bytes) -> None:
+    assert http.post("/v1/gestures", files={"audio": ("s.wav", wav)}, params={"seed": 1}).status_code == 200
+
+
+@pytest.mark.parametrize("transcript", [
+    f'[{{"word": "a", "start": {HUGE}, "end": 1}}]',  # service JSON
+    '{"results": [{"alternatives": [{"words": [{"word": "a", "startTime": {"seconds": ' + HUGE + '}, '
+    '"endTime": "1s"}]}]}]}',  # Google, protobuf Duration
+    '{"words": [{"text": "a", "start": ' + HUGE + ', "end": 900, "confidence": 0.9}]}',  # AssemblyAI (ms)
+    f'[{{"word": "a", "start": 0, "end": 1e400}}]',
+    f"0.1\t{HUGE}\tword\n",
+])
+def test_huge_numbers_in_transcripts_are_422(http: httpx.Client, wav_2s: bytes, transcript: str) -> None:
+    response = http.post("/v1/gestures", files={"audio": ("s.wav", wav_2s), "transcript": ("t", transcript)})
+    body = assert_problem(response, 422, "invalid-transcript")
+    assert "time" in body["detail"]
+    _still_serving(http, wav_2s)
+
+
+def _float_wav(samples: np.ndarray, subtype: str = "FLOAT") -> bytes:
+    buffer = io.BytesIO()
+    sf.write(buffer, samples, 16000, subtype=subtype, format="WAV")
+    return buffer.getvalue()
+
+
+@pytest.mark.parametrize("fmt", ["bvh", "json", "jsonl", "sse"])
+def test_float_wav_with_huge_samples_is_422_in_every_format(http: httpx.Client, wav_2s: bytes, fmt: str) -> None:
+    samples = np.full(16000, 1e19, dtype=np.float32)
+    response = http.post("/v1/gestures", files={"audio": ("s.wav", _float_wav(samples))}, params={"format": fmt})
+    assert "±1" in assert_problem(response, 422, "invalid-audio")["detail"]
+    _still_serving(http, wav_2s)
+
+
+def test_audio_shorter_than_one_frame_is_422(http: httpx.Client) -> None:
+    response = http.post("/v1/gestures", files={"audio": ("s.wav", _float_wav(np.zeros(1, np.float32)))})
+    assert "50 ms" in assert_problem(response, 422, "invalid-audio")["detail"]
+
+
+def test_problems_carry_the_instance(http: httpx.Client) -> None:
+    body = assert_problem(http.get("/v1/models/nope"), 404, "model-not-found")
+    assert body["instance"] == "/v1/models/nope"
+
+
+def test_no_redirect_is_built_from_the_host_header(http: httpx.Client) -> None:
+    response = http.get("/v1/models/", headers={"Host": "evil.example"}, follow_redirects=False)
+    assert "location" not in response.headers
+    assert "without the trailing slash" in assert_problem(response, 404, "not-found")["detail"]
+
+
+def _raw(port: int, data: bytes) -> socket.socket:
+    sock = socket.create_connection(("127.0.0.1", port), timeout=10)
+    sock.sendall(data)
+    return sock
+
+
+def _metric(http: httpx.Client, prefix: str) -> float:
+    return sum(float(line.rsplit(" ", 1)[1]) for line in http.get("/metrics").text.splitlines()
+               if line.startswith(prefix))
+
+
+def test_upload_disconnect_is_499_not_500(server: Server, http: httpx.Client) -> None:
+    before_500 = _metric(http, 'gesture_http_requests_total{method="POST",route="/v1/gestures",status="500"}')
+    head = (b"POST /v1/gestures HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; boundary=b\r\n"
+            b"Content-Length: 100000\r\n\r\n--b\r\nContent-Disposition: form-data; name=\"audio\"; filename=\"a.wav\""
+            b"\r\n\r\nRIFF")
+    _raw(server.port, head).close()  # hang up half-way through the upload
+    deadline = time.monotonic() + 10
+    while _metric(http, 'gesture_http_requests_total{method="POST",route="/v1/gestures",status="499"}') < 1:
+        assert time.monotonic() < deadline, "the disconnect was not counted as 499"
+        time.sleep(0.05)
+    assert _metric(http, 'gesture_http_requests_total{method="POST",route="/v1/gestures",status="500"}') == before_500
+
+
+def test_a_queued_request_whose_client_left_never_runs() -> None:
+    """The pool's only worker is busy; the waiting request's client leaves: its job is dropped, not run."""
+
+    async def scenario() -> tuple[bool, int]:
+        pool = InferencePool(1, 2)
+        release = threading.Event()
+        ran = threading.Event()
+        busy = asyncio.ensure_future(pool.run(release.wait))
+        await asyncio.sleep(0.05)
+
+        class LeavingClient:
+            async def receive(self) -> dict:
+                await asyncio.sleep(0.1)
+                return {"type": "http.disconnect"}
+
+        with pytest.raises(Cancelled):
+            await unless_disconnected(LeavingClient(), lambda stop: pool.run(ran.set))  # type: ignore[arg-type]
+        release.set()
+        await busy
+        await asyncio.sleep(0.05)
+        return ran.is_set(), pool.admitted
+
+    ran, admitted = asyncio.run(scenario())
+    assert not ran and admitted == 0
+
+
+def test_a_running_request_whose_client_left_stops() -> None:
+    async def scenario() -> float:
+        pool = InferencePool(1, 0)
+
+        def generate(should_stop) -> None:  # type: ignore[no-untyped-def]
+            deadline = time.monotonic() + 30
+            while not should_stop() and time.monotonic() < deadline:
+                time.sleep(0.001)
+
+        class LeavingClient:
+            async def receive(self) -> dict:
+                await asyncio.sleep(0.1)
+                return {"type": "http.disconnect"}
+
+        start = time.monotonic()
+        with pytest.raises(Cancelled):
+            await unless_disconnected(LeavingClient(), lambda stop: pool.run(generate, stop))  # type: ignore[arg-type]
+        while pool.admitted:  # the worker notices at its next step
+            await asyncio.sleep(0.01)
+        return time.monotonic() - start
+
+    assert asyncio.run(scenario()) < 5
+
+
+@pytest.fixture(scope="module")
+def strict_server(model_store: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    srv = Server([sys.executable, "-m", "app", "--port", "{port}", "--model-store", str(model_store),
+                  "--default-model", "tiny"],
+                 SERVER_ENV | {"GESTURE_BODY_TIMEOUT_SECONDS": "1", "GESTURE_KEEP_ALIVE_SECONDS": "1",
+                               "GESTURE_DATA_DIR": str(tmp_path_factory.mktemp("strict"))})
+    srv.wait_ready()
+    yield srv
+    srv.stop()
+
+
+def test_stalled_body_is_dropped_with_408(strict_server: Server) -> None:
+    sock = _raw(strict_server.port, b"POST /v1/gestures HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; "
+                                    b"boundary=b\r\nContent-Length: 5000\r\n\r\n--b\r\n")
+    start = time.monotonic()
+    reply = sock.recv(4096).decode()
+    assert reply.startswith("HTTP/1.1 408") and "application/problem+json" in reply
+    assert time.monotonic() - start < 5
+    sock.close()
+
+
+def test_idle_keep_alive_connections_are_closed(strict_server: Server) -> None:
+    sock = _raw(strict_server.port, b"GET /health/live HTTP/1.1\r\nHost: x\r\n\r\n")
+    assert sock.recv(4096).startswith(b"HTTP/1.1 200")
+    sock.settimeout(5)
+    start = time.monotonic()
+    assert sock.recv(4096) == b""  # closed by the server
+    assert time.monotonic() - start < 4
+    sock.close()
+
+
+def test_logs_are_one_json_object_per_line_with_the_trace(model_store: Path, tmp_path: Path) -> None:
+    srv = Server([sys.executable, "-m", "app", "--port", "{port}", "--model-store", str(model_store),
+                  "--default-model", "tiny"], SERVER_ENV | {"GESTURE_DATA_DIR": str(tmp_path)})
+    trace = "4bf92f3577b34da6a3ce929d0e0e4736"
+    try:
+        srv.wait_ready()
+        httpx.get(srv.url + "/v1/models", headers={"traceparent": f"00-{trace}-00f067aa0ba902b7-01"})
+        httpx.post(srv.url + "/v1/gestures", files={"audio": ("s.wav", b"junk")})
+    finally:
+        _, err = srv.stop()
+    lines = [json.loads(line) for line in err.splitlines() if line.strip()]  # every line is JSON
+    assert lines and not any("color_message" in line for line in lines)
+    assert any(line.get("trace_id") == trace and line.get("route") == "/v1/models" for line in lines)

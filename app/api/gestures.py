@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Any
 
 from fastapi import APIRouter, Request
 from fastapi.responses import Response, StreamingResponse
 
 from app.api.disconnect import unless_disconnected
 from app.api.deps import Authorized, OptionsDep, ServiceDep, UploadDep
-from app.api.schemas import problem_responses
+from app.api.schemas import multipart_body, problem_responses
 
 router = APIRouter(prefix="/v1", tags=["gestures"], dependencies=[Authorized])
 
@@ -35,24 +34,12 @@ _HEADERS = {
     "X-Gesture-FPS": {"description": "Output frame rate.", "schema": {"type": "integer"}},
     "X-Request-ID": {"description": "Echoed or generated request id.", "schema": {"type": "string"}},
 }
-REQUEST_BODY: dict[str, Any] = {
-    "required": True,
-    "content": {
-        "multipart/form-data": {
-            "schema": {
-                "type": "object",
-                "required": ["audio"],
-                "properties": {
-                    "audio": {"type": "string", "format": "binary",
-                              "description": "WAV (PCM 8/16/24/32-bit, float, µ-law or A-law; 8–96 kHz; 1–8 channels)."},
-                    "transcript": {"description": _TRANSCRIPT_HELP,
-                                   "oneOf": [{"type": "string", "format": "binary"}, {"type": "string"}]},
-                },
-            },
-            "encoding": {"audio": {"contentType": "audio/wav, audio/x-wav, application/octet-stream"}},
-        }
-    },
-}
+REQUEST_BODY = multipart_body({
+    "audio": {"type": "string", "format": "binary",
+              "description": "WAV (PCM 8/16/24/32-bit, float, µ-law or A-law; 8–96 kHz; 1–8 channels)."},
+    "transcript": {"description": _TRANSCRIPT_HELP,
+                   "oneOf": [{"type": "string", "format": "binary"}, {"type": "string"}]},
+}, required=["audio"])
 
 
 @router.post(

@@ -16,7 +16,7 @@ from starlette.exceptions import HTTPException
 from starlette.formparsers import MultiPartException
 
 from app.api.deps import Authorized, JobsDep, OptionsDep, OwnerDep
-from app.api.schemas import JobList, JobView, problem_responses
+from app.api.schemas import JobList, JobView, multipart_body, problem_responses
 from app.errors import InvalidJob
 from app.jobs.files import RESULT_SUFFIX
 from app.jobs.manager import JobManager, Part
@@ -25,25 +25,13 @@ from app.service import MEDIA_TYPES
 
 router = APIRouter(prefix="/v1", tags=["jobs"], dependencies=[Authorized])
 
-SUBMIT_BODY: dict[str, Any] = {
-    "required": True,
-    "content": {
-        "multipart/form-data": {
-            "schema": {
-                "type": "object",
-                "required": ["audio"],
-                "properties": {
-                    "audio": {"type": "array", "items": {"type": "string", "format": "binary"},
-                              "description": "WAV files, one per item; the file name's stem names the item."},
-                    "transcript": {"type": "array", "items": {"type": "string", "format": "binary"},
-                                   "description": "Transcripts (any format /v1/gestures reads), paired with the "
-                                   "audio of the same stem (a.wav + a.json); an audio without one runs on the "
-                                   "silence vector."},
-                },
-            },
-        }
-    },
-}
+SUBMIT_BODY = multipart_body({
+    "audio": {"type": "array", "items": {"type": "string", "format": "binary"},
+              "description": "WAV files, one per item; the file name's stem names the item."},
+    "transcript": {"type": "array", "items": {"type": "string", "format": "binary"},
+                   "description": "Transcripts (any format /v1/gestures reads), paired with the audio of the same "
+                   "stem (a.wav + a.json); an audio without one runs on the silence vector."},
+}, required=["audio"])
 
 
 def job_view(job: Job) -> JobView:

@@ -140,6 +140,13 @@ class JobList(BaseModel):
     next: str | None = Field(description="URL of the next page, or null.")
 
 
+def multipart_body(properties: dict[str, Any], required: list[str]) -> dict[str, Any]:
+    """An OpenAPI requestBody of multipart/form-data with these parts (routers parse the form themselves)."""
+    schema = {"type": "object", "required": required, "properties": properties}
+    return {"required": True, "content": {"multipart/form-data": {
+        "schema": schema, "encoding": {"audio": {"contentType": "audio/wav, audio/x-wav, application/octet-stream"}}}}}
+
+
 def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
     """OpenAPI ``responses`` entries for error statuses, all application/problem+json."""
     text = {

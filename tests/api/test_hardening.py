@@ -20,7 +20,7 @@ import soundfile as sf
 from app.api.disconnect import unless_disconnected
 from app.errors import Cancelled
 from app.pool import InferencePool
-from tests.api.conftest import SERVER_ENV, Server, speech_wav
+from tests.api.conftest import SERVER_ENV, Server
 from tests.api.test_errors import assert_problem
 
 HUGE = "9" * 400
@@ -35,7 +35,7 @@ def _still_serving(http: httpx.Client, wav: bytes) -> None:
     '{"results": [{"alternatives": [{"words": [{"word": "a", "startTime": {"seconds": ' + HUGE + '}, '
     '"endTime": "1s"}]}]}]}',  # Google, protobuf Duration
     '{"words": [{"text": "a", "start": ' + HUGE + ', "end": 900, "confidence": 0.9}]}',  # AssemblyAI (ms)
-    f'[{{"word": "a", "start": 0, "end": 1e400}}]',
+    '[{"word": "a", "start": 0, "end": 1e400}]',
     f"0.1\t{HUGE}\tword\n",
 ])
 def test_huge_numbers_in_transcripts_are_422(http: httpx.Client, wav_2s: bytes, transcript: str) -> None:

@@ -172,7 +172,10 @@ def test_stalled_body_is_dropped_with_408(strict_server: Server) -> None:
 
 def test_idle_keep_alive_connections_are_closed(strict_server: Server) -> None:
     sock = _raw(strict_server.port, b"GET /health/live HTTP/1.1\r\nHost: x\r\n\r\n")
-    assert sock.recv(4096).startswith(b"HTTP/1.1 200")
+    reply = b""
+    while b'{"status":"live"}' not in reply:  # head and body may come in separate packets
+        reply += sock.recv(4096)
+    assert reply.startswith(b"HTTP/1.1 200")
     sock.settimeout(5)
     start = time.monotonic()
     assert sock.recv(4096) == b""  # closed by the server

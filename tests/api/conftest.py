@@ -8,6 +8,7 @@ import os
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -83,14 +84,16 @@ class Server:
         self.url = f"http://127.0.0.1:{self.port}"
         full_env = {**os.environ, **env, "PYTHONPATH": str(REPO)}
         command = [a.replace("{port}", str(self.port)) for a in args]
+        # The log goes to a file, not a pipe: a pipe nobody reads fills up and blocks the server's logging.
+        self.log = tempfile.TemporaryFile(mode="w+", encoding="utf-8")
         self.process = subprocess.Popen(command, env=full_env, cwd=cwd, stdout=subprocess.DEVNULL,
-                                        stderr=subprocess.PIPE, text=True)
+                                        stderr=self.log, text=True)
 
     def wait_ready(self, timeout: float = 30.0, path: str = "/health/ready") -> None:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.process.poll() is not None:
-                raise RuntimeError(f"server exited with {self.process.returncode}: {self.process.stderr.read()}")
+                raise RuntimeError(f"server exited with {self.process.returncode}: {self.logs()}")
             try:
                 if httpx.get(self.url + path, timeout=1.0).status_code == 200:
                     return
@@ -103,11 +106,16 @@ class Server:
         """SIGTERM (graceful) and collect the logs."""
         self.process.terminate()
         try:
-            _, err = self.process.communicate(timeout=20)
+            self.process.wait(timeout=20)
         except subprocess.TimeoutExpired:
             self.process.kill()
-            _, err = self.process.communicate()
-        return self.process.returncode, err
+            self.process.wait()
+        return self.process.returncode, self.logs()
+
+    def logs(self) -> str:
+        """Everything the server wrote to stderr so far."""
+        self.log.seek(0)
+        return self.log.read()
 
 
 @pytest.fixture(scope="session")

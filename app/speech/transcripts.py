@@ -79,15 +79,21 @@ def seconds(value: object, what: str, scale: float = 1.0) -> float:
             number = float(text[:-1] if text.endswith("s") else text)
         else:
             raise InvalidTranscript(f"{what} is {value!r}; give the time in seconds as a number.")
-    except (ValueError, OverflowError) as exc:
-        shown = str(value) if len(str(value)) <= 40 else str(value)[:37] + "..."
-        raise InvalidTranscript(f'{what} is "{shown}", which is not a usable time; give it in seconds, '
-                                'e.g. 1.25 or "1.250s".') from exc
+    except ValueError as exc:
+        raise InvalidTranscript(f'{what} is "{_short(value)}"; give the time in seconds, e.g. 1.25 or "1.250s".') from exc
+    except OverflowError as exc:  # float(10**400)
+        raise InvalidTranscript(f"{what} is {_short(value)}, which is not a time within a recording; "
+                                "give it in seconds.") from exc
     number *= scale
     if not math.isfinite(number) or abs(number) > MAX_SECONDS:
-        shown = str(value) if len(str(value)) <= 40 else str(value)[:37] + "..."
-        raise InvalidTranscript(f"{what} is {shown}, which is not a time within a recording; give it in seconds.")
+        raise InvalidTranscript(f"{what} is {_short(value)}, which is not a time within a recording; "
+                                "give it in seconds.")
     return number
+
+
+def _short(value: object) -> str:
+    text = str(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def decode_text(data: bytes | str) -> tuple[str, list[str]]:

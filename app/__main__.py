@@ -47,6 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     import uvicorn
 
     from app.api.logs import configure_logging
+    from app.http_protocol import timed_h11
     from app.main import create_app
     from app.settings import Settings
 
@@ -68,6 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         # SIGTERM: stop accepting, let in-flight requests (streams included) finish for up to this long.
         timeout_graceful_shutdown=int(settings.shutdown_grace_seconds),
         timeout_keep_alive=max(1, round(settings.keep_alive_seconds)),
+        http=timed_h11(settings.header_timeout_seconds),  # closes connections whose headers never finish
         proxy_headers=False,
         server_header=False,
     )

@@ -127,3 +127,11 @@ class JobsUnavailable(GestureError):
     status = 503
     code = "jobs-unavailable"
     title = "Batch jobs are not available"
+
+
+class NotAcceptable(GestureError):
+    """The client's Accept header excludes the media type of the format it asked for."""
+
+    status = 406
+    code = "not-acceptable"
+    title = "Not acceptable"

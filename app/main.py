@@ -9,14 +9,13 @@ from contextlib import asynccontextmanager
 from typing import Any
 
 from fastapi import FastAPI
-from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.utils import get_openapi
 
 from app import __version__
 from app.api import gestures, health, jobs, metrics, models, problems
 from app.api.deps import Runtime
 from app.api.metrics import Metrics
-from app.api.middleware import BodyLimitMiddleware, RequestContextMiddleware
+from app.api.middleware import BodyLimitMiddleware, ProblemCORSMiddleware, RequestContextMiddleware
 from app.api.schemas import GestureMotion, Problem
 from app.pool import InferencePool
 from app.inference.store import ModelStore
@@ -109,7 +108,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                        stall_seconds=settings.body_timeout_seconds)
     if settings.cors_origins:
         app.add_middleware(
-            CORSMiddleware,
+            ProblemCORSMiddleware,
             allow_origins=settings.cors_origins,
             allow_methods=["GET", "POST", "DELETE", "OPTIONS"],
             allow_headers=["Authorization", "Content-Type", "X-Request-ID", "Idempotency-Key"],

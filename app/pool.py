@@ -35,6 +35,29 @@ class _NullGauge:
         pass
 
 
+class Ticket:
+    """A place in the pool taken before a request's body is read, so admission bounds memory too.
+
+    The request's job later runs on it (``run(..., ticket=t)``); a request that fails before that gives
+    the place back with :meth:`release` (safe to call more than once).
+    """
+
+    def __init__(self, pool: InferencePool) -> None:
+        self._pool = pool
+        self.state = "held"  # held → used (a job runs on it) | released
+
+    def use(self) -> None:
+        if self.state != "held":
+            raise RuntimeError(f"ticket already {self.state}")
+        self.state = "used"
+
+    def release(self) -> None:
+        if self.state == "held":
+            self.state = "released"
+            self._pool._queued.dec()
+            self._pool._release()
+
+
 class InferencePool:
     """Threads for inference with a hard bound on admitted (running + waiting) jobs."""
 
@@ -78,6 +101,11 @@ class InferencePool:
             self._admitted += 1
         self._queued.inc()
 
+    def admit(self) -> Ticket:
+        """Take a place now (ServiceBusy when full); the job that uses it comes later."""
+        self._admit()
+        return Ticket(self)
+
     def _release(self) -> None:
         with self._lock:
             self._admitted -= 1
@@ -92,8 +120,11 @@ class InferencePool:
             self._running.dec()
             self._release()
 
-    def _submit(self, fn: Callable[..., T], *args: Any) -> asyncio.Future[T]:
-        self._admit()
+    def _submit(self, fn: Callable[..., T], *args: Any, ticket: Ticket | None = None) -> asyncio.Future[T]:
+        if ticket is None:
+            self._admit()
+        else:
+            ticket.use()
         # Copy the context so logs written in the worker carry the request id.
         ctx = contextvars.copy_context()
         try:
@@ -111,11 +142,12 @@ class InferencePool:
             self._queued.dec()
             self._release()
 
-    async def run(self, fn: Callable[..., T], *args: Any) -> T:
-        """Run ``fn(*args)`` in a worker; raises ServiceBusy at once when the pool is full."""
-        return await self._submit(fn, *args)
+    async def run(self, fn: Callable[..., T], *args: Any, ticket: Ticket | None = None) -> T:
+        """Run ``fn(*args)`` in a worker; raises ServiceBusy at once when the pool is full (unless on a ticket)."""
+        return await self._submit(fn, *args, ticket=ticket)
 
-    def iterate(self, produce: Callable[[Callable[[], bool]], Iterator[T]]) -> AsyncIterator[T]:
+    def iterate(self, produce: Callable[[Callable[[], bool]], Iterator[T]],
+                ticket: Ticket | None = None) -> AsyncIterator[T]:
         """Run a blocking generator in one worker and hand its items to the event loop as they appear.
 
         ``produce(should_stop)`` gets a callable that turns true when the consumer went away (client
@@ -137,7 +169,7 @@ class InferencePool:
             finally:
                 loop.call_soon_threadsafe(queue.put_nowait, _DONE)
 
-        future = self._submit(pump)
+        future = self._submit(pump, ticket=ticket)
 
         async def items() -> AsyncIterator[T]:
             try:

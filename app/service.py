@@ -16,10 +16,10 @@ from typing import Any, Literal
 import numpy as np
 
 from app.encoding import FrameEncoder, bvh_text, dumps, sse_event
-from app.errors import Cancelled, GestureError, OverLimit
+from app.errors import Cancelled, GestureError
 from app.inference.generator import GestureModel
 from app.inference.store import ModelStore
-from app.pool import InferencePool
+from app.pool import InferencePool, Ticket
 from app.motion.resample import resample_count
 from app.speech.audio import decode_wav
 from app.speech.transcripts import Transcript, parse_transcript
@@ -126,13 +126,7 @@ class GestureService:
         decoded = decode_wav(audio, max_duration=self.limits.max_audio_seconds)
         parsed: Transcript | None = None
         if transcript is not None:  # an empty one parses to no words: every frame gets the silence vector
-            parsed = parse_transcript(transcript, duration=decoded.duration)
-            if len(parsed.words) > self.limits.max_words:
-                raise OverLimit(
-                    f"The transcript has {len(parsed.words)} words; the limit is {self.limits.max_words}. "
-                    "Split the speech into shorter clips.",
-                    limit=self.limits.max_words,
-                )
+            parsed = parse_transcript(transcript, duration=decoded.duration, max_words=self.limits.max_words)
         speech = model.speech_features(decoded, parsed)
         seed = options.seed if options.seed is not None else secrets.randbelow(SEED_LIMIT)
         return Prepared(model, speech, seed, decoded.duration, parsed, options)
@@ -203,13 +197,15 @@ class GestureService:
         return Rendered(MEDIA_TYPES[options.format], headers, body=body)
 
     async def render(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions,
-                     should_stop: Callable[[], bool] = lambda: False) -> Rendered:
+                     should_stop: Callable[[], bool] = lambda: False, ticket: Ticket | None = None) -> Rendered:
         """bvh / json: the whole motion, computed in the pool (stopped early when ``should_stop`` turns true)."""
-        return await self.pool.run(self.render_now, audio, transcript, options, should_stop)
+        return await self.pool.run(self.render_now, audio, transcript, options, should_stop, ticket=ticket)
 
-    async def stream(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions) -> Rendered:
+    async def stream(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions,
+                     ticket: Ticket | None = None) -> Rendered:
         """jsonl / sse: errors before the first byte become problems; then one chunk per generated frame."""
-        items = self.pool.iterate(lambda should_stop: self._events(audio, transcript, options, should_stop))
+        items = self.pool.iterate(lambda should_stop: self._events(audio, transcript, options, should_stop),
+                                  ticket=ticket)
         header = await anext(items)  # raises the pipeline's error before the response starts
         headers = header.pop("headers")
         encode = event_encoder(options.format)

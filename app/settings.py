@@ -39,11 +39,13 @@ class Settings(BaseSettings):
     max_upload_bytes: int = Field(50 * 1024 * 1024, ge=1, description="Whole request body, counted as it arrives.")
     max_audio_seconds: float = Field(300.0, gt=0, description="Longest audio accepted, in seconds.")
     max_words: int = Field(5000, ge=1, description="Most words accepted in one transcript.")
+    max_transcript_bytes: int = Field(2 * 1024 * 1024, ge=1, description="Largest transcript, file or text field.")
 
     workers: int = Field(2, ge=1, description="Inference requests run at once (threads off the event loop).")
     queue_size: int = Field(8, ge=0, description="Requests that may wait for a worker; beyond it → 503.")
     ort_threads: int = Field(1, ge=1, description="ONNX Runtime intra-op threads per session.")
     retry_after_seconds: int = Field(2, ge=1, description="Retry-After sent with 503 when the queue is full.")
+    header_timeout_seconds: float = Field(10.0, gt=0, description="Request line and headers must arrive within this.")
     keep_alive_seconds: float = Field(5.0, gt=0, description="Idle keep-alive connections are closed after this.")
     body_timeout_seconds: float = Field(30.0, gt=0, description="An upload that sends nothing this long → 408.")
     shutdown_grace_seconds: float = Field(30.0, ge=0, description="How long shutdown waits for in-flight work.")

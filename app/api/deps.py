@@ -16,9 +16,9 @@ from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException
 from starlette.formparsers import MultiPartException
 
-from app.errors import JobsUnavailable, Unauthorized
+from app.errors import JobsUnavailable, OverLimit, Unauthorized
 from app.jobs import JobManager, JobRunner
-from app.pool import InferencePool
+from app.pool import InferencePool, Ticket
 from app.inference.store import ModelStore
 from app.service import SEED_LIMIT, Format, GestureOptions, GestureService, Rotation
 from app.settings import Settings
@@ -26,7 +26,6 @@ from app.settings import Settings
 if TYPE_CHECKING:
     from app.api.metrics import Metrics
 
-MAX_TEXT_FIELD = 4 * 1024 * 1024  # a transcript sent as a text field (files are bounded by the body limit)
 
 
 @dataclass
@@ -132,6 +131,7 @@ OptionsDep = Annotated[GestureOptions, Depends(gesture_options)]
 class Upload:
     audio: bytes
     transcript: bytes | str | None
+    ticket: Ticket  # the request's place in the pool, taken before the body was read
 
 
 def _missing(field: str, msg: str) -> RequestValidationError:
@@ -143,16 +143,33 @@ def _duplicate(field: str) -> RequestValidationError:
                                     "msg": f"Send one '{field}' part; this request has several."}])
 
 
-async def read_upload(request: Request) -> AsyncIterator[Upload]:
-    """Parse the multipart body (already size-limited by the middleware); files are closed afterwards."""
+async def read_upload(request: Request, runtime: RuntimeDep) -> AsyncIterator[Upload]:
+    """Admit, then parse the multipart body (size-limited by the middleware); files are closed afterwards.
+
+    Admission comes first, so at most ``workers + queue_size`` bodies are held at once (503 beyond).
+    """
     content_type = request.headers.get("content-type", "")
     if not content_type.startswith("multipart/form-data"):
         raise HTTPException(415, "Send multipart/form-data with an 'audio' file part (and optionally "
                                  f"'transcript'); got {content_type or 'no content type'}.")
+    ticket = runtime.pool.admit()
     try:
-        form = await request.form(max_files=2, max_fields=4, max_part_size=MAX_TEXT_FIELD)
-    except MultiPartException as exc:
-        raise HTTPException(400, f"The multipart body could not be parsed: {exc.message}") from exc
+        yield await _parse_upload(request, runtime.settings.max_transcript_bytes, ticket)
+    finally:
+        ticket.release()  # a no-op once a job has run on it
+
+
+async def _parse_upload(request: Request, max_transcript: int, ticket: Ticket) -> Upload:
+    try:
+        form = await request.form(max_files=2, max_fields=4, max_part_size=max_transcript)
+    except (MultiPartException, HTTPException) as exc:  # Starlette turns the first into the second in an app
+        if isinstance(exc, HTTPException) and (type(exc) is not HTTPException or exc.status_code != 400):
+            raise  # the body limit's 413 and the stall's 408 pass through as they are
+        message = str(exc.message if isinstance(exc, MultiPartException) else exc.detail)
+        if "Part exceeded maximum size" in message:
+            raise OverLimit(f"The transcript text field is over {max_transcript} bytes; send a shorter transcript "
+                            "or raise GESTURE_MAX_TRANSCRIPT_BYTES.", limit=max_transcript) from exc
+        raise HTTPException(400, f"The multipart body could not be parsed: {message}") from exc
     try:
         for name in ("audio", "transcript"):
             if len(form.getlist(name)) > 1:
@@ -163,9 +180,12 @@ async def read_upload(request: Request) -> AsyncIterator[Upload]:
         if not isinstance(audio, UploadFile):
             raise _missing("audio", "'audio' must be a file part (curl -F audio=@speech.wav), not a text field")
         transcript = form.get("transcript")
+        if isinstance(transcript, UploadFile) and (transcript.size or 0) > max_transcript:
+            raise OverLimit(f"The transcript is {transcript.size} bytes; the limit is {max_transcript} "
+                            "(GESTURE_MAX_TRANSCRIPT_BYTES). Send a shorter one.", limit=max_transcript)
         text: bytes | str | None
         text = await transcript.read() if isinstance(transcript, UploadFile) else transcript
-        yield Upload(audio=await audio.read(), transcript=text)
+        return Upload(audio=await audio.read(), transcript=text, ticket=ticket)
     finally:
         await form.close()
 

@@ -9,6 +9,23 @@ from fastapi.responses import Response, StreamingResponse
 from app.api.disconnect import unless_disconnected
 from app.api.deps import Authorized, OptionsDep, ServiceDep, UploadDep
 from app.api.schemas import multipart_body, problem_responses
+from app.errors import NotAcceptable
+from app.service import MEDIA_TYPES
+
+
+def require_acceptable(accept: str | None, media_type: str, fmt: str) -> None:
+    """406 when Accept names types and none of them covers what ``format`` produces (q=0 excludes)."""
+    if not accept or not accept.strip():
+        return
+    wanted = media_type.split(";")[0].strip().lower()
+    for entry in accept.lower().split(","):
+        kind, *params = [p.strip() for p in entry.split(";")]
+        if any(p.replace(" ", "") in ("q=0", "q=0.0", "q=0.00", "q=0.000") for p in params):
+            continue
+        if kind in ("*/*", wanted, wanted.split("/")[0] + "/*"):
+            return
+    raise NotAcceptable(f"format={fmt} produces {wanted}, which the Accept header ({accept[:100]}) excludes; "
+                        f"accept {wanted} or */*, or ask for another format.")
 
 router = APIRouter(prefix="/v1", tags=["gestures"], dependencies=[Authorized])
 
@@ -62,15 +79,17 @@ REQUEST_BODY = multipart_body({
                                                                                   "events named header, frame, end."}},
             },
         },
-        **problem_responses(400, 401, 404, 413, 415, 422, 503),
+        **problem_responses(400, 401, 404, 406, 413, 415, 422, 503),
     },
 )
 async def create_gestures(request: Request, upload: UploadDep, options: OptionsDep, service: ServiceDep) -> Response:
     """Speech (WAV + optional transcript) → BVH, JSON, or frames streamed as they are generated."""
+    require_acceptable(request.headers.get("accept"), MEDIA_TYPES[options.format], options.format)
     if options.format in ("jsonl", "sse"):
-        rendered = await service.stream(upload.audio, upload.transcript, options)
+        rendered = await service.stream(upload.audio, upload.transcript, options, ticket=upload.ticket)
         assert rendered.chunks is not None
         return StreamingResponse(rendered.chunks, media_type=rendered.media_type, headers=rendered.headers)
     rendered = await unless_disconnected(
-        request, lambda should_stop: service.render(upload.audio, upload.transcript, options, should_stop))
+        request, lambda should_stop: service.render(upload.audio, upload.transcript, options, should_stop,
+                                                    ticket=upload.ticket))
     return Response(rendered.body, media_type=rendered.media_type, headers=rendered.headers)

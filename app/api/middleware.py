@@ -13,6 +13,8 @@ import time
 import uuid
 
 from starlette.datastructures import Headers, MutableHeaders
+from starlette.middleware.cors import CORSMiddleware
+from starlette.responses import JSONResponse, Response
 from starlette.requests import ClientDisconnect
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -173,3 +175,18 @@ async def _send_problem(send: Send, status: int, code: str, title: str, detail: 
         headers.append((b"connection", b"close"))
     await send({"type": "http.response.start", "status": status, "headers": headers})
     await send({"type": "http.response.body", "body": body})
+
+
+class ProblemCORSMiddleware(CORSMiddleware):
+    """Starlette's CORS, with a refused preflight as problem+json that says what is not allowed."""
+
+    def preflight_response(self, request_headers: Headers) -> Response:
+        response = super().preflight_response(request_headers)
+        if response.status_code != 400:
+            return response
+        refused = bytes(response.body).decode().removeprefix("Disallowed CORS ")
+        detail = (f"The cross-origin request is not allowed ({refused}); the service allows the origins in "
+                  "GESTURE_CORS_ORIGINS, the methods GET, POST, DELETE, OPTIONS and the headers it documents.")
+        headers = {k: v for k, v in response.headers.items() if k.lower().startswith("access-control-")}
+        body = problem_body(400, "cors-refused", "Cross-origin request refused", detail, None)
+        return JSONResponse(body, status_code=400, headers=headers, media_type="application/problem+json")

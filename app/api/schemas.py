@@ -153,6 +153,7 @@ def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
         400: "The request body could not be parsed.",
         401: "Missing or wrong Bearer token.",
         404: "No such model or job.",
+        406: "The Accept header excludes the media type of the requested format.",
         409: "The resource's state does not allow it (a job already finished, a key still being accepted).",
         413: "Upload, audio duration or word count over a limit.",
         415: "The body is not multipart/form-data.",

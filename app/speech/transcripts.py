@@ -18,7 +18,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from app.errors import InvalidTranscript
+from app.errors import InvalidTranscript, OverLimit
 
 # Aligners round to 10 ms; a touch of overlap at that scale is noise, not a wrong transcript.
 OVERLAP_TOLERANCE = 0.01
@@ -54,6 +54,9 @@ class RawWord:
     where: str
 
 
+# Fast speech is 4–6 words a second; twice the fastest, plus a few for fillers, is no real transcript.
+MAX_WORDS_PER_SECOND = 12
+WORDS_SLACK = 20
 MAX_SECONDS = 1e7  # about 116 days: any time past it is a mistake, not a recording
 
 
@@ -118,8 +121,12 @@ def decode_text(data: bytes | str) -> tuple[str, list[str]]:
             return data.decode("latin-1"), [note.replace("Windows-1252", "Latin-1")]
 
 
-def parse_transcript(data: bytes | str, *, duration: float | None = None) -> Transcript:
-    """Parse a transcript in any supported format and check its times against the audio ``duration``."""
+def parse_transcript(data: bytes | str, *, duration: float | None = None, max_words: int | None = None) -> Transcript:
+    """Parse a transcript in any supported format and check its times against the audio ``duration``.
+
+    The word count is checked as soon as the words are read, before any per-word work: a transcript of
+    more words than the limit, or far more than ``duration`` seconds of speech can hold, costs milliseconds.
+    """
     text, notes = decode_text(data)
     stripped = text.strip()
     if not stripped:
@@ -133,6 +140,13 @@ def parse_transcript(data: bytes | str, *, duration: float | None = None) -> Tra
             f"The transcript has the outline of a known format but not its structure ({type(exc).__name__}: {exc}); "
             f'send it as the tool wrote it, or as [{{"word", "start", "end"}}] with times in seconds.'
         ) from exc
+    if max_words is not None and len(raw) > max_words:
+        raise OverLimit(f"The transcript has {len(raw)} words; the limit is {max_words}. "
+                        "Split the speech into shorter clips.", limit=max_words)
+    if duration is not None and len(raw) > MAX_WORDS_PER_SECOND * duration + WORDS_SLACK:
+        raise InvalidTranscript(
+            f"The transcript has {len(raw)} words for {duration:.2f} s of audio, more than {MAX_WORDS_PER_SECOND} "
+            "a second anyone speaks; check that it belongs to this audio and holds words, not phones or characters.")
     words = validate_words(raw, duration=duration)
     return Transcript(words=words, format=fmt, skipped=tuple(notes + skipped))
 

@@ -20,7 +20,7 @@ import soundfile as sf
 from app.api.disconnect import unless_disconnected
 from app.errors import Cancelled
 from app.pool import InferencePool
-from tests.api.conftest import SERVER_ENV, Server
+from tests.api.conftest import SERVER_ENV, AppFactory, Server, speech_wav
 from tests.api.test_errors import assert_problem
 
 HUGE = "9" * 400
@@ -154,6 +154,7 @@ def strict_server(model_store: Path, tmp_path_factory: pytest.TempPathFactory) -
     srv = Server([sys.executable, "-m", "app", "--port", "{port}", "--model-store", str(model_store),
                   "--default-model", "tiny"],
                  SERVER_ENV | {"GESTURE_BODY_TIMEOUT_SECONDS": "1", "GESTURE_KEEP_ALIVE_SECONDS": "1",
+                               "GESTURE_HEADER_TIMEOUT_SECONDS": "1",
                                "GESTURE_DATA_DIR": str(tmp_path_factory.mktemp("strict"))})
     srv.wait_ready()
     yield srv
@@ -168,6 +169,19 @@ def test_stalled_body_is_dropped_with_408(strict_server: Server) -> None:
     assert reply.startswith("HTTP/1.1 408") and "application/problem+json" in reply
     assert time.monotonic() - start < 5
     sock.close()
+
+
+@pytest.mark.parametrize("sent", [b"", b"GET /health/live HTTP/1.1\r\nHost: x\r\n"])
+def test_connections_whose_headers_never_finish_are_closed(strict_server: Server, sent: bytes) -> None:
+    """Slowloris: nothing at all, or a head without its blank line; closed after the header timeout."""
+    socks = [_raw(strict_server.port, sent) for _ in range(20)]
+    start = time.monotonic()
+    for sock in socks:
+        sock.settimeout(5)
+        assert sock.recv(4096) == b""
+        sock.close()
+    assert time.monotonic() - start < 4
+    assert httpx.get(strict_server.url + "/health/live").status_code == 200
 
 
 def test_idle_keep_alive_connections_are_closed(strict_server: Server) -> None:
@@ -196,3 +210,63 @@ def test_logs_are_one_json_object_per_line_with_the_trace(model_store: Path, tmp
     lines = [json.loads(line) for line in err.splitlines() if line.strip()]  # every line is JSON
     assert lines and not any("color_message" in line for line in lines)
     assert any(line.get("trace_id") == trace and line.get("route") == "/v1/models" for line in lines)
+
+
+def test_transcript_has_its_own_size_limit(make_client: AppFactory) -> None:
+    client = make_client(max_transcript_bytes=1000)
+    wav = speech_wav(1.0)
+    big = "[" + ",".join('{"word": "a", "start": 0.1, "end": 0.2}' for _ in range(60)) + "]"
+    as_file = client.post("/v1/gestures", files={"audio": ("s.wav", wav), "transcript": ("t.json", big)})
+    assert "GESTURE_MAX_TRANSCRIPT_BYTES" in assert_problem(as_file, 413, "over-limit")["detail"]
+    as_field = client.post("/v1/gestures", files={"audio": ("s.wav", wav)}, data={"transcript": big})
+    assert_problem(as_field, 413, "over-limit")
+    assert client.post("/v1/gestures", files={"audio": ("s.wav", wav)}).status_code == 200
+
+
+def test_more_words_than_speech_can_hold_is_refused_before_per_word_work(http: httpx.Client) -> None:
+    """5,000 zero-length words on a 3-s clip: refused from the count alone (no text model, no alignment)."""
+    words = "[" + ",".join(f'{{"word": "w{i}", "start": 1.0, "end": 1.0}}' for i in range(5000)) + "]"
+    response = http.post("/v1/gestures", files={"audio": ("s.wav", speech_wav(3.0)), "transcript": ("t", words)})
+    assert response.status_code in (413, 422)
+    many = "[" + ",".join(f'{{"word": "w{i}", "start": {i * 0.02:.2f}, "end": {i * 0.02:.2f}}}'
+                          for i in range(45)) + "]"  # under the test server's word limit, but 45 in one second
+    dense = http.post("/v1/gestures", files={"audio": ("s.wav", speech_wav(1.0)), "transcript": ("t", many)})
+    assert "a second" in assert_problem(dense, 422, "invalid-transcript")["detail"]
+
+
+def test_admission_comes_before_the_body_is_read(make_client: AppFactory) -> None:
+    client = make_client(workers=1, queue_size=0)
+    pool = client.app.state.runtime.pool
+    held = pool.admit()  # the only place is taken
+    busy = client.post("/v1/gestures", files={"audio": ("s.wav", speech_wav(1.0))})
+    assert_problem(busy, 503, "busy")
+    held.release()
+    assert client.post("/v1/gestures", files={"audio": ("s.wav", speech_wav(1.0))}).status_code == 200
+    assert pool.admitted == 0
+
+
+@pytest.mark.parametrize(("accept", "fmt", "status"), [
+    ("application/xml", "bvh", 406), ("application/json", "bvh", 406), ("text/plain", "bvh", 200),
+    ("text/*", "bvh", 200), ("*/*", "json", 200), ("application/json;q=0, text/html", "json", 406),
+    ("application/x-ndjson", "jsonl", 200), ("text/event-stream", "json", 406),
+])
+def test_accept_that_excludes_the_format_is_406(http: httpx.Client, wav_2s: bytes, accept: str, fmt: str,
+                                                 status: int) -> None:
+    response = http.post("/v1/gestures", files={"audio": ("s.wav", wav_2s)}, params={"format": fmt},
+                         headers={"Accept": accept})
+    assert response.status_code == status
+    if status == 406:
+        assert f"format={fmt}" in assert_problem(response, 406, "not-acceptable")["detail"]
+
+
+def test_cors_refusal_is_a_problem(make_client: AppFactory) -> None:
+    client = make_client(cors_origins=["https://app.example"])
+    refused = client.options("/v1/gestures", headers={"Origin": "https://evil.example",
+                                                      "Access-Control-Request-Method": "POST"})
+    assert refused.status_code == 400 and refused.headers["content-type"] == "application/problem+json"
+    assert "origin" in refused.json()["detail"] and refused.json()["code"] == "cors-refused"
+    allowed = client.options("/v1/gestures", headers={"Origin": "https://app.example",
+                                                      "Access-Control-Request-Method": "POST"})
+    assert allowed.status_code == 200
+    exposed = client.get("/health/live", headers={"Origin": "https://app.example"})
+    assert "Content-Disposition" in exposed.headers["access-control-expose-headers"]

@@ -29,7 +29,13 @@ def main(argv: list[str] | None = None) -> int:
             module.add_arguments(command_parser)
             command_parser.set_defaults(module=module)
     args = parser.parse_args(argv)
-    return int(args.module.run(args))
+    from exporter.errors import ExporterError
+
+    try:
+        return int(args.module.run(args))
+    except ExporterError as exc:  # the one place errors become exit codes
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

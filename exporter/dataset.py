@@ -29,6 +29,7 @@ from app.speech.acoustic import all_audio_frames
 from app.speech.audio import FPS, decode_wav, frame_count
 from app.speech.text import TextEncoder, text_frames
 from app.speech.transcripts import parse_transcript
+from exporter.errors import ExporterError
 
 DEFAULT_TEXT_ENCODER = Path("model_store/text-encoders/all-minilm-l6-v2")
 # Paper, Section III.F: 84 % train (205 min), 7.4 % validation (18 min), 8.6 % test (21 min), by duration.
@@ -58,7 +59,7 @@ def find_clips(root: Path) -> tuple[list[ClipFiles], list[dict[str, str]], list[
         if (root / audio_dir).is_dir() and (root / motion_dir).is_dir():
             break
     else:
-        raise SystemExit(f"{root} has no Audio/ and Motion/ folders (nor wav/ and bvh/): not a GENEA-layout folder")
+        raise ExporterError(f"{root} has no Audio/ and Motion/ folders (nor wav/ and bvh/): not a GENEA-layout folder")
     audio = {p.stem: p for p in (root / audio_dir).iterdir() if p.suffix.lower() == ".wav"}
     motion = {p.stem: p for p in (root / motion_dir).iterdir() if p.suffix.lower() == ".bvh"}
     texts: dict[str, Path] = {}
@@ -162,7 +163,7 @@ def build_dataset(root: Path, out: Path, encoder_dir: Path, seed: int = 0, progr
         if progress:
             print(f"[{i}/{len(files)}] {clip.stem}: {duration:.1f} s, {len(streams['motion'])} frames", file=sys.stderr)
     if not features:
-        raise SystemExit(f"no usable clips in {root}: " + "; ".join(f"{s['stem']}: {s['reason']}" for s in skipped))
+        raise ExporterError(f"no usable clips in {root}: " + "; ".join(f"{s['stem']}: {s['reason']}" for s in skipped))
     splits = split_by_duration(durations, seed)
     stats = stream_statistics(features, splits["train"] or sorted(features))
     (out / "skeleton.bvh").write_text(write_bvh(skeleton_template(motions)))

@@ -25,8 +25,8 @@ from app.motion.kinematics import feature_positions
 from app.speech.audio import decode_wav
 from app.speech.transcripts import parse_transcript
 from exporter.dataset import audio_stream, find_clips
+from exporter.errors import ExporterError
 from exporter.metrics import acceleration, jerk, rmse, summarise
-
 
 Clip = tuple[str, list[SpeechFeatures], np.ndarray]  # name, speech features per model, true motion (frames, 45)
 
@@ -39,14 +39,14 @@ def features_folder_clips(folder: Path, models: list[GestureModel]) -> Iterator[
             continue  # a no-text model ignores the stored word vectors
         encoder = model.manifest["text_encoder"]["id"]
         if document["text_encoder"]["id"] != encoder:
-            raise SystemExit(
+            raise ExporterError(
                 f"{folder} was built with text encoder {document['text_encoder']['id']!r}, "
                 f"{model.name} uses {encoder!r}"
             )
     stems = document["splits"].get("test") or []
     if not stems:
         # Falling back to other splits would report training-set numbers as if they were test numbers.
-        raise SystemExit(f"{folder} has no test split; rebuild it with more clips or evaluate a GENEA-layout folder")
+        raise ExporterError(f"{folder} has no test split; rebuild it with more clips or evaluate a GENEA-layout folder")
     for stem in stems:
         with np.load(folder / "clips" / f"{stem}.npz") as clip:
             streams = dict(clip)
@@ -95,7 +95,7 @@ def evaluate(models: list[GestureModel], data: Path, samples: int, segment_secon
     frames = int(round(segment_seconds * reference.fps))
     chosen = segments(source(data, models), frames, samples, seed)
     if not chosen:
-        raise SystemExit(f"{data} has no clip of at least {segment_seconds} s to evaluate")
+        raise ExporterError(f"{data} has no clip of at least {segment_seconds} s to evaluate")
     template, fps = reference.template, reference.fps
     mean_pose = np.asarray(reference.manifest["mean_pose"], dtype=np.float64)
     rows: dict[str, dict[str, list[float]]] = {}

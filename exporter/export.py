@@ -41,6 +41,7 @@ from app.inference.features import SpeechFeatures
 from app.inference.generator import GestureModel, noise_for
 from app.speech.audio import FPS, HOP, SAMPLE_RATE
 from exporter.dataset import audio_statistics
+from exporter.errors import ExporterError
 from exporter.model import SPEECH_DIM, GestureGenerator, ModelConfig
 
 PARITY_FRAMES = 600  # 30 s at 20 FPS
@@ -73,20 +74,20 @@ def read_run(folder: Path) -> TrainedRun:
     folder = Path(folder)
     checkpoint_path = folder / "checkpoints" / "last.pt"
     if not checkpoint_path.is_file():
-        raise SystemExit(f"{checkpoint_path} not found: is {folder} a run folder written by `exporter train`?")
+        raise ExporterError(f"{checkpoint_path} not found: is {folder} a run folder written by `exporter train`?")
     checkpoint = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
     state = _required(checkpoint, "generator", checkpoint_path)
     config = ModelConfig.from_dict(dict(_required(checkpoint, "model_config", checkpoint_path)))
     stats_path = folder / "stats.json"
     if not stats_path.is_file():
-        raise SystemExit(f"{stats_path} not found (normalisation statistics); re-run `exporter train`.")
+        raise ExporterError(f"{stats_path} not found (normalisation statistics); re-run `exporter train`.")
     dataset = json.loads(stats_path.read_text(encoding="utf-8"))
     for key in ("stats", "joints", "text_encoder"):
         if key not in dataset:
-            raise SystemExit(f"{stats_path} has no {key!r}; re-run `exporter train` with this version.")
+            raise ExporterError(f"{stats_path} has no {key!r}; re-run `exporter train` with this version.")
     skeleton = folder / "skeleton.bvh"
     if not skeleton.is_file():
-        raise SystemExit(f"{skeleton} not found; `exporter train` copies it from the features folder.")
+        raise ExporterError(f"{skeleton} not found; `exporter train` copies it from the features folder.")
     log = checkpoint.get("log") or []
     summary = {"epochs_trained": checkpoint.get("epoch"), "last_epoch": log[-1] if log else None}
     train_config = dict(checkpoint.get("train_config", {}))
@@ -96,7 +97,7 @@ def read_run(folder: Path) -> TrainedRun:
 
 def _required(mapping: dict[str, Any], key: str, where: Path) -> Any:
     if key not in mapping:
-        raise SystemExit(f"{where} has no {key!r}; was it written by `exporter train`?")
+        raise ExporterError(f"{where} has no {key!r}; was it written by `exporter train`?")
     return mapping[key]
 
 
@@ -229,17 +230,17 @@ def text_encoder_reference(out: Path, run: TrainedRun) -> dict[str, Any] | None:
     encoder = run.dataset.get("text_encoder") or {}
     encoder_id = encoder.get("id")
     if not encoder_id:
-        raise SystemExit("dataset.json names no text_encoder.id; rebuild the features with `exporter dataset`.")
+        raise ExporterError("dataset.json names no text_encoder.id; rebuild the features with `exporter dataset`.")
     folder = out.parent / "text-encoders" / encoder_id
     missing = [n for n in TEXT_ENCODER_FILES if not (folder / n).is_file()]
     if missing:
-        raise SystemExit(
+        raise ExporterError(
             f"text encoder {folder} lacks {', '.join(missing)}; export it with "
             f"`python -m exporter text-encoder --out {folder}`."
         )
     dim = int(json.loads((folder / "encoder.json").read_text(encoding="utf-8"))["dim"])
     if dim != run.config.text_dim:
-        raise SystemExit(f"text encoder {folder} is {dim}-dim but the model was trained on {run.config.text_dim}.")
+        raise ExporterError(f"text encoder {folder} is {dim}-dim but the model was trained on {run.config.text_dim}.")
     return {"id": encoder_id, "dim": dim, "path": f"../text-encoders/{encoder_id}", "files": hash_files(folder, TEXT_ENCODER_FILES)}
 
 
@@ -277,10 +278,10 @@ def check_parity(generator: GestureGenerator, bundle: Path, frames: int = PARITY
 
 
 def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, version: str = "1.0.0", force: bool = False) -> float:
-    """Export RUN to the bundle `out`; returns the parity figure. Raises SystemExit on any failure (nothing written)."""
+    """Export RUN to the bundle `out`; returns the parity figure. Raises ExporterError on any failure (nothing written)."""
     out = Path(out)
     if out.exists() and not force:
-        raise SystemExit(f"{out} exists; pass --force to replace it or choose another --out.")
+        raise ExporterError(f"{out} exists; pass --force to replace it or choose another --out.")
     run = read_run(run_folder)
     generator = GestureGenerator(run.config)
     generator.load_state_dict(run.state_dict)
@@ -301,7 +302,7 @@ def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, versi
         parity = check_parity(generator, staging)
         print(f"parity: max |torch - onnxruntime| = {parity:.3e} rad over {PARITY_FRAMES} frames (tolerance {PARITY_TOLERANCE:g})")
         if not parity <= PARITY_TOLERANCE:  # also catches NaN
-            raise SystemExit(f"parity check failed: {parity:.3e} rad > {PARITY_TOLERANCE:g}; no bundle written.")
+            raise ExporterError(f"parity check failed: {parity:.3e} rad > {PARITY_TOLERANCE:g}; no bundle written.")
         manifest["parity"] = {"max_abs_rad": parity, "frames": PARITY_FRAMES, "tolerance": PARITY_TOLERANCE}
         _write_manifest(staging, manifest)
         if out.exists():
@@ -328,7 +329,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     try:
         export_bundle(args.run, args.out, name=args.name, version=args.version, force=args.force)
-    except (SystemExit, GestureError) as exc:  # a bundle the runtime refuses is a failed export, not a crash
+    except (ExporterError, GestureError) as exc:  # a bundle the runtime refuses is a failed export, not a crash
         print(f"export failed: {exc}", file=sys.stderr)
         return 1
     print(f"wrote {args.out}")

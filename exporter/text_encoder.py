@@ -20,8 +20,8 @@ import shutil
 import tempfile
 import warnings
 from collections.abc import Sequence
-from typing import Any
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -29,6 +29,7 @@ from tokenizers import Tokenizer
 
 from app.inference.bundle import sha256_file
 from app.speech.text import FILLER_WORDS, Forward, TextEncoder
+from exporter.errors import ExporterError
 
 DEFAULT_OUT = Path("model_store/text-encoders/all-minilm-l6-v2")
 THRESHOLD = 0.99
@@ -115,7 +116,7 @@ def export_text_encoder(source: Path, out: Path, *, encoder_id: str, max_length:
     model = AutoModel.from_pretrained(source, local_files_only=True).eval()
     hf_tokenizer = AutoTokenizer.from_pretrained(source, local_files_only=True, use_fast=True)
     if not hf_tokenizer.is_fast:
-        raise SystemExit(f"{source} has no fast tokenizer (tokenizer.json); the service needs one.")
+        raise ExporterError(f"{source} has no fast tokenizer (tokenizer.json); the service needs one.")
     tokenizer_json = hf_tokenizer.backend_tokenizer.to_str()
     dim = int(model.config.hidden_size)
     max_length = max_length or model_max_length(source, model, hf_tokenizer)
@@ -138,7 +139,7 @@ def export_text_encoder(source: Path, out: Path, *, encoder_id: str, max_length:
         export_onnx(model, input_names, fp32)
         fp32_cos = cosines(evaluation_vectors(encoder(onnx_forward(fp32)), sentences), reference)
         if fp32_cos.mean() < 0.9999:
-            raise SystemExit(f"the float ONNX export disagrees with torch (mean cosine {fp32_cos.mean():.5f}); not written")
+            raise ExporterError(f"the float ONNX export disagrees with torch (mean cosine {fp32_cos.mean():.5f}); not written")
         tried = [{"recipe": "fp32", "mean": float(fp32_cos.mean()), "min": float(fp32_cos.min()), "bytes": fp32.stat().st_size, "kept_fp32": []}]
         chosen = tried[0] | {"path": fp32}
         if quantise != "fp32":

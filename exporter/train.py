@@ -30,8 +30,21 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from exporter.model import GestureDiscriminator, GestureGenerator, ModelConfig, audio_dims, check_known_keys
-from exporter.training_data import Batch, Clip, SegmentSampler, load_clips, read_dataset_json
+from exporter.errors import ExporterError
+from exporter.model import (
+    GestureDiscriminator,
+    GestureGenerator,
+    ModelConfig,
+    audio_dims,
+    check_known_keys,
+)
+from exporter.training_data import (
+    Batch,
+    Clip,
+    SegmentSampler,
+    load_clips,
+    read_dataset_json,
+)
 
 LOG_COLUMNS = (
     "epoch", "feedback", "mse", "velocity", "wgan", "g_total", "d_loss", "d_real", "d_fake",
@@ -234,7 +247,7 @@ def train(
     state = None
     if resume:
         if not (checkpoints / "last.pt").is_file():
-            raise SystemExit(f"--resume: no checkpoint at {checkpoints / 'last.pt'}")
+            raise ExporterError(f"--resume: no checkpoint at {checkpoints / 'last.pt'}")
         state = load_checkpoint(checkpoints / "last.pt")
         config = TrainConfig.from_dict(state["train_config"])
     if epochs is not None:
@@ -261,7 +274,7 @@ def train(
     sampler = SegmentSampler(load_clips(features, dataset, "train", mc.audio_kind), mc,
                              config.segment_frames, config.segment_hop)
     if not len(sampler):
-        raise SystemExit(f"no training clip of {config.segment_frames} frames or more in {features}")
+        raise ExporterError(f"no training clip of {config.segment_frames} frames or more in {features}")
     val_clips = load_clips(features, dataset, "validation", mc.audio_kind)[: config.val_max_clips]
     gen.train()
     disc.train()

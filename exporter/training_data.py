@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from exporter.errors import ExporterError
 from exporter.model import ModelConfig
 
 
@@ -48,7 +49,7 @@ def read_dataset_json(features: Path) -> dict[str, Any]:
     try:
         return json.loads(path.read_text())
     except FileNotFoundError as exc:
-        raise SystemExit(f"{path} not found: build the features folder with `python -m exporter dataset`") from exc
+        raise ExporterError(f"{path} not found: build the features folder with `python -m exporter dataset`") from exc
 
 
 def normaliser(stats: dict[str, Any], kind: str) -> tuple[np.ndarray, np.ndarray]:
@@ -56,7 +57,9 @@ def normaliser(stats: dict[str, Any], kind: str) -> tuple[np.ndarray, np.ndarray
 
     `exporter dataset` floors std and scale, so no divisor is zero; training and serving share these numbers.
     """
-    from exporter.dataset import audio_statistics  # the one definition of combined audio kinds
+    from exporter.dataset import (
+        audio_statistics,  # the one definition of combined audio kinds
+    )
 
     if kind == "motion":
         mean, div = stats["motion"]["mean"], stats["motion"]["scale"]

@@ -21,6 +21,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from app.api.logs import request_id_var, trace_id_var
 from app.api.metrics import Metrics
 from app.api.problems import BodyStalled, BodyTooLarge, problem_body
+from app.errors import OverLimit
 
 log = logging.getLogger("app.access")
 _SANE_ID = re.compile(r"^[A-Za-z0-9._:\-]{1,128}$")
@@ -124,7 +125,7 @@ class BodyLimitMiddleware:
         request_id = scope.get("state", {}).get("request_id")
         max_bytes, setting = self.per_path.get(scope.get("path", ""), (self.max_bytes, "GESTURE_MAX_UPLOAD_BYTES"))
         if length is not None and length.isdigit() and int(length) > max_bytes:
-            await _send_problem(send, 413, "over-limit", "The input is over a limit", BodyTooLarge(max_bytes, setting)
+            await _send_problem(send, 413, OverLimit.code, OverLimit.title, BodyTooLarge(max_bytes, setting)
                                 .detail, request_id, limit=max_bytes, close=True, instance=scope.get("path"))
             return
         received = 0
@@ -156,7 +157,7 @@ class BodyLimitMiddleware:
         except BodyTooLarge as exc:  # only when no handler turned it into a response first
             if started:
                 raise
-            await _send_problem(send, 413, "over-limit", "The input is over a limit", exc.detail, request_id,
+            await _send_problem(send, 413, OverLimit.code, OverLimit.title, exc.detail, request_id,
                                 limit=max_bytes, close=True, instance=scope.get("path"))
         except BodyStalled as exc:
             if started:

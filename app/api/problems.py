@@ -16,7 +16,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from app.errors import GestureError
+from app.errors import GestureError, NotAcceptable, OverLimit, Unauthorized
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 # Problem types are tag URIs (RFC 4151): stable identifiers that are not meant to be dereferenced.
@@ -25,12 +25,12 @@ log = logging.getLogger("app.api")
 
 _HTTP_TITLES = {
     400: ("bad-request", "The request could not be read"),
-    401: ("unauthorized", "Authentication required"),
+    401: (Unauthorized.code, Unauthorized.title),
     404: ("not-found", "No such resource"),
     405: ("method-not-allowed", "Method not allowed"),
-    406: ("not-acceptable", "Not acceptable"),
+    406: (NotAcceptable.code, NotAcceptable.title),
     408: ("request-timeout", "The request body stalled"),
-    413: ("over-limit", "The input is over a limit"),
+    413: (OverLimit.code, OverLimit.title),
     415: ("unsupported-media-type", "Unsupported media type"),
     422: ("invalid-request", "The request is not valid"),
     500: ("internal-error", "Internal error"),

@@ -23,7 +23,15 @@ import soundfile as sf
 
 from app.motion.bvh import write_bvh
 from exporter.synth.gestures import gesture_motion
-from exporter.synth.speech import ENGINES, SAMPLE_RATE, EspeakVoice, Speech, espeak_path, resolve_engine, speak
+from exporter.synth.speech import (
+    ENGINES,
+    SAMPLE_RATE,
+    EspeakVoice,
+    Speech,
+    espeak_path,
+    resolve_engine,
+    speak,
+)
 
 MIN_CLIP_SECONDS = 2.0  # a remainder shorter than this is dropped rather than written as a clip
 

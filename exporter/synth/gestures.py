@@ -17,7 +17,13 @@ import numpy as np
 
 from app.motion.bvh import Motion
 from exporter.synth.envelopes import keyframe_track, slow_noise, stroke
-from exporter.synth.skeleton import HIP_HEIGHT, JOINT_NAMES, demo_skeleton, mirror, rest_angles
+from exporter.synth.skeleton import (
+    HIP_HEIGHT,
+    JOINT_NAMES,
+    demo_skeleton,
+    mirror,
+    rest_angles,
+)
 from exporter.synth.speech import SAMPLE_RATE, Speech, SpokenWord
 from exporter.synth.text import TRIGGERS
 

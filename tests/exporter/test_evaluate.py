@@ -9,6 +9,7 @@ import pytest
 
 from app.inference import GestureModel
 from exporter.__main__ import main
+from exporter.errors import ExporterError
 from exporter.evaluate import evaluate, format_table
 from exporter.synth import synth_corpus
 from tests.fixtures.tiny_bundle import build_tiny_bundle
@@ -63,7 +64,7 @@ def test_evaluate_command_writes_json_and_records_metrics(corpus: Path, bundles:
 
 
 def test_evaluate_too_short_data_exits_with_reason(corpus: Path, bundles: list[Path]) -> None:
-    with pytest.raises(SystemExit, match="no clip of at least"):
+    with pytest.raises(ExporterError, match="no clip of at least"):
         evaluate([GestureModel.load(bundles[0])], corpus, samples=2, segment_seconds=600.0, seed=0)
 
 

@@ -46,6 +46,10 @@ def main(argv: list[str] | None = None) -> int:
 
     import uvicorn
 
+    # The event loop shares the GIL with the inference threads; a short switch interval lets it answer
+    # health checks and move bytes within a millisecond of wanting to, instead of up to 5 ms per turn.
+    sys.setswitchinterval(0.0005)
+
     from app.api.logs import configure_logging
     from app.http_protocol import timed_h11
     from app.main import create_app
@@ -56,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
              "job_workers": args.job_workers, "data_dir": args.data_dir}
     overrides: dict[str, Any] = {k: v for k, v in flags.items() if v is not None}
     settings = Settings(**overrides)
-    log_config = configure_logging(settings.log_level)
+    configure_logging(settings.log_level)
     if args.command == "worker":
         from app.worker import run_worker
 
@@ -65,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         create_app(settings),
         host=settings.host,
         port=settings.port,
-        log_config=log_config,
+        log_config=None,  # configured above (JSON lines, written by a background thread)
         # SIGTERM: stop accepting, let in-flight requests (streams included) finish for up to this long.
         timeout_graceful_shutdown=int(settings.shutdown_grace_seconds),
         timeout_keep_alive=max(1, round(settings.keep_alive_seconds)),

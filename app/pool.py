@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import contextvars
 import threading
+from collections import deque
 from collections.abc import AsyncIterator, Callable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, ParamSpec, Protocol, TypeVar
@@ -146,45 +147,77 @@ class InferencePool:
         """Run ``fn(*args)`` in a worker; raises ServiceBusy at once when the pool is full (unless on a ticket)."""
         return await self._submit(fn, *args, ticket=ticket)
 
-    def iterate(self, produce: Callable[[Callable[[], bool]], Iterator[T]],
-                ticket: Ticket | None = None) -> AsyncIterator[T]:
-        """Run a blocking generator in one worker and hand its items to the event loop as they appear.
+    def iterate(self, produce: Callable[[Callable[[], bool]], Iterator[T]], ticket: Ticket | None = None,
+                max_buffered: int = 256) -> AsyncIterator[list[T]]:
+        """Run a blocking generator in one worker; the event loop gets its items in batches.
 
         ``produce(should_stop)`` gets a callable that turns true when the consumer went away (client
-        disconnected), so the worker stops computing frames nobody will read. Admission happens here,
-        synchronously, so a full pool raises before any response starts.
+        disconnected), so the worker stops computing frames nobody will read. Each batch is every item
+        made since the consumer last looked, so a fast worker costs one wake-up and one write per batch
+        rather than per item, and no item waits for another. At most ``max_buffered`` items wait: a
+        slow reader makes the worker pause instead of running ahead (back-pressure). Admission happens
+        here, synchronously, so a full pool raises before any response starts.
         """
         loop = asyncio.get_running_loop()
-        queue: asyncio.Queue[Any] = asyncio.Queue()
+        buffer: deque[Any] = deque()
+        room = threading.Condition()
         stop = threading.Event()
+        waiter: list[asyncio.Future[None]] = []  # the consumer's wake-up, when it waits
+
+        def wake() -> None:
+            if waiter and not waiter[0].done():
+                waiter[0].set_result(None)
+
+        def hand_over(item: Any) -> None:
+            with room:
+                while len(buffer) >= max_buffered and not stop.is_set():
+                    room.wait(0.5)
+                buffer.append(item)
+                should_wake = bool(waiter)
+            if should_wake:
+                loop.call_soon_threadsafe(wake)
 
         def pump() -> None:
             try:
                 for item in produce(stop.is_set):
-                    loop.call_soon_threadsafe(queue.put_nowait, item)
+                    hand_over(item)
                     if stop.is_set():
                         break
             except BaseException as exc:  # handed to the consumer, which re-raises it
-                loop.call_soon_threadsafe(queue.put_nowait, _Failure(exc))
+                hand_over(_Failure(exc))
             finally:
-                loop.call_soon_threadsafe(queue.put_nowait, _DONE)
+                hand_over(_DONE)
 
         future = self._submit(pump, ticket=ticket)
 
-        async def items() -> AsyncIterator[T]:
+        async def batches() -> AsyncIterator[list[T]]:
             try:
                 while True:
-                    item = await queue.get()
-                    if item is _DONE:
-                        break
-                    if isinstance(item, _Failure):
-                        raise item.exc
-                    yield item
-                await future
+                    with room:
+                        batch = list(buffer)
+                        buffer.clear()
+                        room.notify_all()
+                        if not batch:
+                            waiter[:] = [loop.create_future()]
+                    if not batch:
+                        await waiter[0]
+                        waiter.clear()
+                        continue
+                    for index, item in enumerate(batch):
+                        if item is _DONE or isinstance(item, _Failure):
+                            if index:
+                                yield batch[:index]
+                            if isinstance(item, _Failure):
+                                raise item.exc
+                            await future
+                            return
+                    yield batch
             finally:
                 stop.set()
+                with room:
+                    room.notify_all()
 
-        return items()
+        return batches()
 
     def close(self, wait: bool = True) -> None:
         """Refuse new work; with ``wait`` block until running jobs end (graceful shutdown)."""

@@ -203,22 +203,31 @@ class GestureService:
 
     async def stream(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions,
                      ticket: Ticket | None = None) -> Rendered:
-        """jsonl / sse: errors before the first byte become problems; then one chunk per generated frame."""
-        items = self.pool.iterate(lambda should_stop: self._events(audio, transcript, options, should_stop),
-                                  ticket=ticket)
-        header = await anext(items)  # raises the pipeline's error before the response starts
-        headers = header.pop("headers")
+        """jsonl / sse: errors before the first byte become problems; then the frames, in chunks as they are made."""
         encode = event_encoder(options.format)
+
+        def produce(should_stop: Callable[[], bool]) -> Iterator[dict[str, Any] | bytes]:
+            """The header as a dict (its headers go on the response), then every object already encoded."""
+            events = self._events(audio, transcript, options, should_stop)
+            yield next(events)
+            for obj in events:  # encoded in the worker, off the event loop
+                yield encode(obj)
+
+        batches = self.pool.iterate(produce, ticket=ticket)
+        first = await anext(batches)  # raises the pipeline's error before the response starts
+        header = first[0]
+        assert isinstance(header, dict)
+        headers = header.pop("headers")
 
         async def chunks() -> AsyncIterator[bytes]:
             try:
-                yield encode(header)
-                async for obj in items:
-                    yield encode(obj)
+                yield encode(header) + b"".join(first[1:])  # type: ignore[arg-type]
+                async for batch in batches:
+                    yield b"".join(batch)  # type: ignore[arg-type]
             except GestureError as exc:  # after the header a problem can only be reported in-stream
                 yield encode({"type": "error", "status": exc.status, "code": exc.code, "detail": exc.detail})
             finally:
-                await items.aclose()
+                await batches.aclose()
 
         headers["Cache-Control"] = "no-cache"
         headers["X-Accel-Buffering"] = "no"  # nginx: do not buffer the stream

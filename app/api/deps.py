@@ -41,18 +41,18 @@ class Runtime:
     runner: JobRunner | None = None
 
 
-def get_runtime(request: Request) -> Runtime:
+async def get_runtime(request: Request) -> Runtime:
     return request.app.state.runtime
 
 
 RuntimeDep = Annotated[Runtime, Depends(get_runtime)]
 
 
-def get_service(runtime: RuntimeDep) -> GestureService:
+async def get_service(runtime: RuntimeDep) -> GestureService:
     return runtime.service
 
 
-def get_store(runtime: RuntimeDep) -> ModelStore:
+async def get_store(runtime: RuntimeDep) -> ModelStore:
     return runtime.store
 
 
@@ -62,7 +62,7 @@ StoreDep = Annotated[ModelStore, Depends(get_store)]
 bearer = HTTPBearer(auto_error=False, description="Required when the service is started with GESTURE_API_KEYS.")
 
 
-def require_api_key(
+async def require_api_key(
     runtime: RuntimeDep, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
 ) -> None:
     """Bearer auth when keys are configured; compared in constant time."""
@@ -81,7 +81,7 @@ def require_api_key(
 Authorized = Depends(require_api_key)
 
 
-def api_owner(credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)],
+async def api_owner(credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)],
               runtime: RuntimeDep) -> str:
     """Who owns what this request makes: a digest of its API key (never the key), "" when keys are off."""
     if not runtime.settings.api_keys or credentials is None:
@@ -92,7 +92,7 @@ def api_owner(credentials: Annotated[HTTPAuthorizationCredentials | None, Depend
 OwnerDep = Annotated[str, Depends(api_owner)]
 
 
-def get_jobs(runtime: RuntimeDep) -> JobManager:
+async def get_jobs(runtime: RuntimeDep) -> JobManager:
     if runtime.jobs is None:
         raise JobsUnavailable("Batch jobs are not available yet (the job store is opening, or could not be "
                             "opened: see the service log); retry shortly.", retry_after=2)
@@ -110,7 +110,7 @@ class FrameRate(IntEnum):
     FPS_60 = 60
 
 
-def gesture_options(
+async def gesture_options(
     format: Annotated[Format, Query(description="bvh (text/plain), json, jsonl (NDJSON stream) or sse.")] = "bvh",
     seed: Annotated[
         int | None, Query(ge=0, lt=SEED_LIMIT, description="Same seed, same motion; unset = the service picks one.")

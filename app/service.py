@@ -226,6 +226,10 @@ class GestureService:
                     yield b"".join(batch)  # type: ignore[arg-type]
             except GestureError as exc:  # after the header a problem can only be reported in-stream
                 yield encode({"type": "error", "status": exc.status, "code": exc.code, "detail": exc.detail})
+            except Exception:  # a bug mid-stream: said in the stream, never a silently cut connection
+                log.exception("stream failed after its header")
+                yield encode({"type": "error", "status": 500, "code": "internal-error",
+                              "detail": "The server failed while generating this stream; report the request id."})
             finally:
                 await batches.aclose()
 

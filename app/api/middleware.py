@@ -172,6 +172,8 @@ async def _send_problem(send: Send, status: int, code: str, title: str, detail: 
 
     body = json.dumps(problem_body(status, code, title, detail, request_id, instance=instance, **extra)).encode()
     headers = [(b"content-type", b"application/problem+json"), (b"content-length", str(len(body)).encode())]
+    if request_id:
+        headers.append((b"x-request-id", request_id.encode()))
     if close:  # the rest of the body will not be read: the connection cannot be reused
         headers.append((b"connection", b"close"))
     await send({"type": "http.response.start", "status": status, "headers": headers})

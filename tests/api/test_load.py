@@ -13,43 +13,15 @@ from pathlib import Path
 
 import httpx
 import pytest
-import uvicorn
 
-from app.main import create_app
 from app.settings import Settings
-from tests.api.conftest import free_port
-
-
-class ThreadServer:
-    def __init__(self, settings: Settings) -> None:
-        self.app = create_app(settings)
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        config = uvicorn.Config(self.app, host="127.0.0.1", port=self.port, log_config=None, lifespan="on")
-        self.server = uvicorn.Server(config)
-        self.thread = threading.Thread(target=self.server.run, daemon=True)
-
-    def __enter__(self) -> ThreadServer:
-        self.thread.start()
-        deadline = time.monotonic() + 10
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(self.url + "/health/ready", timeout=1).status_code == 200:
-                    return self
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.02)
-        raise RuntimeError("server did not become ready")
-
-    def __exit__(self, *exc: object) -> None:
-        self.server.should_exit = True
-        self.thread.join(timeout=20)
+from tests.api.load_helpers import ThreadServer
 
 
 @pytest.fixture
-def gated(model_store: Path) -> Iterator[tuple[ThreadServer, threading.Event, threading.Event]]:
+def gated(model_store: Path, tmp_path: Path) -> Iterator[tuple[ThreadServer, threading.Event, threading.Event]]:
     """One worker, no queue; the model blocks after its first frame until ``release`` is set."""
-    settings = Settings(model_store=model_store, default_model="tiny", workers=1, queue_size=0,
+    settings = Settings(model_store=model_store, default_model="tiny", workers=1, queue_size=0, data_dir=tmp_path,
                         retry_after_seconds=3)
     with ThreadServer(settings) as srv:
         model = srv.app.state.runtime.store.get("tiny")

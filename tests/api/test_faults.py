@@ -1,0 +1,99 @@
+"""Faults: a worker that raises, SIGTERM while requests and streams run, a broken or missing store at start."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+import httpx
+
+from app.settings import Settings
+from tests.api.conftest import REPO, SERVER_ENV, Server, speech_wav
+from tests.api.load_helpers import ThreadServer
+from tests.api.test_errors import assert_problem
+from tests.fixtures.tiny_bundle import build_tiny_bundle
+
+
+def test_a_worker_raising_fails_that_request_only(model_store: Path, tmp_path: Path) -> None:
+    settings = Settings(model_store=model_store, default_model="tiny", data_dir=tmp_path)
+    with ThreadServer(settings) as srv:
+        model = srv.app.state.runtime.store.get("tiny-b")
+
+        def broken(speech, seed):  # noqa: ANN001, ANN202 - a bug deep in inference
+            yield from ()
+            raise RuntimeError("simulated fault in the generator")
+
+        model.generate = broken
+        wav = speech_wav(1.0)
+        failed = httpx.post(srv.url + "/v1/gestures", files={"audio": ("s.wav", wav)}, params={"model": "tiny-b"})
+        body = assert_problem(failed, 500, "internal-error")
+        assert "simulated" not in body["detail"]  # no internals to the client
+        streamed = httpx.post(srv.url + "/v1/gestures", files={"audio": ("s.wav", wav)},
+                              params={"model": "tiny-b", "format": "jsonl"})
+        *_, last = [json.loads(line) for line in streamed.text.splitlines()]
+        assert streamed.status_code == 200 and last["type"] == "error" and last["status"] == 500  # said, not cut
+        ok = httpx.post(srv.url + "/v1/gestures", files={"audio": ("s.wav", wav)}, params={"seed": 1})
+        assert ok.status_code == 200  # the other model, the same workers
+        assert srv.app.state.runtime.pool.admitted == 0
+
+
+def test_sigterm_lets_running_requests_and_streams_finish(tmp_path: Path) -> None:
+    """The default bundle on 40 s of speech: a stream and a BVH request in flight when SIGTERM arrives."""
+    srv = Server([sys.executable, "-m", "app", "--port", "{port}"],
+                 SERVER_ENV | {"GESTURE_DATA_DIR": str(tmp_path)}, cwd=REPO)
+    srv.wait_ready(timeout=60)
+    wav = speech_wav(40.0)
+    outcome: dict[str, object] = {}
+
+    def whole() -> None:
+        outcome["bvh"] = httpx.post(srv.url + "/v1/gestures", files={"audio": ("s.wav", wav)}, timeout=60)
+
+    lines: list[dict] = []
+    with httpx.Client(timeout=60) as client, client.stream(
+            "POST", srv.url + "/v1/gestures", files={"audio": ("s.wav", wav)}, params={"format": "jsonl"}) as stream:
+        worker = threading.Thread(target=whole)
+        worker.start()
+        lines_iter = stream.iter_lines()
+        lines.append(json.loads(next(lines_iter)))  # the stream has started
+        time.sleep(0.05)
+        srv.process.send_signal(signal.SIGTERM)
+        lines += [json.loads(line) for line in lines_iter if line]
+    worker.join(60)
+    code = srv.process.wait(40)  # it stops by itself once the work in flight is done
+    log = srv.logs()
+    assert lines[0]["type"] == "header" and lines[-1]["type"] in ("end", "error")
+    if lines[-1]["type"] == "end":
+        assert lines[-1]["frame_count"] == len(lines) - 2 == 800
+    bvh = outcome["bvh"]
+    assert isinstance(bvh, httpx.Response) and bvh.status_code in (200, 503)
+    assert code in (0, -signal.SIGTERM)  # uvicorn re-raises the signal once it has shut down cleanly
+    assert "Traceback" not in log
+
+
+def test_a_corrupt_or_missing_store_is_not_ready_and_does_not_crash(tmp_path: Path) -> None:
+    store = tmp_path / "store"
+    bundle = build_tiny_bundle(store, "only")
+    (bundle / "pose_decoder.onnx").write_bytes(b"not an onnx graph")  # corrupted after export
+    for folder in (store, tmp_path / "missing"):
+        srv = Server([sys.executable, "-m", "app", "--port", "{port}", "--model-store", str(folder)],
+                     SERVER_ENV | {"GESTURE_DATA_DIR": str(tmp_path / "data")})
+        try:
+            srv.wait_ready(path="/health/live")
+            deadline = time.monotonic() + 20
+            while (ready := httpx.get(srv.url + "/health/ready")).json().get("detail", "").endswith("loading."):
+                assert time.monotonic() < deadline
+                time.sleep(0.05)
+            assert ready.status_code == 503 and "Retry-After" not in ready.headers
+            time.sleep(0.5)
+            assert srv.process.poll() is None and httpx.get(srv.url + "/health/live").status_code == 200
+        finally:
+            _, log = srv.stop()
+        records = [json.loads(line) for line in log.splitlines() if line.strip()]
+        if folder == store:
+            [failed] = [r for r in records if r.get("message") == "bundle not served"]
+            assert failed["bundle"] == "only" and "pose_decoder.onnx" in failed["error"]
+        assert any(r.get("message") == "readiness" and r.get("ready") is False for r in records)

@@ -9,6 +9,7 @@ all pass through :func:`problem_response`.
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -124,9 +125,27 @@ async def _http_error(request: Request, exc: Exception) -> ProblemResponse:
         hint = f" (without the trailing slash: {path.rstrip('/')})" if path.endswith("/") and len(path) > 1 else ""
         detail = f"There is no resource at {path[:200]}{hint}; see /docs for the API."
     elif exc.status_code == 405:
-        detail = f"{request.method[:16]} is not allowed on {request.url.path[:200]}."
+        allowed = _allowed_methods(request)
+        detail = f"{request.method[:16]} is not allowed on {request.url.path[:200]}; use {', '.join(allowed)}."
+        exc.headers = {**(exc.headers or {}), "Allow": ", ".join(allowed)}
     extra = {"limit": exc.limit} if isinstance(exc, BodyTooLarge) else {}
     return problem_response(request, exc.status_code, code, title, detail, dict(exc.headers or {}) or None, **extra)
+
+
+def _allowed_methods(request: Request) -> list[str]:
+    """Every method some route serves at this path (Starlette's Allow names only the first route found)."""
+
+    def routes(items: list[Any]) -> Iterator[Any]:
+        for route in items:
+            inner = getattr(route, "original_router", None)
+            yield from routes(inner.routes) if inner is not None else [route]
+
+    methods: set[str] = set()
+    for route in routes(request.app.router.routes):
+        regex = getattr(route, "path_regex", None)
+        if regex is not None and regex.match(request.url.path):
+            methods |= set(getattr(route, "methods", None) or ())
+    return sorted(methods)
 
 
 def install(app: FastAPI) -> None:

@@ -90,6 +90,8 @@ def _read_service(items: list[dict[str, Any]]) -> Read:
 
 def _read_google(results: list[dict[str, Any]]) -> Read:
     notes: list[str] = []
+    if not results:
+        return "google-asr-json", [], notes
     chosen = results
     last = results[-1].get("alternatives")
     last_words = last[0].get("words") if isinstance(last, list) and last and isinstance(last[0], dict) else None

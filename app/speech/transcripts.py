@@ -131,15 +131,7 @@ def parse_transcript(data: bytes | str, *, duration: float | None = None, max_wo
     stripped = text.strip()
     if not stripped:
         return Transcript(words=(), format="empty", skipped=tuple(notes))
-    try:
-        fmt, raw, skipped = _read(stripped, text)
-    except (KeyError, IndexError, TypeError, AttributeError, ValueError, RecursionError) as exc:
-        # A reader met a layout its format never has (a list where an object belongs, a missing key):
-        # that is a malformed transcript, so the client hears what to send instead of getting a 500.
-        raise InvalidTranscript(
-            f"The transcript has the outline of a known format but not its structure ({type(exc).__name__}: {exc}); "
-            f'send it as the tool wrote it, or as [{{"word", "start", "end"}}] with times in seconds.'
-        ) from exc
+    fmt, raw, skipped = _read(stripped, text)
     if max_words is not None and len(raw) > max_words:
         raise OverLimit(f"The transcript has {len(raw)} words; the limit is {max_words}. "
                         "Split the speech into shorter clips.", limit=max_words)

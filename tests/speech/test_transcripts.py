@@ -317,3 +317,15 @@ def test_parse_transcript_mutated_documents_raise_only_invalid_transcript() -> N
             parse_transcript(json.dumps(document), duration=5.0)
         except InvalidTranscript:
             pass
+
+
+def test_a_bug_in_a_reader_is_not_blamed_on_the_client(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Readers check layouts themselves; an exception they did not mean is ours (a 500 in tests), not a 422."""
+    from app.speech import transcript_formats
+
+    def buggy(items):  # type: ignore[no-untyped-def]
+        return {}["missing"]
+
+    monkeypatch.setattr(transcript_formats, "_read_service", buggy)
+    with pytest.raises(KeyError):
+        parse_transcript('[{"word": "a", "start": 0, "end": 1}]')

@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
              "job_workers": args.job_workers, "data_dir": args.data_dir}
     overrides: dict[str, Any] = {k: v for k, v in flags.items() if v is not None}
     settings = Settings(**overrides)
-    configure_logging(settings.log_level)
+    log_config = configure_logging(settings.log_level)
     if args.command == "worker":
         from app.worker import run_worker
 
@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         create_app(settings),
         host=settings.host,
         port=settings.port,
-        log_config=None,  # configured above (JSON lines, written by a background thread)
+        log_config=log_config,
         # SIGTERM: stop accepting, let in-flight requests (streams included) finish for up to this long.
         timeout_graceful_shutdown=int(settings.shutdown_grace_seconds),
         timeout_keep_alive=max(1, round(settings.keep_alive_seconds)),

@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import atexit
 import contextvars
 import json
 import logging
 import logging.config
-import logging.handlers
 import sys
 import time
-from queue import Queue
 from typing import Any
 
 request_id_var: contextvars.ContextVar[str | None] = contextvars.ContextVar("request_id", default=None)
@@ -32,10 +29,10 @@ class JsonFormatter(logging.Formatter):
             "logger": record.name,
             "message": record.getMessage(),
         }
-        request_id = record.__dict__.get("request_id") or request_id_var.get()
+        request_id = request_id_var.get()
         if request_id:
             entry["request_id"] = request_id
-        trace_id = record.__dict__.get("trace_id") or trace_id_var.get()
+        trace_id = trace_id_var.get()
         if trace_id:  # from the caller's traceparent header, so logs join the caller's trace
             entry["trace_id"] = trace_id
         for key, value in record.__dict__.items():
@@ -64,32 +61,5 @@ def configure_logging(level: str = "info") -> dict[str, Any]:
     }
     logging.config.dictConfig(config)
     logging.captureWarnings(True)  # warnings.warn (numpy, librosa) become log records, one JSON line each
-    _write_in_background()
     return config
-
-
-class _ContextQueueHandler(logging.handlers.QueueHandler):
-    """Hands records to the writer thread, with the request and trace ids of the thread that logged."""
-
-    def prepare(self, record: logging.LogRecord) -> logging.LogRecord:
-        record.msg, record.args = record.getMessage(), None
-        for name, var in (("request_id", request_id_var), ("trace_id", trace_id_var)):
-            value = var.get()
-            if value and name not in record.__dict__:
-                record.__dict__[name] = value
-        return record
-
-
-def _write_in_background() -> None:
-    """Formatting and writing happen in one thread, not on the event loop: a burst of access lines costs
-    the loop a queue put each. The queue is flushed at exit."""
-    queue: Queue[logging.LogRecord] = Queue(-1)
-    handlers: set[logging.Handler] = set()
-    for name in ("app", "huey", "py.warnings", "uvicorn"):
-        logger = logging.getLogger(name)
-        handlers.update(logger.handlers)
-        logger.handlers = [_ContextQueueHandler(queue)]
-    listener = logging.handlers.QueueListener(queue, *handlers, respect_handler_level=True)
-    listener.start()
-    atexit.register(listener.stop)
 

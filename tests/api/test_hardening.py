@@ -270,3 +270,38 @@ def test_cors_refusal_is_a_problem(make_client: AppFactory) -> None:
     assert allowed.status_code == 200
     exposed = client.get("/health/live", headers={"Origin": "https://app.example"})
     assert "Content-Disposition" in exposed.headers["access-control-expose-headers"]
+
+
+def _frames_made(url: str, model: str) -> float:
+    with httpx.Client(base_url=url) as client:
+        return _metric(client, f'gesture_frames_generated_total{{model="{model}"}}')
+
+
+def test_queued_requests_of_clients_who_left_are_not_run(tmp_path: Path) -> None:
+    """One worker busy with a 40-s request; three more 40-s requests queue behind it and hang up: the
+    service makes the frames of the one live client, not 4 × 800."""
+    srv = Server([sys.executable, "-m", "app", "--port", "{port}"],
+                 SERVER_ENV | {"GESTURE_WORKERS": "1", "GESTURE_QUEUE_SIZE": "4", "GESTURE_DATA_DIR": str(tmp_path)})
+    srv.wait_ready(timeout=60)
+    try:
+        wav = speech_wav(40.0)
+        files = {"audio": ("s.wav", wav, "audio/wav")}
+        request = httpx.Request("POST", srv.url + "/v1/gestures", files=files)
+        raw = (f"POST /v1/gestures HTTP/1.1\r\nHost: x\r\nContent-Type: {request.headers['content-type']}\r\n"
+               f"Content-Length: {len(request.read())}\r\n\r\n").encode() + request.read()
+        live: dict[str, httpx.Response] = {}
+        first = threading.Thread(target=lambda: live.update(r=httpx.post(srv.url + "/v1/gestures", files=files,
+                                                                         timeout=60)))
+        first.start()
+        time.sleep(0.1)
+        gone = [_raw(srv.port, raw) for _ in range(3)]
+        time.sleep(0.05)
+        for sock in gone:
+            sock.close()  # hang up while queued
+        first.join(60)
+        assert live["r"].status_code == 200
+        time.sleep(1.0)
+        made = _frames_made(srv.url, "demo")
+        assert 800 <= made < 2 * 800, made
+    finally:
+        srv.stop()

@@ -123,3 +123,26 @@ def test_jobs_of_a_killed_replica_are_finished_by_the_other_on_redis(tmp_path: P
     finally:
         first.stop()
         second.stop()
+
+
+def test_an_api_only_replica_and_a_worker_process_share_the_work(tmp_path: Path, model_store: Path) -> None:
+    """GESTURE_JOB_WORKERS=0 accepts and reports; `python -m app worker` on the same data dir runs the items."""
+    common = {"GESTURE_DATA_DIR": str(tmp_path), "GESTURE_MODEL_STORE": str(model_store),
+              "GESTURE_DEFAULT_MODEL": "tiny"}
+    api = Server([sys.executable, "-m", "app", "--port", "{port}"], common | {"GESTURE_JOB_WORKERS": "0"})
+    api.wait_ready()
+    worker = None
+    try:
+        files = [("audio", ("a.wav", speech_wav(1.0), "audio/wav")), ("audio", ("b.wav", speech_wav(1.0, seed=1)))]
+        job = httpx.post(f"{api.url}/v1/jobs", params={"seed": 2}, files=files).json()
+        time.sleep(0.5)
+        assert httpx.get(f"{api.url}/v1/jobs/{job['id']}").json()["status"] == "queued"  # nobody runs it here
+        worker = Server([sys.executable, "-m", "app", "worker"], common)
+        done = _wait(api.url, job["id"], timeout=60)
+        assert done["status"] == "succeeded"
+        assert httpx.get(f"{api.url}/v1/jobs/{job['id']}/items/a").text.startswith("HIERARCHY")
+    finally:
+        api.stop()
+        if worker is not None:
+            code, log = worker.stop()
+            assert "job workers started" in log and "Traceback" not in log

@@ -1,0 +1,79 @@
+"""Peak resident memory of the service at its default settings under the largest uploads it admits.
+
+    python -m benchmarks.memory [--requests 10] [--seconds 300]
+
+Starts `python -m app` on the committed default bundle, sends ``--requests`` at once, each a WAV of
+``--seconds`` s, stereo 40 kHz 16-bit (46 MB for 300 s, under the 50 MiB body limit), and prints the
+process's resident memory before and its peak (VmHWM) after. With the defaults (2 workers + 8 waiting)
+10 requests is the worst case admission allows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import soundfile as sf
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from tests.api.conftest import Server  # noqa: E402
+
+
+def _status(pid: int) -> dict[str, int]:
+    """VmRSS and VmHWM in MiB from /proc."""
+    out = {}
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        key, _, value = line.partition(":")
+        if key in ("VmRSS", "VmHWM"):
+            out[key] = int(value.split()[0]) // 1024
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--requests", type=int, default=10)
+    parser.add_argument("--seconds", type=float, default=300.0)
+    args = parser.parse_args()
+    rate = 40000
+    t = np.arange(int(args.seconds * rate)) / rate
+    voice = (0.3 * np.sin(2 * np.pi * 180 * t) * (0.5 + 0.5 * np.sin(2 * np.pi * 4 * t))).astype(np.float32)
+    buffer = io.BytesIO()
+    sf.write(buffer, np.stack([voice, voice], axis=1), rate, subtype="PCM_16", format="WAV")
+    wav = buffer.getvalue()
+    with tempfile.TemporaryDirectory() as tmp:
+        server = Server([sys.executable, "-m", "app", "--port", "{port}"], {"GESTURE_DATA_DIR": tmp})
+        try:
+            server.wait_ready(60)
+            idle = _status(server.process.pid)
+            statuses: list[int] = []
+
+            def one() -> None:
+                response = httpx.post(server.url + "/v1/gestures", files={"audio": ("s.wav", wav)},
+                                      params={"seed": 1}, timeout=600)
+                statuses.append(response.status_code)
+
+            threads = [threading.Thread(target=one) for _ in range(args.requests)]
+            start = time.perf_counter()
+            for thread in threads:
+                thread.start()
+            for thread in threads:
+                thread.join()
+            elapsed = time.perf_counter() - start
+            after = _status(server.process.pid)
+        finally:
+            server.stop()
+    print(f"{args.requests} requests × {len(wav) / 2**20:.0f} MB ({args.seconds:g} s stereo 40 kHz): "
+          f"statuses {sorted(statuses)} in {elapsed:.1f} s")
+    print(f"resident MiB: idle {idle['VmRSS']}, peak {after['VmHWM']}, after {after['VmRSS']}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

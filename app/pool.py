@@ -214,6 +214,7 @@ class InferencePool:
                     yield batch
             finally:
                 stop.set()
+                future.cancel()  # still queued: it never runs; running: it stops at the next item
                 with room:
                     room.notify_all()
 

@@ -6,7 +6,7 @@ import asyncio
 import io
 import json
 import zipfile
-from urllib.parse import urlencode
+from urllib.parse import quote, urlencode
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, Query, Request
@@ -38,7 +38,7 @@ def job_view(job: Job) -> JobView:
     base = f"/v1/jobs/{job.id}"
     items = [{"name": i.name, "status": i.status, "duration": i.duration, "transcript": i.has_transcript,
               "seed": i.seed, "attempts": i.attempts, "started": i.started, "finished": i.finished,
-              "error": i.error, "result": f"{base}/items/{i.name}" if i.status == "succeeded" else None,
+              "error": i.error, "result": f"{base}/items/{quote(i.name)}" if i.status == "succeeded" else None,
               "note": None if i.has_transcript else "No transcript part named like this audio: the item runs on "
                                                       "the silence vector."}
              for i in job.items]

@@ -38,7 +38,7 @@ from app.speech.audio import probe_wav
 
 log = logging.getLogger("app.jobs")
 # A stem is a file name without its folder: letters, digits and . _ - space, not starting with a dot.
-_SAFE_STEM = re.compile(r"^[\w\-][\w.\- ]{0,127}$")
+_SAFE_STEM = re.compile(r"^[\w\-][\w.\- ]{0,127}$", re.ASCII)  # ASCII: it goes into headers and URLs
 _CHUNK = 1 << 20
 
 
@@ -187,10 +187,15 @@ class JobManager:
         except BaseException:
             self.files.remove(job.id)
             raise
-        if idempotency_key is not None:
-            self.store.bind_key(owner, idempotency_key, job.id)
-        for item in job.items:  # a crash before this loop ends leaves items the reaper re-enqueues
-            self.queue.put(job.id, item.name)
+        # The job exists from here on: a failure below must not turn into an error (a retry would make a
+        # second job). An item that was not enqueued is enqueued by the reaper; an unbound key is retried.
+        try:
+            if idempotency_key is not None:
+                self.store.bind_key(owner, idempotency_key, job.id)
+            for item in job.items:
+                self.queue.put(job.id, item.name)
+        except Exception:
+            log.exception("job stored but not all of it enqueued; the reaper takes it up", extra={"job": job.id})
         log.info("job accepted", extra={"job": job.id, "items": len(job.items), "audio_seconds": round(total, 2)})
         return job
 
@@ -208,11 +213,12 @@ class JobManager:
         return self.store.get_many([r.id for r in rows[offset:offset + limit]]), len(rows)
 
     def cancel(self, owner: str, job_id: str) -> Job:
-        job = self.get(owner, job_id)
-        if job.status in TERMINAL and not job.cancel_requested:
-            raise Conflict(f"Job {job_id} has already {job.status}; there is nothing to cancel.", state=job.status)
+        self.get(owner, job_id)
 
         def change(job: Job) -> None:
+            if job.status in TERMINAL and not job.cancel_requested:  # checked inside the atomic update
+                raise Conflict(f"Job {job_id} has already {job.status}; there is nothing to cancel.",
+                               state=job.status)
             now = time.time()
             job.cancel_requested = True
             for item in job.items:
@@ -230,7 +236,10 @@ class JobManager:
         """Cancel what still runs, forget the job, remove its files."""
         job = self.get(owner, job_id)
         if job.status in ACTIVE:
-            self.cancel(owner, job_id)
+            try:
+                self.cancel(owner, job_id)
+            except Conflict:  # it finished meanwhile: nothing left to stop
+                pass
         self.store.delete(job_id)
         self.files.remove(job_id)
         log.info("job deleted", extra={"job": job_id})

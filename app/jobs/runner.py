@@ -21,7 +21,7 @@ from dataclasses import replace
 from app.errors import Cancelled, GestureError
 from app.jobs.files import RESULT_SUFFIX
 from app.jobs.manager import JobManager
-from app.jobs.models import ACTIVE, TERMINAL, Item, Job
+from app.jobs.models import TERMINAL, Item, Job
 from app.service import GestureOptions, GestureService
 
 log = logging.getLogger("app.jobs")
@@ -82,13 +82,15 @@ class JobRunner:
         job, item = claimed
         files = self.manager.files
         try:
-            audio = files.audio(job_id, name).read_bytes()
-            path = files.transcript(job_id, name)
-            transcript = path.read_bytes() if item.has_transcript else None
-            options = replace(GestureOptions(**job.options), seed=item.seed)
-            rendered = self.service.render_now(audio, transcript, options, self._should_stop(job_id, name))
-            result = name + RESULT_SUFFIX[options.format]
-            files.write_atomic(files.result(job_id, result), rendered.body or b"")
+            with _Lease(self, job_id, name, self._me()) as lease:
+                audio = files.audio(job_id, name).read_bytes()
+                path = files.transcript(job_id, name)
+                transcript = path.read_bytes() if item.has_transcript else None
+                options = replace(GestureOptions(**job.options), seed=item.seed)
+                rendered = self.service.render_now(audio, transcript, options,
+                                                   lambda: self._stop.is_set() or lease.lost.is_set())
+                result = name + RESULT_SUFFIX[options.format]
+                files.write_atomic(files.result(job_id, result), rendered.body or b"")
         except Cancelled:
             self._end_cancelled(job_id, name)
             return
@@ -125,30 +127,6 @@ class JobRunner:
         item.started = now
         job.touch_times(now)
         return replace(item)
-
-    def _should_stop(self, job_id: str, name: str) -> Callable[[], bool]:
-        """Checked per frame: shutting down, the job cancelled, or the lease lost; renews the lease."""
-        renewed = time.monotonic()
-        stop = False
-
-        def renew(job: Job) -> bool:
-            item = job.item(name)
-            if item is None or item.worker != self._me() or item.status != "running" or job.cancel_requested:
-                return True
-            item.lease_until = time.time() + self.lease
-            return False
-
-        def should_stop() -> bool:
-            nonlocal renewed, stop
-            if stop or self._stop.is_set():
-                return True
-            if time.monotonic() - renewed > self.lease / 3:
-                renewed = time.monotonic()
-                outcome = self._update(job_id, renew)
-                stop = outcome is None or outcome[1]
-            return stop
-
-        return should_stop
 
     def _end_cancelled(self, job_id: str, name: str) -> None:
         if self._stop.is_set():  # shutting down: hand the item back rather than lose it
@@ -210,7 +188,7 @@ class JobRunner:
         rows = self.manager.store.index()
         queue_empty = self.manager.queue.pending() == 0
         for row in rows:
-            if row.status in ACTIVE:
+            if row.finished is None:  # active, or cancelled with an item whose worker may have died
                 for name in self._lost_items(row.id, now, queue_empty):
                     log.warning("job item lost its worker; queued again", extra={"job": row.id, "item": name})
                     self.manager.queue.put(row.id, name)
@@ -230,7 +208,8 @@ class JobRunner:
             for item in job.items:
                 expired = item.status == "running" and (item.lease_until or 0) < now
                 # queued, but the queue is empty and the job is older than a lease: its message was lost
-                unqueued = item.status == "queued" and queue_empty and now - job.created > self.lease
+                unqueued = (item.status == "queued" and queue_empty and now - job.created > self.lease
+                            and not job.cancel_requested)
                 if expired and job.cancel_requested:
                     item.status, item.finished, item.lease_until = "cancelled", now, None
                 elif expired or unqueued:
@@ -241,3 +220,42 @@ class JobRunner:
 
         outcome = self.manager.store.update(job_id, change)
         return outcome[1] if outcome else []
+
+
+class _Lease:
+    """Renews a running item's lease from its own thread while the item runs, so no long step (the features
+    of a 300-s clip, the BVH writing) lets it lapse; ``lost`` is set when the job was cancelled, deleted or
+    the item taken over. A store that is briefly unreachable costs a warning, not the item."""
+
+    def __init__(self, runner: JobRunner, job_id: str, name: str, worker: str) -> None:
+        self.runner, self.job_id, self.name, self.worker = runner, job_id, name, worker
+        self.lost = threading.Event()
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._renew_loop, name=f"lease-{name}"[:32], daemon=True)
+
+    def __enter__(self) -> _Lease:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._done.set()
+        self._thread.join()
+
+    def _renew_loop(self) -> None:
+        while not self._done.wait(self.runner.lease / 3):
+            try:
+                outcome = self.runner.manager.store.update(self.job_id, self._renew)
+            except Exception:  # the current lease still holds; try again at the next beat
+                log.warning("job lease not renewed; retrying", exc_info=True,
+                            extra={"job": self.job_id, "item": self.name})
+                continue
+            if outcome is None or outcome[1]:
+                self.lost.set()
+                return
+
+    def _renew(self, job: Job) -> bool:
+        item = job.item(self.name)
+        if item is None or item.worker != self.worker or item.status != "running" or job.cancel_requested:
+            return True
+        item.lease_until = time.time() + self.runner.lease
+        return False

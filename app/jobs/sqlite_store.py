@@ -54,10 +54,11 @@ class SqliteJobStore:
         db.execute("begin immediate")
         try:
             yield db
+            db.execute("commit")
         except BaseException:
-            db.execute("rollback")
+            if db.in_transaction:  # never leave this thread's connection holding the write lock
+                db.execute("rollback")
             raise
-        db.execute("commit")
 
     @staticmethod
     def _row(job: Job) -> tuple[str, str, str, float, float | None, str]:

@@ -137,3 +137,9 @@ def _submit_and_finish_cancel(manager: JobManager) -> None:
 
     manager.store.update(job.id, done)
     manager.cancel("", job.id)  # a finished job has nothing to cancel: 409
+
+
+def test_item_names_are_ascii_for_headers_and_urls() -> None:
+    with pytest.raises(InvalidJob, match="日本"):
+        pair_parts([part("audio", "日本.wav")], 10)
+    assert pair_parts([part("audio", "take 1.wav")], 10)[0][0] == "take 1"

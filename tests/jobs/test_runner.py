@@ -149,3 +149,50 @@ def test_deleting_a_running_job_drops_its_result(manager: JobManager, runner: Jo
 def test_job_options_round_trip(manager: JobManager) -> None:
     job, _ = _submit(manager)
     assert replace(GestureOptions(**manager.get("", job.id).options), seed=9) == GestureOptions(format="json", seed=9)
+
+
+def test_a_cancelled_job_whose_worker_died_finishes_and_expires(manager: JobManager, runner: JobRunner) -> None:
+    job, _ = _submit(manager, names=("a", "b"))
+    _drain_without_running(manager)
+    manager.store.update(job.id, lambda j: _hold(j, "dead-worker", time.time() - 1))
+    manager.cancel("", job.id)
+    assert manager.get("", job.id).finished is None  # item a still looks like it runs
+    runner.reap()
+    done = manager.get("", job.id)
+    assert [i.status for i in done.items] == ["cancelled", "cancelled"] and done.finished is not None
+    runner.reap(now=time.time() + runner.retention + 1)
+    assert manager.store.get(job.id) is None
+
+
+def test_the_lease_is_renewed_through_a_long_step(manager: JobManager, tiny_service: GestureService) -> None:
+    """A step longer than the lease (here 2 s against 0.6 s) does not make the reaper take the item away."""
+    runner = JobRunner(manager, tiny_service, workers=0, lease_seconds=0.6, retention_seconds=3600.0)
+
+    class SlowService:
+        store = tiny_service.store
+
+        def render_now(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+            for _ in range(8):
+                time.sleep(0.25)
+                runner.reap()  # the reaper runs meanwhile, as it does in its own thread
+            return tiny_service.render_now(*args, **kwargs)
+
+    runner.service = SlowService()  # type: ignore[assignment]
+    job, _ = _submit(manager, names=("a",))
+    assert manager.queue.take()
+    item = manager.get("", job.id).items[0]
+    assert (item.status, item.attempts) == ("succeeded", 1)
+    assert manager.queue.pending() == 0  # never re-enqueued
+
+
+def test_a_job_stored_but_not_enqueued_is_still_accepted(manager: JobManager, runner: JobRunner) -> None:
+    def broken_put(job_id: str, item: str) -> None:
+        raise ConnectionError("queue backend down")
+
+    manager.queue.put = broken_put  # type: ignore[method-assign]
+    job, created = _submit(manager, names=("a",))
+    assert created and manager.store.get(job.id) is not None  # not an error: a retry would make a second job
+    del manager.queue.put
+    runner.reap(now=time.time() + 2 * runner.lease)  # the reaper finds the unqueued item
+    _drain(manager)
+    assert manager.get("", job.id).status == "succeeded"

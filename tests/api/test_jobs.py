@@ -182,3 +182,14 @@ def test_jobs_appear_in_metrics(http: httpx.Client) -> None:
     assert 'gesture_jobs{state="succeeded"}' in text and "gesture_job_queue_depth" in text
     assert 'gesture_job_items_total{status="succeeded"}' in text
     assert 'route="/v1/jobs/{job_id}"' in text  # templates, not ids, as labels
+
+
+def test_jobs_item_names_with_spaces_have_working_links(http: httpx.Client) -> None:
+    files = [("audio", ("take 1.wav", speech_wav(1.0), "audio/wav"))]
+    job = wait_for(http, http.post("/v1/jobs", files=files).json()["id"])
+    [item] = job["items"]
+    assert item["name"] == "take 1" and item["result"].endswith("/items/take%201")
+    result = http.get(item["result"])
+    assert result.status_code == 200 and 'filename="take 1.bvh"' in result.headers["content-disposition"]
+    assert_problem(http.post("/v1/jobs", files=[("audio", ("日本.wav", speech_wav(1.0), "audio/wav"))]),
+                   422, "invalid-job")

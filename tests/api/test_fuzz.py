@@ -29,7 +29,7 @@ def test_openapi_fuzz_finds_no_server_error_and_no_schema_violation(tmp_path: Pa
              "-H", "Authorization: Bearer fuzz-key", "--mode", "all", "--checks", "all",
              "--exclude-checks", "positive_data_acceptance", "--max-examples", "10", "--max-time", "75",
              "--seed", "1", "--report-dir", str(tmp_path / "report")],
-            capture_output=True, text=True, timeout=240)
+            capture_output=True, text=True, timeout=240, cwd=tmp_path)  # its cache stays out of the checkout
     finally:
         _, log = srv.stop()
     assert run.returncode == 0, run.stdout[-6000:]

@@ -15,7 +15,12 @@ from app import __version__
 from app.api import gestures, health, jobs, metrics, models, problems
 from app.api.deps import Runtime
 from app.api.metrics import Metrics
-from app.api.middleware import BodyLimitMiddleware, ProblemCORSMiddleware, RequestContextMiddleware
+from app.api.middleware import (
+    AdmissionMiddleware,
+    BodyLimitMiddleware,
+    ProblemCORSMiddleware,
+    RequestContextMiddleware,
+)
 from app.api.schemas import GestureMotion, Problem
 from app.pool import InferencePool
 from app.inference.store import ModelStore
@@ -102,7 +107,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(health.router)
     app.include_router(metrics.router)
 
-    # Last added = outermost: request context wraps CORS wraps the body limit wraps the routes.
+    # Last added = outermost: request context wraps CORS wraps the body limit wraps admission wraps the routes.
+    app.add_middleware(AdmissionMiddleware, pool=runtime.pool)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes,
                        per_path={"/v1/jobs": (settings.max_job_upload_bytes, "GESTURE_MAX_JOB_UPLOAD_BYTES")},
                        stall_seconds=settings.body_timeout_seconds)

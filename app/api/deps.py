@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import hashlib
 import hmac
-from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import TYPE_CHECKING, Annotated
@@ -143,20 +142,17 @@ def _duplicate(field: str) -> RequestValidationError:
                                     "msg": f"Send one '{field}' part; this request has several."}])
 
 
-async def read_upload(request: Request, runtime: RuntimeDep) -> AsyncIterator[Upload]:
-    """Admit, then parse the multipart body (size-limited by the middleware); files are closed afterwards.
+async def read_upload(request: Request, runtime: RuntimeDep) -> Upload:
+    """Parse the multipart body (size-limited by the middleware) of a request already admitted.
 
-    Admission comes first, so at most ``workers + queue_size`` bodies are held at once (503 beyond).
+    AdmissionMiddleware gave the request its place in the pool before the body was read, so at most
+    ``workers + queue_size`` bodies are held at once (503 beyond).
     """
     content_type = request.headers.get("content-type", "")
     if not content_type.startswith("multipart/form-data"):
         raise HTTPException(415, "Send multipart/form-data with an 'audio' file part (and optionally "
                                  f"'transcript'); got {content_type or 'no content type'}.")
-    ticket = runtime.pool.admit()
-    try:
-        yield await _parse_upload(request, runtime.settings.max_transcript_bytes, ticket)
-    finally:
-        ticket.release()  # a no-op once a job has run on it
+    return await _parse_upload(request, runtime.settings.max_transcript_bytes, request.state.ticket)
 
 
 async def _parse_upload(request: Request, max_transcript: int, ticket: Ticket) -> Upload:

@@ -21,7 +21,8 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from app.api.logs import request_id_var, trace_id_var
 from app.api.metrics import Metrics
 from app.api.problems import BodyStalled, BodyTooLarge, problem_body
-from app.errors import OverLimit
+from app.errors import OverLimit, ServiceBusy
+from app.pool import InferencePool
 
 log = logging.getLogger("app.access")
 _SANE_ID = re.compile(r"^[A-Za-z0-9._:\-]{1,128}$")
@@ -166,12 +167,42 @@ class BodyLimitMiddleware:
                                 close=True, instance=scope.get("path"))
 
 
+class AdmissionMiddleware:
+    """POST /v1/gestures takes its place in the inference pool here, at the edge: a full service answers
+    503 at once, before routing, dependency solving or reading the body, which keeps the event loop free
+    for the requests it can serve. The place travels to the route in ``scope["state"]["ticket"]``."""
+
+    def __init__(self, app: ASGIApp, pool: InferencePool, path: str = "/v1/gestures") -> None:
+        self.app = app
+        self.pool = pool
+        self.path = path
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope.get("method") != "POST" or scope.get("path") != self.path:
+            await self.app(scope, receive, send)
+            return
+        try:
+            ticket = self.pool.admit()
+        except ServiceBusy as exc:
+            retry = [(b"retry-after", str(exc.extra.get("retry_after", 1)).encode())]
+            await _send_problem(send, 503, exc.code, exc.title, exc.detail, scope.get("state", {}).get("request_id"),
+                                instance=self.path, headers=retry)
+            return
+        scope.setdefault("state", {})["ticket"] = ticket
+        try:
+            await self.app(scope, receive, send)
+        finally:
+            ticket.release()  # a no-op once a job has run on it
+
+
 async def _send_problem(send: Send, status: int, code: str, title: str, detail: str, request_id: str | None,
-                        close: bool = False, instance: str | None = None, **extra: object) -> None:
+                        close: bool = False, instance: str | None = None,
+                        headers: list[tuple[bytes, bytes]] | None = None, **extra: object) -> None:
     import json
 
     body = json.dumps(problem_body(status, code, title, detail, request_id, instance=instance, **extra)).encode()
-    headers = [(b"content-type", b"application/problem+json"), (b"content-length", str(len(body)).encode())]
+    headers = [(b"content-type", b"application/problem+json"), (b"content-length", str(len(body)).encode()),
+               *(headers or [])]
     if request_id:
         headers.append((b"x-request-id", request_id.encode()))
     if close:  # the rest of the body will not be read: the connection cannot be reused

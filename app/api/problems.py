@@ -17,7 +17,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from app.errors import GestureError, NotAcceptable, OverLimit, Unauthorized
+from app.errors import GestureError, NotAcceptable, OverLimit, ServiceBusy, Unauthorized
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 # Problem types are tag URIs (RFC 4151): stable identifiers that are not meant to be dereferenced.
@@ -96,7 +96,7 @@ def gesture_error_response(request: Request | None, exc: GestureError) -> Proble
         headers["Retry-After"] = str(extra.get("retry_after", 1))
     if exc.status == 401:
         headers["WWW-Authenticate"] = str(extra.pop("challenge", 'Bearer realm="gestures"'))
-    if exc.status >= 500:
+    if exc.status >= 500 and not isinstance(exc, ServiceBusy):  # busy is load, counted in metrics, not a fault
         log.warning("server-side error", extra={"code": exc.code, "detail": exc.detail})
     return problem_response(request, exc.status, exc.code, exc.title, exc.detail, headers or None, **extra)
 

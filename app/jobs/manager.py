@@ -7,6 +7,7 @@ folder is renamed to the job's, the job document is inserted, and only then are 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -236,10 +237,8 @@ class JobManager:
         """Cancel what still runs, forget the job, remove its files."""
         job = self.get(owner, job_id)
         if job.status in ACTIVE:
-            try:
+            with contextlib.suppress(Conflict):  # it finished meanwhile: nothing left to stop
                 self.cancel(owner, job_id)
-            except Conflict:  # it finished meanwhile: nothing left to stop
-                pass
         self.store.delete(job_id)
         self.files.remove(job_id)
         log.info("job deleted", extra={"job": job_id})

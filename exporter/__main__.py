@@ -11,6 +11,7 @@ COMMANDS = {
     "dataset": "Build aligned 20 FPS features and motion from a GENEA-layout folder.",
     "train": "Train the speech-gesture GAN on a features folder.",
     "export": "Export a trained run to a model bundle (ONNX) with a parity check.",
+    "reexport": "Rewrite a bundle's graphs with this exporter, from the bundle's own weights.",
     "evaluate": "Print acceleration, jerk and RMSE of a bundle against ground truth.",
     "text-encoder": "Export a Hugging Face BERT-family encoder to ONNX with its tokenizer.",
 }

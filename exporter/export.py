@@ -159,7 +159,7 @@ def export_graphs(generator: GestureGenerator, folder: Path) -> None:
             torch.onnx.export(
                 module.eval(), args, str(path), dynamo=False, opset_version=OPSET, input_names=inputs,
                 output_names=[output], dynamic_axes={n: {axes: name} for n in [*inputs, output]},
-                do_constant_folding=True,
+                do_constant_folding=False,  # initializers keep their parameter names; ORT folds at load
             )
     generator.eval()  # the exporter restores the wrapper's mode on the whole tree; make sure dropout is off
 
@@ -298,13 +298,13 @@ def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, versi
         export_graphs(generator, staging)
         shutil.copyfile(run.skeleton, staging / SKELETON)
         manifest = build_manifest(run, name or out.name, version, text_encoder, hash_files(staging, BUNDLE_FILES))
-        _write_manifest(staging, manifest)
+        write_manifest(staging, manifest)
         parity = check_parity(generator, staging)
         print(f"parity: max |torch - onnxruntime| = {parity:.3e} rad over {PARITY_FRAMES} frames (tolerance {PARITY_TOLERANCE:g})")
         if not parity <= PARITY_TOLERANCE:  # also catches NaN
             raise ExporterError(f"parity check failed: {parity:.3e} rad > {PARITY_TOLERANCE:g}; no bundle written.")
         manifest["parity"] = {"max_abs_rad": parity, "frames": PARITY_FRAMES, "tolerance": PARITY_TOLERANCE}
-        _write_manifest(staging, manifest)
+        write_manifest(staging, manifest)
         if out.exists():
             shutil.rmtree(out)
         staging.rename(out)
@@ -314,7 +314,7 @@ def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, versi
     return parity
 
 
-def _write_manifest(folder: Path, manifest: dict[str, Any]) -> None:
+def write_manifest(folder: Path, manifest: dict[str, Any]) -> None:
     (folder / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
 
 

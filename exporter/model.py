@@ -122,46 +122,38 @@ class ModelConfig:
 # GRU recurrence from precomputed input gates (nn.GRU's equations and parameter layout).
 #   r = σ(W_ir x + b_ir + W_hr h + b_hr)   z = σ(W_iz x + b_iz + W_hz h + b_hz)
 #   n = tanh(W_in x + b_in + r ⊙ (W_hn h + b_hn))   h' = (1 - z) ⊙ n + z ⊙ h
+# Both directions run in one batched step: direction 0 walks window positions 0 → S-1, direction 1
+# walks S-1 → 0, so step s of the pair reads position s and S-1-s. Half the steps and few, large ONNX
+# nodes; the runtime's cost is per node, not per multiply-add, for tensors this size.
 # ---------------------------------------------------------------------------------------------------
 
 
-def gru_step(gi: torch.Tensor, h: torch.Tensor, w_hh: torch.Tensor, b_hh: torch.Tensor) -> torch.Tensor:
-    """One GRU step. gi: (..., 3H) input gates W_ih x + b_ih (order r, z, n); h: (..., H) -> (..., H)."""
-    gh = F.linear(h, w_hh, b_hh)  # (..., 3H)
-    size = h.shape[-1]
-    rz = torch.sigmoid(gi[..., : 2 * size] + gh[..., : 2 * size])  # r and z in one op: fewer autograd nodes
-    r, z = rz[..., :size], rz[..., size:]
-    n = torch.tanh(torch.addcmul(gi[..., 2 * size :], r, gh[..., 2 * size :]))
-    return torch.lerp(n, h, z)  # = (1 - z) n + z h
+def gru_steps(gates: torch.Tensor, w_hh: torch.Tensor, b_ih: torch.Tensor, b_hh: torch.Tensor) -> torch.Tensor:
+    """Both directions of one GRU layer over every window.
 
-
-def bigru_windows(
-    gates: list[torch.Tensor], gru: nn.GRU, layer: int, steps: int, frames: int, shared: bool
-) -> list[torch.Tensor]:
-    """Run one bidirectional GRU layer over every window of `steps` positions.
-
-    gates[d]: the input gates of direction d (0 forward, 1 reverse). shared=True (layer 0): one row per
-    frame, (B, frames + steps - 1, 3H), and window t at position k uses row t + k. shared=False (deeper
-    layers): per position, (steps, B, frames, 3H), and window t at position k uses gates[d][k][:, t].
-    Returns the layer output per window position: a list of `steps` tensors (B, frames, 2H).
+    gates: (S, 2, N, 3H) input gates W_ih x of step s (order r, z, n; biases not yet added) for N windows;
+    w_hh: (2, H, 3H) transposed recurrent weights; b_ih, b_hh: (2, 1, 3H). Returns (S, 2, N, H) in step order.
+    The biases join the small per-step tensors, not the large gate tensor (one pass less over memory).
     """
-    def at(d: int, k: int) -> torch.Tensor:
-        return gates[d][:, k : k + frames] if shared else gates[d][k]
+    size = w_hh.shape[1]
+    b_rz = b_ih[..., : 2 * size] + b_hh[..., : 2 * size]
+    b_gh = torch.cat((b_rz, b_hh[..., 2 * size :]), dim=-1)  # r, z: both biases; n: b_hn stays inside r ⊙ (.)
+    b_in = b_ih[..., 2 * size :]
+    h = gates.new_zeros(gates.shape[1:-1] + (size,))  # (2, N, H): every window starts at 0
+    states = []
+    for gi in gates.unbind(0):
+        gh = torch.matmul(h, w_hh) + b_gh  # (2, N, 3H)
+        rz = torch.sigmoid(gi[..., : 2 * size] + gh[..., : 2 * size])  # r and z in one op
+        r, z = rz[..., :size], rz[..., size:]
+        n = torch.tanh(gi[..., 2 * size :] + b_in + r * gh[..., 2 * size :])
+        h = n + z * (h - n)  # = (1 - z) n + z h; torch.lerp exports as a slow Where
+        states.append(h)
+    return torch.stack(states)
 
-    suffix = f"_l{layer}"
-    outs: list[list[torch.Tensor]] = [[], []]
-    for d, tag in enumerate(("", "_reverse")):
-        w_hh = getattr(gru, "weight_hh" + suffix + tag)
-        b_hh = getattr(gru, "bias_hh" + suffix + tag)
-        g0 = at(d, 0)
-        h = g0.new_zeros(g0.shape[:-1] + (gru.hidden_size,))  # (B, frames, H): every window starts at 0
-        order = range(steps) if d == 0 else range(steps - 1, -1, -1)
-        for k in order:
-            h = gru_step(at(d, k), h, w_hh, b_hh)
-            outs[d].append(h)
-        if d == 1:
-            outs[d].reverse()  # position order
-    return [torch.cat((f, b), dim=-1) for f, b in zip(outs[0], outs[1])]
+
+def direction_params(gru: nn.GRU, name: str, layer: int) -> torch.Tensor:
+    """nn.GRU's parameter `name` of one layer for both directions, stacked: (2, ...)."""
+    return torch.stack([getattr(gru, f"{name}_l{layer}{tag}") for tag in ("", "_reverse")])
 
 
 class GestureGenerator(nn.Module):
@@ -211,32 +203,55 @@ class GestureGenerator(nn.Module):
         """
         c = self.config
         frames = x.shape[1] - c.window + 1
+        batch = x.shape[0]
         if c.use_gru:
-            positions = self._bigru_shared(x, frames)
+            positions = self._bigru_shared(x, frames)  # (30, B*T, 128)
+            flat = positions.transpose(0, 1).reshape(batch, frames, -1)  # (B, T, 30 * 128), position-major
         else:
             y = self.frame_encoder(x)  # (B, T + 29, 128) once per frame, then windows are slices
-            positions = [y[:, k : k + frames] for k in range(c.window)]
-        flat = torch.cat(positions, dim=-1)  # (B, T, 30 * 128): position-major like flattening (30, 128)
+            flat = torch.cat([y[:, k : k + frames] for k in range(c.window)], dim=-1)
         return self.reduce(torch.tanh(self.project(flat)))
 
-    def _bigru_shared(self, x: torch.Tensor, frames: int) -> list[torch.Tensor]:
-        """Bi-GRU over every window with layer 0's input projection computed once per frame."""
+    def _bigru_shared(self, x: torch.Tensor, frames: int) -> torch.Tensor:
+        """Bi-GRU over every window of x (B, T + S - 1, D): the layer output per position, (S, B*T, 2H).
+
+        Step s pairs the forward direction at window position s with the reverse one at S-1-s, and the
+        gates of all windows of a step are one (2, B*T, 3H) tensor.
+        """
         gru, c = self.gru, self.config
-        # Layer 0: W_ih x + b_ih of a frame is the same in all 30 windows that contain it.
-        gates = [
-            F.linear(x, getattr(gru, "weight_ih_l0" + t), getattr(gru, "bias_ih_l0" + t)) for t in ("", "_reverse")
-        ]  # 2 x (B, T + 29, 3H)
-        positions = bigru_windows(gates, gru, 0, c.window, frames, shared=True)  # 30 x (B, T, 128)
-        for layer in range(1, c.gru_layers):
-            stacked = torch.stack(positions)  # (30, B, T, 128)
-            stacked = F.dropout(stacked, gru.dropout, self.training)
-            # Deeper layers see window-specific states, so their projection is per window position.
-            layer_gates = [
-                F.linear(stacked, getattr(gru, f"weight_ih_l{layer}{t}"), getattr(gru, f"bias_ih_l{layer}{t}"))
-                for t in ("", "_reverse")
-            ]  # 2 x (30, B, T, 3H)
-            positions = bigru_windows(layer_gates, gru, layer, c.window, frames, shared=False)
-        return positions
+        steps, batch, length = c.window, x.shape[0], x.shape[1]
+        device = x.device
+        # Layer 0: W_ih x of a frame is the same in all 30 windows that contain it: project every frame once,
+        # then one gather lays the windows out by step: window t at step s reads frame t + s (reverse: t + S-1-s).
+        w_ih = direction_params(gru, "weight_ih", 0).transpose(1, 2)  # (2, D, 3H)
+        projected = torch.matmul(x.unsqueeze(1), w_ih)  # (B, 2, L, 3H)
+        step = torch.arange(steps, device=device)
+        start = torch.stack((step, steps - 1 - step), dim=1)  # (S, 2): first frame read at each step
+        frame = (
+            torch.arange(batch, device=device)[:, None] * (2 * length)  # (B, 1)
+            + torch.arange(frames, device=device)[None]  # (1, T)
+        )
+        index = start[:, :, None, None] + torch.arange(2, device=device)[:, None, None] * length + frame  # (S, 2, B, T)
+        gates = projected.reshape(batch * 2 * length, -1)[index].reshape(steps, 2, batch * frames, -1)
+        states = torch.zeros(0)
+        for layer in range(c.gru_layers):
+            if layer:
+                # Deeper layers see window-specific states. Step s of direction d needs the previous layer's
+                # output at its position: forward states of step s with reverse states of step S-1-s, and
+                # the mirror for the reverse direction, i.e. [states ⊕ states flipped in step and direction].
+                inputs = torch.cat((states, states.flip((0, 1))), dim=-1)  # (S, 2, N, 2H)
+                inputs = F.dropout(inputs, gru.dropout, self.training)
+                w_ih = direction_params(gru, "weight_ih", layer).transpose(1, 2)  # (2, 2H, 3H), input [own ⊕ other]
+                other = w_ih[1].reshape(2, -1, w_ih.shape[-1]).flip(0).reshape(-1, w_ih.shape[-1])
+                gates = torch.matmul(inputs, torch.stack((w_ih[0], other)))  # reverse reads [reverse ⊕ forward]
+            states = gru_steps(
+                gates,
+                direction_params(gru, "weight_hh", layer).transpose(1, 2),
+                direction_params(gru, "bias_ih", layer).unsqueeze(1),
+                direction_params(gru, "bias_hh", layer).unsqueeze(1),
+            )  # (S, 2, N, H)
+        # Window position k: forward state of step k ⊕ reverse state of step S-1-k.
+        return torch.cat((states[:, 0], states[:, 1].flip(0)), dim=-1)
 
     def encode_context_naive(self, x: torch.Tensor) -> torch.Tensor:
         """Reference: nn.GRU over each unfolded window (what the paper's model literally computes)."""

@@ -47,10 +47,11 @@ def bvh_text(model: GestureModel, features: np.ndarray, fps: int) -> str:
 class FrameEncoder:
     """Turns model frames into output frame objects (``{"type": "frame", "index", "time", "rotations"}``).
 
-    Feed model frames with :meth:`push` as they are generated and call :meth:`finish` at the end; each
-    call returns the output frames that are complete. The output rate follows app.motion.resample (same
-    frame count rule, slerp, continuous expmaps; Euler angles unwrapped over time as in the BVH), applied
-    one frame at a time so a stream can send frame j before frame j+1 exists.
+    Feed model frames with :meth:`push` as they are generated, one or a block at a time, and call
+    :meth:`finish` at the end; each call returns the output frames that are complete. The output rate
+    follows app.motion.resample (same frame count rule, slerp, continuous expmaps; Euler angles unwrapped
+    over time as in the BVH), so a stream can send frame j before frame j+1 exists. A block is converted
+    in a few array operations, so pushing blocks costs little more per frame than the whole-body path.
     """
 
     def __init__(self, model: GestureModel, source_frames: int, options: Any) -> None:
@@ -64,65 +65,68 @@ class FrameEncoder:
         self._by_order: dict[str, list[int]] = {}
         for k, name in enumerate(model.joints):
             self._by_order.setdefault(skeleton.joints[skeleton.index(name)].rotation_order, []).append(k)
-        self._src: list[np.ndarray] = []  # model frames received so far, (joints, 3) radians
+        self._received = 0  # model frames received so far
+        self._tail: np.ndarray | None = None  # the last of them, (joints, 3): a span may start there
         self._resampled = 0  # output frames resampled so far
         self._next = 0  # next output index to emit
         self._last_expmap: np.ndarray | None = None  # (joints, 3) previous output, for continuity
         self._last_euler: np.ndarray | None = None  # (joints, 3) previous output, for unwrapping
 
-    def _span(self, j: int) -> tuple[int, int, float]:
-        """Model frames a, b and weight w so that output j = slerp(frame a, frame b, w) (exact integers)."""
-        num = j * self.model.fps
-        a = num // self.fps
-        w = (num % self.fps) / self.fps
-        return a, (a + 1 if w else a), w
-
-    def _expmap_at(self, j: int) -> np.ndarray:
-        a, b, w = self._span(j)
-        if self.fps == self.model.fps:
-            return self._src[a]
-        q = slerp_quaternions(expmap_to_quaternion(self._src[a]), expmap_to_quaternion(self._src[b]), np.array(w))
-        out = quaternion_to_expmap(q)
-        if self._last_expmap is not None:  # nearest 2π-equivalent to the previous output frame
-            out = continuous_expmap(np.stack([self._last_expmap, out]))[1]
-        return out
-
-    def push(self, frame: np.ndarray) -> list[dict[str, Any]]:
-        """Accept the next model frame (pose_dim,) radians; return the output frames it completes."""
-        self._src.append(np.asarray(frame, dtype=np.float64).reshape(-1, 3))
-        return self._emit(self._complete())
+    def push(self, frames: np.ndarray) -> list[dict[str, Any]]:
+        """Accept the next model frame (pose_dim,) or block (n, pose_dim), radians; return completed output frames."""
+        block = np.asarray(frames, dtype=np.float64).reshape(-1, len(self.model.joints), 3)
+        if not len(block):
+            return []
+        return self._emit(self._complete(block))
 
     def finish(self) -> list[dict[str, Any]]:
         """Nothing is normally left (no output frame lies after the last model frame); kept for safety."""
-        return self._emit(self._complete())
+        return []
 
     def encode_all(self, features: np.ndarray) -> list[dict[str, Any]]:
         """Every output frame of a whole (frames, pose_dim) rollout: exactly the frames a stream sends."""
-        expmaps: list[np.ndarray] = []
-        for row in features:  # same per-frame resampling as a stream; positions in one batch at the end
-            self._src.append(np.asarray(row, dtype=np.float64).reshape(-1, 3))
-            expmaps.extend(self._complete())
-        return self._emit(expmaps)
+        return self.push(features)
 
-    def _complete(self) -> list[np.ndarray]:
-        """Output expmaps (joints, 3) that the model frames received so far determine, in order."""
-        out = []
-        while self._resampled < self.total and self._span(self._resampled)[1] < len(self._src):
-            expmap = self._expmap_at(self._resampled)
-            self._last_expmap = expmap
-            self._resampled += 1
-            out.append(expmap)
+    def _complete(self, block: np.ndarray) -> np.ndarray:
+        """Output expmaps (n, joints, 3) that the frames received so far determine, in order.
+
+        Output j is slerp(model frame a, a + 1, w) with j · src = a · dst + w · dst (exact integers); it is
+        complete once its later frame has arrived, i.e. for every j ≤ (received - 1) · dst / src.
+        """
+        base = self._received - (self._tail is not None)  # model index of source[0]
+        source = block if self._tail is None else np.concatenate([self._tail[None], block])
+        self._received += len(block)
+        self._tail = block[-1]
+        src, dst = self.model.fps, self.fps
+        end = min(self.total, (self._received - 1) * dst // src + 1)
+        j = np.arange(self._resampled, end)
+        self._resampled = max(self._resampled, end)
+        if not len(j):
+            return np.empty((0,) + block.shape[1:])
+        a, rest = np.divmod(j * src, dst)
+        if src == dst:
+            return source[a - base]
+        w = rest / dst
+        b = a + (rest > 0)
+        q = slerp_quaternions(expmap_to_quaternion(source[a - base]), expmap_to_quaternion(source[b - base]),
+                              w[:, None])
+        out = quaternion_to_expmap(q)
+        if self._last_expmap is not None:  # each frame the nearest 2π-equivalent to the one before
+            out = continuous_expmap(np.concatenate([self._last_expmap[None], out]))[1:]
+        else:
+            out = continuous_expmap(out)
+        self._last_expmap = out[-1]
         return out
 
-    def _emit(self, expmaps: list[np.ndarray]) -> list[dict[str, Any]]:
-        if not expmaps:
+    def _emit(self, block: np.ndarray) -> list[dict[str, Any]]:
+        """(n, joints, 3) output expmaps → frame objects, rotations as asked, positions batched."""
+        if not len(block):
             return []
-        block = np.stack(expmaps)  # (n, joints, 3)
         positions = None
         if self.positions:  # forward kinematics batched: one call per push, not per frame
-            flat = block.reshape(len(expmaps), -1)
+            flat = block.reshape(len(block), -1)
             positions = np.round(feature_positions(flat, self.model.template, joints=self.model.joints), DECIMALS)
-        rotations = np.round(self._rotations(block), DECIMALS).reshape(len(expmaps), -1).tolist()
+        rotations = np.round(self._rotations(block), DECIMALS).reshape(len(block), -1).tolist()
         objs = []
         for k, row in enumerate(rotations):
             index = self._next + k

@@ -132,34 +132,35 @@ class GestureService:
         return Prepared(model, speech, seed, decoded.duration, parsed, options)
 
     def frames(self, prepared: Prepared, should_stop: Callable[[], bool] = lambda: False) -> Iterator[np.ndarray]:
-        """The model's 20 FPS expmap frames as they are produced, counted for metrics."""
+        """The model's 20 FPS expmap frames in small blocks (n, pose_dim) as they are produced, counted for metrics."""
         n = 0
         try:
-            for frame in prepared.model.generate(prepared.speech, prepared.seed):
+            for block in prepared.model.generate(prepared.speech, prepared.seed):
                 if should_stop():
                     break
-                n += 1
-                yield frame
+                n += len(block)
+                yield block
         finally:
             self.on_frames(prepared.model.name, n)
 
     def _events(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions,
-                should_stop: Callable[[], bool]) -> Iterator[dict[str, Any]]:
-        """The stream's objects: header (with the response headers), one per output frame, end."""
+                should_stop: Callable[[], bool]) -> Iterator[dict[str, Any] | list[dict[str, Any]]]:
+        """The stream's objects: the header (with the response headers), then lists of frames as each
+        block of the rollout completes them, then ``[end]``."""
         prepared = self.prepare(audio, transcript, options)
         yield {"type": "header", **prepared.describe(), "headers": prepared.headers()}
         encoder = FrameEncoder(prepared.model, prepared.speech.frames, options)
         sent = 0
-        for frame in self.frames(prepared, should_stop):
-            for obj in encoder.push(frame):
-                sent += 1
-                yield obj
+        for block in self.frames(prepared, should_stop):
+            objs = encoder.push(block)
+            sent += len(objs)
+            if objs:
+                yield objs
         if should_stop():
             return
-        for obj in encoder.finish():
-            sent += 1
-            yield obj
-        yield {"type": "end", "frame_count": sent}
+        objs = encoder.finish()
+        sent += len(objs)
+        yield [*objs, {"type": "end", "frame_count": sent}]
 
     def render_now(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions,
                    should_stop: Callable[[], bool] = lambda: False) -> Rendered:
@@ -172,17 +173,17 @@ class GestureService:
             events = self._events(audio, transcript, options, should_stop)
             header = next(events)
             headers = header.pop("headers")
-            body = b"".join([encode(header), *map(encode, events)])
+            body = b"".join([encode(header), *(encode(obj) for batch in events for obj in batch)])
             if should_stop():
                 raise Cancelled("The request was cancelled before its motion was complete.")
             return Rendered(MEDIA_TYPES[options.format], headers, body=body)
         prepared = self.prepare(audio, transcript, options)
         if should_stop():
             raise Cancelled("The request was cancelled before generation started.")
-        features = np.asarray(list(self.frames(prepared, should_stop)), dtype=np.float64)
+        blocks = list(self.frames(prepared, should_stop))
         if should_stop():
             raise Cancelled("The request was cancelled before its motion was complete.")
-        features = features.reshape(-1, prepared.model.pose_dim)
+        features = np.concatenate(blocks) if blocks else np.empty((0, prepared.model.pose_dim))
         headers = prepared.headers()
         if options.format == "bvh":
             body = bvh_text(prepared.model, features, options.fps).encode()
@@ -207,11 +208,11 @@ class GestureService:
         encode = event_encoder(options.format)
 
         def produce(should_stop: Callable[[], bool]) -> Iterator[dict[str, Any] | bytes]:
-            """The header as a dict (its headers go on the response), then every object already encoded."""
+            """The header as a dict (its headers go on the response), then each block's objects encoded."""
             events = self._events(audio, transcript, options, should_stop)
-            yield next(events)
-            for obj in events:  # encoded in the worker, off the event loop
-                yield encode(obj)
+            yield next(events)  # type: ignore[misc]
+            for batch in events:  # encoded in the worker, off the event loop
+                yield b"".join(map(encode, batch))  # type: ignore[arg-type]
 
         batches = self.pool.iterate(produce, ticket=ticket)
         first = await anext(batches)  # raises the pipeline's error before the response starts

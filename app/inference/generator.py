@@ -1,10 +1,12 @@
 """GestureModel: a verified bundle, its ONNX sessions and the autoregressive pose loop.
 
-The generator is split in two graphs (see DESIGN §5): the speech encoder does not depend on the poses
-and runs once over the whole utterance; the pose decoder (FiLM from the previous poses + output layer)
-is a few small matmuls and runs once per frame, fed its own previous outputs. The per-frame path is
-kept lean: a preallocated history buffer shifted in place, one plain ``run`` per frame (IOBinding was
-measured slower for a graph this small: ~270 µs vs ~50 µs per frame).
+The generator is split in two graphs (see DESIGN §5): the speech encoder does not depend on the poses;
+the pose decoder (FiLM from the previous poses + output layer) is a few small matmuls and runs once per
+frame, fed its own previous outputs. Frame t of the speech code sees only input frames t - past ..
+t + future - 1, so the encoder runs over blocks with that halo and gives exactly the whole-utterance
+result: memory stays bounded at any length, and the pose loop starts after the first, short block.
+The per-frame path is kept lean: a preallocated history buffer shifted in place, one plain ``run`` per
+frame (IOBinding was measured slower for a graph this small: ~270 µs vs ~50 µs per frame).
 """
 
 from __future__ import annotations
@@ -32,6 +34,19 @@ from app.motion.bvh import Motion, read_bvh
 from app.speech.audio import Audio
 from app.speech.text import TextEncoder
 from app.speech.transcripts import Transcript
+
+
+FIRST_BLOCK = 20  # frames of the first encoder block (1 s at 20 FPS): a short wait for the first pose
+ENCODER_BLOCK = 200  # frames of the later blocks: the 29-frame halo costs 15 % on top, memory ~10 MB
+POSE_BLOCK = 10  # poses handed on together: per-block encoding is cheap, and a block is 0.5 ms of compute
+
+
+def encoder_blocks(frames: int, first: int = FIRST_BLOCK, size: int = ENCODER_BLOCK) -> Iterator[tuple[int, int]]:
+    """[start, stop) frame ranges covering 0 .. frames: one short block, then long ones."""
+    start, step = 0, first
+    while start < frames:
+        yield start, min(frames, start + step)
+        start, step = start + step, size
 
 
 def noise_for(seed: int, frames: int, dim: int) -> np.ndarray:
@@ -62,6 +77,8 @@ class GestureModel:
         self.noise_dim: int = int(manifest["noise_dim"])
         self.pose_dim: int = int(manifest["pose_dim"])
         self.previous_poses: int = int(manifest["previous_poses"])
+        self.past: int = int(manifest["window"]["past"])
+        self.future: int = int(manifest["window"]["future"])
         self._encoder = speech_encoder
         self._decoder = pose_decoder
         self._features = FeatureExtractor(manifest, text_encoder)
@@ -118,46 +135,56 @@ class GestureModel:
         return self._features.from_frames(text, audio, duration)
 
     def encode(self, speech: SpeechFeatures, seed: int) -> np.ndarray:
-        """Run the pose-independent speech encoder once: (frames, speech_dim) float32."""
-        frames = speech.frames
-        feeds = {
-            "text": speech.text[None],
-            "audio": speech.audio[None],
-            "noise": noise_for(seed, frames, self.noise_dim)[None],
-        }
-        (encoded,) = self._encoder.run(["speech"], feeds)
-        return np.ascontiguousarray(encoded[0])
+        """The whole speech code at once: (frames, speech_dim) float32 (tests, parity, benchmarks)."""
+        blocks = list(self.encode_blocks(speech, seed))
+        return np.concatenate(blocks) if blocks else np.empty((0, int(self.manifest["speech_dim"])), np.float32)
 
-    def generate(self, speech: SpeechFeatures, seed: int) -> Iterator[np.ndarray]:
-        """Yield denormalised (pose_dim,) float64 expmap frames one by one, as the loop produces them.
+    def encode_blocks(self, speech: SpeechFeatures, seed: int, first: int = FIRST_BLOCK,
+                      size: int = ENCODER_BLOCK) -> Iterator[np.ndarray]:
+        """The speech code block by block, each exactly the whole-utterance result for its frames.
 
-        Lazy: nothing runs until the first frame is asked for, and each later frame is computed
-        only when the consumer asks, so a streaming response sends frame t while t+1 is not yet made.
+        A block [start, stop) is run on input frames start - past .. stop + future - 2 (cut at the edges,
+        where the graph pads zeros as it does for the whole utterance), and the halo rows are dropped.
         """
-        if speech.frames == 0:
-            return
-        encoded = self.encode(speech, seed)
+        frames = speech.frames
+        noise = noise_for(seed, frames, self.noise_dim)  # one draw for the utterance: seeds do not depend on blocks
+        before, after = self.past, self.future - 1
+        for start, stop in encoder_blocks(frames, first, size):
+            lo, hi = max(0, start - before), min(frames, stop + after)
+            feeds = {"text": speech.text[None, lo:hi], "audio": speech.audio[None, lo:hi], "noise": noise[None, lo:hi]}
+            (encoded,) = self._encoder.run(["speech"], feeds)
+            yield np.ascontiguousarray(encoded[0, start - lo : stop - lo])
+
+    def generate(self, speech: SpeechFeatures, seed: int, block: int = POSE_BLOCK) -> Iterator[np.ndarray]:
+        """Yield denormalised float64 expmap frames in blocks of at most ``block``, (n, pose_dim), as made.
+
+        Lazy: nothing runs until the first block is asked for, and each later block is computed only
+        when the consumer asks, so a streaming response sends one block while the next is not yet made.
+        """
         dim = self.pose_dim
         # previous = [p(t-k), ..., p(t-1)] normalised, oldest first, all starting at the mean pose.
         previous = np.tile(self._start, self.previous_poses)[None].copy()  # (1, k*dim) float32
         window = previous[0]
         run = self._decoder.run
         outputs = ["pose"]
-        feeds = {"speech": encoded[0:1], "previous": previous}
-        for t in range(encoded.shape[0]):
-            feeds["speech"] = encoded[t : t + 1]
-            pose = run(outputs, feeds)[0][0]  # (dim,) normalised
-            # Shift the history left in place and append the new pose (no new arrays per frame).
-            window[:-dim] = window[dim:]
-            window[-dim:] = pose
-            yield pose * self._scale + self._mean
+        out = np.empty((block, dim), dtype=np.float32)
+        for encoded in self.encode_blocks(speech, seed):
+            feeds = {"speech": encoded[0:1], "previous": previous}
+            for start in range(0, len(encoded), block):
+                n = min(block, len(encoded) - start)
+                for k in range(n):
+                    feeds["speech"] = encoded[start + k : start + k + 1]
+                    pose = run(outputs, feeds)[0][0]  # (dim,) normalised
+                    # Shift the history left in place and append the new pose (no new arrays per frame).
+                    window[:-dim] = window[dim:]
+                    window[-dim:] = pose
+                    out[k] = pose
+                yield out[:n] * self._scale + self._mean
 
     def generate_all(self, speech: SpeechFeatures, seed: int) -> np.ndarray:
         """The whole rollout as one (frames, pose_dim) float64 array."""
-        out = np.empty((speech.frames, self.pose_dim), dtype=np.float64)
-        for t, frame in enumerate(self.generate(speech, seed)):
-            out[t] = frame
-        return out
+        blocks = list(self.generate(speech, seed, block=ENCODER_BLOCK))
+        return np.concatenate(blocks) if blocks else np.empty((0, self.pose_dim), dtype=np.float64)
 
 
 def _check_io(session: ort.InferenceSession, inputs: tuple[str, ...], output: str, path: Path) -> None:

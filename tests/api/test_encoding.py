@@ -1,4 +1,4 @@
-"""FrameEncoder (incremental, per frame) agrees with app.motion's whole-array resampling and BVH angles."""
+"""FrameEncoder (incremental, by frame or block) agrees with app.motion's whole-array resampling and BVH angles."""
 
 from __future__ import annotations
 
@@ -45,3 +45,24 @@ def test_encoding_push_emits_each_frame_when_its_sources_exist(model: GestureMod
     encoder = FrameEncoder(model, len(x), GestureOptions(fps=60, rotation="quaternion"))
     counts = [len(encoder.push(row)) for row in x]
     assert counts == [1, 3, 3, 3, 3] and encoder.finish() == []  # 13 = (5 - 1) · 3 + 1
+
+
+@pytest.mark.parametrize("fps", [15, 20, 24, 60])
+@pytest.mark.parametrize("rotation", ["euler", "expmap", "quaternion"])
+def test_encoding_in_blocks_equals_frame_by_frame(model: GestureModel, fps: int, rotation: str) -> None:
+    """Blocks of any size (what a stream pushes) give exactly the frames of one-by-one pushing."""
+    x = _features(47)
+    options = GestureOptions(fps=fps, rotation=rotation, positions=True)
+    one = FrameEncoder(model, len(x), options)
+    by_frame = [obj for row in x for obj in one.push(row)]
+    blocks = FrameEncoder(model, len(x), options)
+    by_block, start = [], 0
+    for size in (1, 5, 2, 16, 3, 20):  # uneven blocks that end mid-span
+        by_block += blocks.push(x[start : start + size])
+        start += size
+    assert start == len(x) and blocks.finish() == []
+    assert len(by_block) == len(by_frame) == one.total
+    for a, b in zip(by_block, by_frame):
+        assert a["index"] == b["index"] and a["time"] == b["time"]
+        np.testing.assert_allclose(a["rotations"], b["rotations"], atol=2e-6)
+        np.testing.assert_allclose(a["positions"], b["positions"], atol=2e-6)

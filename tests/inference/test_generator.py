@@ -37,7 +37,7 @@ def test_generate_all_other_seed_other_frames(model: GestureModel) -> None:
     assert difference.mean() > 1e-3
 
 
-def test_generate_streams_one_frame_per_decoder_call(model: GestureModel) -> None:
+def test_generate_streams_block_by_block(model: GestureModel) -> None:
     calls = {"encoder": 0, "decoder": 0}
     encoder_run, decoder_run = model._encoder.run, model._decoder.run
 
@@ -50,15 +50,29 @@ def test_generate_streams_one_frame_per_decoder_call(model: GestureModel) -> Non
             return self._run(*args, **kwargs)
 
     model._encoder, model._decoder = Counting(encoder_run, "encoder"), Counting(decoder_run, "decoder")
-    frames = model.generate(_speech(model, frames=30), seed=1)
-    assert calls == {"encoder": 0, "decoder": 0}  # lazy: nothing before the first frame is asked for
-    first = next(frames)
-    assert first.shape == (45,)
-    assert calls == {"encoder": 1, "decoder": 1}  # the first frame is out before the others are computed
-    next(frames)
-    assert calls == {"encoder": 1, "decoder": 2}
-    rest = list(frames)
-    assert len(rest) == 28 and calls == {"encoder": 1, "decoder": 30}
+    blocks = model.generate(_speech(model, frames=30), seed=1, block=10)  # encoder blocks [0, 20), [20, 30)
+    assert calls == {"encoder": 0, "decoder": 0}  # lazy: nothing before the first block is asked for
+    first = next(blocks)
+    assert first.shape == (10, 45)
+    assert calls == {"encoder": 1, "decoder": 10}  # the first poses are out before the others are computed
+    next(blocks)
+    assert calls == {"encoder": 1, "decoder": 20}
+    rest = list(blocks)
+    assert [len(b) for b in rest] == [10] and calls == {"encoder": 2, "decoder": 30}
+
+
+@pytest.mark.parametrize(("frames", "first", "size"), [(517, 20, 200), (517, 7, 50), (90, 1, 1), (25, 20, 200)])
+def test_encoder_blocks_give_the_whole_utterance_result(frames: int, first: int, size: int) -> None:
+    """The default bundle's real windowed encoder: blocks with their halo equal one run over everything."""
+    from app.settings import DEFAULT_MODEL_STORE
+
+    model = GestureModel.load(DEFAULT_MODEL_STORE / "demo")
+    speech = _speech(model, frames=frames, seed=4)
+    feeds = {"text": speech.text[None], "audio": speech.audio[None], "noise": noise_for(2, frames, model.noise_dim)[None]}
+    (whole,) = model._encoder.run(["speech"], feeds)
+    blocks = list(model.encode_blocks(speech, seed=2, first=first, size=size))
+    assert len(blocks[0]) == min(first, frames) and all(len(b) <= size for b in blocks[1:])
+    np.testing.assert_allclose(np.concatenate(blocks), whole[0], atol=1e-5, rtol=0)
 
 
 def test_generate_matches_numpy_rollout(model: GestureModel, tiny_bundle: Path) -> None:

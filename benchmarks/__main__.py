@@ -1,6 +1,7 @@
 """`python -m benchmarks`: the service's performance figures, measured through a real server.
 
     python -m benchmarks [--repeat 7] [--json benchmark-results.json] [--model-store model_store] [--quick]
+                         [--set GESTURE_ORT_THREADS=2 ...]
 
 Starts `python -m app` on the default bundle (loopback HTTP, the same machine), and prints each figure of
 the README's Performance table: warm medians of repeated runs, with the cold first request beside them.
@@ -151,13 +152,16 @@ def main() -> int:
     parser.add_argument("--json", type=Path, default=Path("benchmark-results.json"), help="where to write the figures")
     parser.add_argument("--model-store", type=Path, default=REPO / "model_store")
     parser.add_argument("--quick", action="store_true", help="fewer runs and no 299-s figures (a smoke run)")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="a service setting for the servers started, e.g. GESTURE_ORT_THREADS=2")
     args = parser.parse_args()
+    env = dict(item.split("=", 1) for item in args.set)
     repeat = 2 if args.quick else args.repeat
-    results: dict[str, Any] = {"machine": machine(), "repeat": repeat}
+    results: dict[str, Any] = {"machine": machine(), "repeat": repeat, "settings": env}
     with tempfile.TemporaryDirectory() as tmp:
         starts = []
         for _ in range(1 if args.quick else 3):
-            server, seconds = start_server(args.model_store, Path(tmp) / f"data{len(starts)}")
+            server, seconds = start_server(args.model_store, Path(tmp) / f"data{len(starts)}", env)
             starts.append(seconds)
             if len(starts) < (1 if args.quick else 3):
                 server.stop()
@@ -177,7 +181,7 @@ def main() -> int:
         finally:
             server.stop()
         if not args.quick:
-            server, _ = start_server(args.model_store, Path(tmp) / "memory")
+            server, _ = start_server(args.model_store, Path(tmp) / "memory", env)
             try:
                 results["rss_ready_mb"] = peak_rss_mb(server.process.pid)
                 Client(server.url, 299.0).request(format="bvh")
@@ -194,7 +198,7 @@ def main() -> int:
 def print_table(r: dict[str, Any]) -> None:
     m = r["machine"]
     print(f"{m['cpu']}, {m['cores']} cores, Python {m['python']}, onnxruntime {m['onnxruntime']}, "
-          f"load {m['load_average']}; model {r['model']}; warm medians of {r['repeat']} runs (cold first in brackets)")
+          f"load {m['load_average']}; model {r['model']}; settings {r['settings'] or 'default'}; warm medians of {r['repeat']} runs (cold first in brackets)")
     bvh = r["bvh_30s"]["median_ms"]
     rows = [
         ("30-s utterance → BVH", f"{bvh:.0f} ms ({r['bvh_30s']['cold_ms']:.0f})"),

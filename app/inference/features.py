@@ -15,7 +15,7 @@ import numpy as np
 from app.errors import InvalidAudio, InvalidBundle
 from app.speech.acoustic import audio_frames
 from app.speech.audio import FPS, Audio, frame_count
-from app.speech.text import TextEncoder, text_frames
+from app.speech.text import TextEncoder, TextFrames
 from app.speech.transcripts import Transcript
 
 
@@ -23,7 +23,7 @@ from app.speech.transcripts import Transcript
 class SpeechFeatures:
     """Normalised generator inputs for one utterance, all at the bundle's frame rate."""
 
-    text: np.ndarray  # (frames, text_dim) float32, (x - mean) / std
+    text: np.ndarray | TextFrames  # (frames, text_dim) float32, (x - mean) / std; TextFrames: computed as sliced
     audio: np.ndarray  # (frames, audio_dim) float32, (x - mean) / std
     duration: float  # seconds of the original audio
 
@@ -96,10 +96,11 @@ class FeatureExtractor:
         if self.use_text and self.encoder is not None:
             # No transcript: every frame is a frame with no word, i.e. the silence vector.
             words = transcript.words if transcript is not None else ()
-            text = self.text_norm(_fit(text_frames(words, n, self.encoder, fps=self.fps), n))
+            # Lazy: a block's rows are encoded when the speech encoder reaches it (first frames sooner).
+            text: np.ndarray | TextFrames = TextFrames(words, n, self.encoder, fps=self.fps, transform=self.text_norm)
         else:
             text = np.zeros((n, self.text_dim), np.float32)
-        return SpeechFeatures(np.ascontiguousarray(text), np.ascontiguousarray(acoustic), float(audio.duration))
+        return SpeechFeatures(text, np.ascontiguousarray(acoustic), float(audio.duration))
 
 
 def _fit(frames: np.ndarray, n: int) -> np.ndarray:

@@ -37,7 +37,7 @@ from app.speech.transcripts import Transcript
 
 
 FIRST_BLOCK = 20  # frames of the first encoder block (1 s at 20 FPS): a short wait for the first pose
-ENCODER_BLOCK = 200  # frames of the later blocks: the 29-frame halo costs 15 % on top, memory ~10 MB
+ENCODER_BLOCK = 400  # frames of the later blocks: the 29-frame halo costs 7 % on top, memory ~20 MB
 POSE_BLOCK = 10  # poses handed on together: per-block encoding is cheap, and a block is 0.5 ms of compute
 
 
@@ -151,7 +151,7 @@ class GestureModel:
         before, after = self.past, self.future - 1
         for start, stop in encoder_blocks(frames, first, size):
             lo, hi = max(0, start - before), min(frames, stop + after)
-            feeds = {"text": speech.text[None, lo:hi], "audio": speech.audio[None, lo:hi], "noise": noise[None, lo:hi]}
+            feeds = {"text": speech.text[lo:hi][None], "audio": speech.audio[lo:hi][None], "noise": noise[lo:hi][None]}
             (encoded,) = self._encoder.run(["speech"], feeds)
             yield np.ascontiguousarray(encoded[0, start - lo : stop - lo])
 

@@ -17,6 +17,7 @@ import json
 import math
 import string
 from collections.abc import Callable, Sequence
+from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -93,7 +94,7 @@ class TextEncoder:
         max_length: int,
         silence_vector: np.ndarray,
         filler_vector: np.ndarray,
-        windows_per_batch: int = 8,
+        windows_per_batch: int = 2,  # measured: fastest, and attention memory grows with the batch
     ) -> None:
         self.tokenizer = tokenizer
         # Padding or truncation saved in tokenizer.json would shift word_ids; windows do the limiting here.
@@ -146,42 +147,18 @@ class TextEncoder:
 
     def word_vectors(self, words: Sequence[str]) -> np.ndarray:
         """(n_words, dim) float32: fillers get the filler vector, the other words are encoded with each other as context."""
-        vectors = np.empty((len(words), self.dim), dtype=np.float32)
-        content = [i for i, w in enumerate(words) if not is_filler(w)]
-        vectors[:] = self.filler_vector
-        if content:
-            vectors[content] = self.contextual_vectors([words[i] for i in content])
-        return vectors
+        return self.lazy_word_vectors(words).get(np.arange(len(words)))
+
+    def lazy_word_vectors(self, words: Sequence[str]) -> WordVectors:
+        """The same vectors as :meth:`word_vectors`, each window encoded only when one of its words is asked for."""
+        return WordVectors(self, words)
 
     def contextual_vectors(self, words: Sequence[str]) -> np.ndarray:
         """(n_words, dim): the mean last-layer vector of each word's sub-words, every word seen in context.
 
         A word with no sub-word tokens at all (only characters the tokenizer drops) gets the silence vector.
         """
-        out = np.tile(self.silence_vector, (len(words), 1))
-        if not words:
-            return out
-        words = [w if w.strip() else "" for w in words]
-        probe = self.tokenizer.encode(list(words), is_pretokenized=True, add_special_tokens=False)
-        word_ids = np.array([-1 if i is None else i for i in probe.word_ids], dtype=np.int64)
-        counts = np.bincount(word_ids[word_ids >= 0], minlength=len(words)).tolist()
-        windows, owner = plan_windows(counts, max(1, self.max_length - self._specials))
-        encodings = self.tokenizer.encode_batch([list(words[a:b]) for a, b in windows], is_pretokenized=True)
-        for first in range(0, len(windows), self.windows_per_batch):
-            batch = range(first, min(first + self.windows_per_batch, len(windows)))
-            feeds, batch_word_ids = self._feeds([encodings[k] for k in batch])
-            hidden = self.forward(feeds)  # (windows, tokens, dim)
-            for row, k in enumerate(batch):
-                start, end = windows[k]
-                local = batch_word_ids[row]
-                valid = local >= 0
-                sums = np.zeros((end - start, self.dim), dtype=np.float64)
-                np.add.at(sums, local[valid], hidden[row][valid])
-                n_tokens = np.bincount(local[valid], minlength=end - start)
-                for j in range(end - start):
-                    if owner[start + j] == k and n_tokens[j] > 0:
-                        out[start + j] = sums[j] / n_tokens[j]
-        return out
+        return ContextualPlan(self, words).get(np.arange(len(words)))
 
     def _feeds(self, encodings: list[Encoding]) -> tuple[dict[str, np.ndarray], list[np.ndarray]]:
         """Pad a batch of window encodings; windows past max_length (one giant word) keep their final special token."""
@@ -200,6 +177,76 @@ class TextEncoder:
             input_ids[r, : len(ids)], token_types[r, : len(ids)], mask[r, : len(ids)] = ids, types, 1
             word_ids.append(np.array(wids + [-1] * (width - len(ids)), dtype=np.int64))
         return {"input_ids": input_ids, "attention_mask": mask, "token_type_ids": token_types}, word_ids
+
+
+class ContextualPlan:
+    """Words split into overlapping token windows (tokenised once); windows are encoded on demand.
+
+    Windows always run in the same fixed batches, so vectors computed piecemeal are bit-identical to
+    vectors computed all at once.
+    """
+
+    def __init__(self, encoder: TextEncoder, words: Sequence[str]) -> None:
+        self._encoder = encoder
+        self.vectors = np.tile(encoder.silence_vector, (len(words), 1))
+        self._owner = np.zeros(len(words), dtype=np.int64)
+        self._windows: list[tuple[int, int]] = []
+        self._encodings: list[Encoding] = []
+        if words:
+            words = [w if w.strip() else "" for w in words]
+            probe = encoder.tokenizer.encode(list(words), is_pretokenized=True, add_special_tokens=False)
+            word_ids = np.array([-1 if i is None else i for i in probe.word_ids], dtype=np.int64)
+            counts = np.bincount(word_ids[word_ids >= 0], minlength=len(words)).tolist()
+            self._windows, owner = plan_windows(counts, max(1, encoder.max_length - encoder._specials))
+            self._owner = np.asarray(owner, dtype=np.int64)
+            self._encodings = encoder.tokenizer.encode_batch([list(words[a:b]) for a, b in self._windows],
+                                                             is_pretokenized=True)
+        self._batch_done = np.zeros(-(-len(self._windows) // encoder.windows_per_batch), dtype=bool)
+
+    def get(self, indices: np.ndarray) -> np.ndarray:
+        """(len(indices), dim) vectors of the words at ``indices``, encoding the batches they need."""
+        indices = np.asarray(indices, dtype=np.int64)
+        size = self._encoder.windows_per_batch
+        for batch in np.unique(self._owner[indices] // size) if len(indices) else ():
+            if not self._batch_done[batch]:
+                self._run(range(batch * size, min((batch + 1) * size, len(self._windows))))
+                self._batch_done[batch] = True
+        return self.vectors[indices]
+
+    def _run(self, batch: range) -> None:
+        encoder = self._encoder
+        feeds, batch_word_ids = encoder._feeds([self._encodings[k] for k in batch])
+        hidden = encoder.forward(feeds)  # (windows, tokens, dim)
+        for row, k in enumerate(batch):
+            start, end = self._windows[k]
+            local = batch_word_ids[row]
+            valid = local >= 0
+            sums = np.zeros((end - start, encoder.dim), dtype=np.float64)
+            np.add.at(sums, local[valid], hidden[row][valid])
+            n_tokens = np.bincount(local[valid], minlength=end - start)
+            for j in range(end - start):
+                if self._owner[start + j] == k and n_tokens[j] > 0:
+                    self.vectors[start + j] = sums[j] / n_tokens[j]
+
+
+class WordVectors:
+    """A transcript's word vectors (fillers: the filler vector), encoded window by window when asked for."""
+
+    def __init__(self, encoder: TextEncoder, words: Sequence[str]) -> None:
+        self._filler = encoder.filler_vector
+        content = [i for i, w in enumerate(words) if not is_filler(w)]
+        self._position = np.full(len(words), -1, dtype=np.int64)  # index among the content words
+        self._position[content] = np.arange(len(content))
+        self._plan = ContextualPlan(encoder, [words[i] for i in content])
+
+    def get(self, indices: np.ndarray) -> np.ndarray:
+        """(len(indices), dim) float32 vectors of the words at ``indices``."""
+        position = self._position[np.asarray(indices, dtype=np.int64)]
+        out = np.tile(self._filler.astype(np.float32), (len(position), 1))
+        content = position >= 0
+        if content.any():
+            out[content] = self._plan.get(position[content])
+        return out
 
 
 def frame_words(words: Sequence[Word], n_frames: int, fps: int = FPS) -> np.ndarray:
@@ -227,13 +274,52 @@ def frame_words(words: Sequence[Word], n_frames: int, fps: int = FPS) -> np.ndar
     return owner
 
 
+class TextFrames:
+    """(n_frames, dim) float32 frame vectors (the word spoken at each frame centre, else silence), computed
+    in frame order as rows are asked for, so the first frames of a long utterance need only its first words.
+
+    ``transform`` (the model's normalisation) is applied to each row once. Slicing ``frames[a:b]`` computes
+    up to ``b``; ``np.asarray(frames)`` computes everything.
+    """
+
+    def __init__(self, words: Sequence[Word], n_frames: int, encoder: TextEncoder, fps: int = FPS,
+                 transform: Callable[[np.ndarray], np.ndarray] = lambda rows: rows) -> None:
+        self.shape = (n_frames, encoder.dim)
+        self.dtype = np.dtype(np.float32)
+        self._owner = frame_words(words, n_frames, fps)
+        self._vectors = encoder.lazy_word_vectors([w.word for w in words]) if words else None
+        self._silence = np.asarray(transform(encoder.silence_vector.astype(np.float32)[None]), np.float32)[0]
+        self._transform = transform
+        self._rows = np.empty(self.shape, dtype=np.float32)
+        self._done = 0
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def _fill(self, stop: int) -> None:
+        stop = min(max(stop, 0), self.shape[0])
+        if stop <= self._done:
+            return
+        owner = self._owner[self._done : stop]
+        rows = self._rows[self._done : stop]
+        rows[:] = self._silence
+        spoken = owner >= 0
+        if spoken.any() and self._vectors is not None:
+            rows[spoken] = self._transform(self._vectors.get(owner[spoken]))
+        self._done = stop
+
+    def __getitem__(self, key: slice) -> np.ndarray:
+        if not isinstance(key, slice) or key.step not in (None, 1):
+            raise TypeError("TextFrames supports contiguous slices only")
+        self._fill(key.indices(self.shape[0])[1])
+        return self._rows[key]
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        self._fill(self.shape[0])
+        return self._rows if dtype is None else self._rows.astype(dtype)
+
+
 def text_frames(transcript: Transcript | Sequence[Word], n_frames: int, encoder: TextEncoder, fps: int = FPS) -> np.ndarray:
     """(n_frames, dim) float32: each frame the vector of the word spoken at its centre, else the silence vector."""
     words = transcript.words if isinstance(transcript, Transcript) else tuple(transcript)
-    owner = frame_words(words, n_frames, fps)
-    frames = np.tile(encoder.silence_vector.astype(np.float32), (n_frames, 1))
-    if words:
-        vectors = encoder.word_vectors([w.word for w in words])
-        spoken = owner >= 0
-        frames[spoken] = vectors[owner[spoken]]
-    return frames
+    return np.asarray(TextFrames(words, n_frames, encoder, fps))

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+from typing import Any
+
 import json
 from pathlib import Path
 
@@ -48,6 +51,10 @@ class FakeEncoder:
 
     def word_vectors(self, words: list[str]) -> np.ndarray:
         return np.repeat(np.arange(1, len(words) + 1, dtype=np.float32)[:, None], 3, axis=1)
+
+    def lazy_word_vectors(self, words: list[str]) -> Any:
+        vectors = self.word_vectors(words)
+        return SimpleNamespace(get=lambda indices: vectors[indices])
 
 
 # --- windows ---------------------------------------------------------------------------------------------
@@ -198,3 +205,26 @@ def test_real_encoder_long_transcript_is_windowed(real_encoder: TextEncoder) -> 
 def test_text_encoder_load_missing_files_says_how_to_export(tmp_path: Path) -> None:
     with pytest.raises(InvalidBundle, match="lacks model.onnx, tokenizer.json, encoder.json.*exporter text-encoder"):
         TextEncoder.load(tmp_path)
+
+
+def test_text_frames_computed_in_blocks_equal_all_at_once(real_encoder: TextEncoder) -> None:
+    """A long transcript read block by block (as the speech encoder reads it) gives exactly the eager
+    frames, and the first block encodes only the windows of its own words."""
+    from app.speech.text import TextFrames
+
+    names = "so I think that um we should all go there now because the whole story is not told".split()
+    words = [Word(names[i % len(names)], i * 0.4, i * 0.4 + 0.3) for i in range(600)]  # 240 s, 600 words
+    n = 4800
+    eager = text_frames(words, n, real_encoder)
+    calls = []
+    forward = real_encoder.forward
+    real_encoder.forward = lambda feeds: calls.append(feeds["input_ids"].shape) or forward(feeds)  # type: ignore[method-assign]
+    try:
+        lazy = TextFrames(words, n, real_encoder)
+        first = lazy[0:49].copy()
+        assert len(calls) == 1  # one batch of windows for the first 49 frames (2.45 s)
+        parts = [first] + [lazy[a : a + 400] for a in range(49, n, 400)]
+    finally:
+        real_encoder.forward = forward  # type: ignore[method-assign]
+    assert np.array_equal(np.concatenate(parts), eager)
+    assert np.array_equal(np.asarray(lazy), eager)

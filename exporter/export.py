@@ -48,6 +48,7 @@ PARITY_FRAMES = 600  # 30 s at 20 FPS
 PARITY_TOLERANCE = 1e-4  # radians, max abs over all frames and features
 PARITY_SEED = 1234
 OPSET = 17
+GRAPH_EDGES = "runtime"  # manifest window.edges of the graphs export_graphs writes (see SpeechEncoderGraph)
 N_MFCC = 26
 
 
@@ -110,20 +111,25 @@ def _jsonable(value: Any) -> Any:
 
 
 class SpeechEncoderGraph(nn.Module):
-    """text (1,T,Dt), audio (1,T,Da), noise (1,T,noise) → speech (1,T,256): GestureGenerator.encode_speech."""
+    """text (1,T+w-1,Dt), audio, noise → speech (1,T,256): GestureGenerator.encode_context.
+
+    The inputs carry each encoded frame's context (past frames before, future - 1 after); the runtime
+    supplies it, zeros beyond the utterance's edges, so a block of frames costs only its own windows
+    (manifest window.edges = "runtime"). Bundles whose graph pads by itself say "graph" (or nothing).
+    """
 
     def __init__(self, generator: GestureGenerator) -> None:
         super().__init__()
         self.generator = generator
 
     def forward(self, text: torch.Tensor, audio: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-        speech = self.generator.encode_speech(text, audio, noise)
+        speech = self.generator.encode_context(self.generator.speech_input(text, audio, noise))
         # An ablated stream is unused and the exporter would drop its input; 0·x keeps the contract's inputs.
         c = self.generator.config
         if not c.use_text:
-            speech = speech + 0.0 * text[..., :1]
+            speech = speech + 0.0 * text[:, c.window - 1 :, :1]
         if not c.use_audio:
-            speech = speech + 0.0 * audio[..., :1]
+            speech = speech + 0.0 * audio[:, c.window - 1 :, :1]
         return speech
 
 
@@ -141,10 +147,10 @@ class PoseDecoderGraph(nn.Module):
 
 
 def export_graphs(generator: GestureGenerator, folder: Path) -> None:
-    """Write speech_encoder.onnx (T dynamic) and pose_decoder.onnx (B dynamic) into folder."""
+    """Write speech_encoder.onnx (frames dynamic) and pose_decoder.onnx (batch dynamic) into folder."""
     c = generator.config
     generator.eval()
-    frames = c.window + 5  # any length works; the frame axis is dynamic
+    frames = c.window + 5  # any length of at least one window works; the frame axis is dynamic
     speech_args = (torch.zeros(1, frames, c.text_dim), torch.zeros(1, frames, c.audio_dim), torch.zeros(1, frames, c.noise_dim))
     pose_args = (torch.zeros(1, SPEECH_DIM), torch.zeros(1, c.previous_poses * c.pose_dim))
     with warnings.catch_warnings(), torch.no_grad():
@@ -156,9 +162,10 @@ def export_graphs(generator: GestureGenerator, folder: Path) -> None:
             (PoseDecoderGraph(generator), pose_args, folder / POSE_DECODER, ["speech", "previous"], "pose", 0),
         ):
             name = "frames" if axes == 1 else "batch"
+            out_name = "encoded_frames" if axes == 1 else "batch"  # the encoder gives window - 1 frames fewer
             torch.onnx.export(
                 module.eval(), args, str(path), dynamo=False, opset_version=OPSET, input_names=inputs,
-                output_names=[output], dynamic_axes={n: {axes: name} for n in [*inputs, output]},
+                output_names=[output], dynamic_axes={**{n: {axes: name} for n in inputs}, output: {axes: out_name}},
                 do_constant_folding=False,  # initializers keep their parameter names; ORT folds at load
             )
     generator.eval()  # the exporter restores the wrapper's mode on the whole tree; make sure dropout is off
@@ -201,7 +208,7 @@ def build_manifest(
         "fps": int(run.dataset.get("fps", FPS)),
         "joints": list(run.dataset["joints"]),
         "pose_dim": c.pose_dim,
-        "window": {"past": c.past, "future": c.future},
+        "window": {"past": c.past, "future": c.future, "edges": GRAPH_EDGES},
         "previous_poses": c.previous_poses,
         "noise_dim": c.noise_dim,
         "speech_dim": SPEECH_DIM,

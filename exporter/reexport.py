@@ -24,7 +24,7 @@ from app.inference.bundle import BUNDLE_FILES, MANIFEST, POSE_DECODER, SPEECH_EN
 from app.inference.generator import GestureModel
 from exporter.errors import ExporterError
 from exporter.export import (
-    PARITY_FRAMES, PARITY_TOLERANCE, write_manifest, check_parity, export_graphs, parity_inputs,
+    GRAPH_EDGES, PARITY_FRAMES, PARITY_TOLERANCE, write_manifest, check_parity, export_graphs, parity_inputs,
 )
 from exporter.model import GestureGenerator, ModelConfig
 
@@ -84,6 +84,7 @@ def reexport_bundle(folder: Path) -> float:
         for name in BUNDLE_FILES:
             shutil.copy2(folder / name, staging / name)
         export_graphs(generator, staging)
+        manifest["window"]["edges"] = GRAPH_EDGES  # how the new speech encoder takes its context
         manifest["files"] = hash_files(staging, BUNDLE_FILES)
         write_manifest(staging, manifest)
         parity = check_parity(generator, staging)

@@ -37,7 +37,7 @@ from app.speech.transcripts import Transcript
 
 
 FIRST_BLOCK = 20  # frames of the first encoder block (1 s at 20 FPS): a short wait for the first pose
-ENCODER_BLOCK = 400  # frames of the later blocks: the 29-frame halo costs 7 % on top, memory ~20 MB
+ENCODER_BLOCK = 200  # frames of the later blocks (10 s): the encoder's working memory stays ~30 MB
 POSE_BLOCK = 10  # poses handed on together: per-block encoding is cheap, and a block is 0.5 ms of compute
 
 
@@ -79,6 +79,8 @@ class GestureModel:
         self.previous_poses: int = int(manifest["previous_poses"])
         self.past: int = int(manifest["window"]["past"])
         self.future: int = int(manifest["window"]["future"])
+        # "runtime": the graph takes each frame's context and we pad the edges; "graph": it pads by itself.
+        self.edges: str = str(manifest["window"].get("edges", "graph"))
         self._encoder = speech_encoder
         self._decoder = pose_decoder
         self._features = FeatureExtractor(manifest, text_encoder)
@@ -143,17 +145,22 @@ class GestureModel:
                       size: int = ENCODER_BLOCK) -> Iterator[np.ndarray]:
         """The speech code block by block, each exactly the whole-utterance result for its frames.
 
-        A block [start, stop) is run on input frames start - past .. stop + future - 2 (cut at the edges,
-        where the graph pads zeros as it does for the whole utterance), and the halo rows are dropped.
+        Block [start, stop) needs input frames start - past .. stop + future - 2. A graph that takes the
+        context gets exactly those, zeros (the mean) beyond the utterance; one that pads by itself gets
+        them cut at the edges and its extra output rows are dropped.
         """
         frames = speech.frames
         noise = noise_for(seed, frames, self.noise_dim)  # one draw for the utterance: seeds do not depend on blocks
         before, after = self.past, self.future - 1
         for start, stop in encoder_blocks(frames, first, size):
-            lo, hi = max(0, start - before), min(frames, stop + after)
-            feeds = {"text": speech.text[lo:hi][None], "audio": speech.audio[lo:hi][None], "noise": noise[lo:hi][None]}
-            (encoded,) = self._encoder.run(["speech"], feeds)
-            yield np.ascontiguousarray(encoded[0, start - lo : stop - lo])
+            lo, hi = start - before, stop + after
+            real_lo, real_hi = max(0, lo), min(frames, hi)
+            parts = (speech.text[real_lo:real_hi], speech.audio[real_lo:real_hi], noise[real_lo:real_hi])
+            if self.edges == "runtime":
+                parts = tuple(_zero_padded(x, real_lo - lo, hi - real_hi) for x in parts)
+            (encoded,) = self._encoder.run(["speech"], dict(zip(("text", "audio", "noise"), (x[None] for x in parts))))
+            keep = slice(0, stop - start) if self.edges == "runtime" else slice(start - real_lo, stop - real_lo)
+            yield np.ascontiguousarray(encoded[0, keep])
 
     def generate(self, speech: SpeechFeatures, seed: int, block: int = POSE_BLOCK) -> Iterator[np.ndarray]:
         """Yield denormalised float64 expmap frames in blocks of at most ``block``, (n, pose_dim), as made.
@@ -185,6 +192,15 @@ class GestureModel:
         """The whole rollout as one (frames, pose_dim) float64 array."""
         blocks = list(self.generate(speech, seed, block=ENCODER_BLOCK))
         return np.concatenate(blocks) if blocks else np.empty((0, self.pose_dim), dtype=np.float64)
+
+
+def _zero_padded(x: np.ndarray, before: int, after: int) -> np.ndarray:
+    """Rows of zeros before and after (normalised features: zero is the mean, as in training)."""
+    if not (before or after):
+        return x
+    out = np.zeros((before + len(x) + after, x.shape[1]), dtype=np.float32)
+    out[before : before + len(x)] = x
+    return out
 
 
 def _check_io(session: ort.InferenceSession, inputs: tuple[str, ...], output: str, path: Path) -> None:

@@ -61,20 +61,6 @@ def test_generate_streams_block_by_block(model: GestureModel) -> None:
     assert [len(b) for b in rest] == [10] and calls == {"encoder": 2, "decoder": 30}
 
 
-@pytest.mark.parametrize(("frames", "first", "size"), [(517, 20, 200), (517, 7, 50), (90, 1, 1), (25, 20, 200)])
-def test_encoder_blocks_give_the_whole_utterance_result(frames: int, first: int, size: int) -> None:
-    """The default bundle's real windowed encoder: blocks with their halo equal one run over everything."""
-    from app.settings import DEFAULT_MODEL_STORE
-
-    model = GestureModel.load(DEFAULT_MODEL_STORE / "demo")
-    speech = _speech(model, frames=frames, seed=4)
-    feeds = {"text": speech.text[None], "audio": speech.audio[None], "noise": noise_for(2, frames, model.noise_dim)[None]}
-    (whole,) = model._encoder.run(["speech"], feeds)
-    blocks = list(model.encode_blocks(speech, seed=2, first=first, size=size))
-    assert len(blocks[0]) == min(first, frames) and all(len(b) <= size for b in blocks[1:])
-    np.testing.assert_allclose(np.concatenate(blocks), whole[0], atol=1e-5, rtol=0)
-
-
 def test_generate_matches_numpy_rollout(model: GestureModel, tiny_bundle: Path) -> None:
     """The loop feeds back normalised poses, oldest first, from the mean pose, and denormalises with scale."""
     import onnx

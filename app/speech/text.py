@@ -182,8 +182,8 @@ class TextEncoder:
 class ContextualPlan:
     """Words split into overlapping token windows (tokenised once); windows are encoded on demand.
 
-    Windows always run in the same fixed batches, so vectors computed piecemeal are bit-identical to
-    vectors computed all at once.
+    Windows run in fixed batches, so vectors computed piecemeal are bit-identical to vectors computed
+    all at once: the first window alone (the first words are wanted first), then ``windows_per_batch``.
     """
 
     def __init__(self, encoder: TextEncoder, words: Sequence[str]) -> None:
@@ -201,15 +201,19 @@ class ContextualPlan:
             self._owner = np.asarray(owner, dtype=np.int64)
             self._encodings = encoder.tokenizer.encode_batch([list(words[a:b]) for a, b in self._windows],
                                                              is_pretokenized=True)
-        self._batch_done = np.zeros(-(-len(self._windows) // encoder.windows_per_batch), dtype=bool)
+        size, n = encoder.windows_per_batch, len(self._windows)
+        self._batches = [range(0, min(1, n))] + [range(a, min(a + size, n)) for a in range(1, n, size)]
+        self._batch_of = np.zeros(n, dtype=np.int64)
+        for index, batch in enumerate(self._batches):
+            self._batch_of[batch.start : batch.stop] = index
+        self._batch_done = np.zeros(len(self._batches), dtype=bool)
 
     def get(self, indices: np.ndarray) -> np.ndarray:
         """(len(indices), dim) vectors of the words at ``indices``, encoding the batches they need."""
         indices = np.asarray(indices, dtype=np.int64)
-        size = self._encoder.windows_per_batch
-        for batch in np.unique(self._owner[indices] // size) if len(indices) else ():
+        for batch in np.unique(self._batch_of[self._owner[indices]]) if len(indices) else ():
             if not self._batch_done[batch]:
-                self._run(range(batch * size, min((batch + 1) * size, len(self._windows))))
+                self._run(self._batches[batch])
                 self._batch_done[batch] = True
         return self.vectors[indices]
 

@@ -11,7 +11,7 @@ RUN pip install --upgrade "pip>=25.3" "setuptools>=80"
 WORKDIR /src
 COPY pyproject.toml README.md ./
 COPY app ./app
-COPY exporter ./exporter
+# Only app/ is copied, so the wheel holds the service alone (exporter/ is a training tool of the checkout), and
 # `pip install .` takes only [project].dependencies: the train extra (torch) is never installed here.
 RUN pip install . && pip uninstall --yes pip setuptools wheel
 

@@ -1,4 +1,4 @@
-"""Layering: the service never loads torch or transformers; settings come from GESTURE_* variables."""
+"""Layering: the service never loads torch, transformers, librosa or the exporter; settings come from GESTURE_*."""
 
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ REPO = Path(__file__).resolve().parents[2]
 
 @pytest.mark.slow  # a fresh interpreter importing the app: a few seconds
 def test_boundaries_app_main_loads_no_torch() -> None:
-    code = "import sys, app.main, app.client; print(sorted(m for m in ('torch', 'transformers') if m in sys.modules))"
+    code = ("import sys, app.main, app.client, app.worker; print(sorted(m for m in "
+            "('torch', 'transformers', 'librosa', 'numba', 'exporter') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
 

@@ -47,6 +47,7 @@ def test_dockerfile_structure() -> None:
     users = [args for op, args in rows if op == "USER"]
     assert users and users[-1].split(":")[0] not in ("root", "0")
     assert any(op == "COPY" and "model_store" in args for op, args in rows)
+    assert not any(op == "COPY" and "exporter" in args for op, args in rows)  # the image serves; it does not train
     health = next(args for op, args in rows if op == "HEALTHCHECK")
     assert "/health/ready" in health and "urllib" in health
     assert "torch" not in DOCKERFILE.read_text().lower().replace("(no torch)", "").replace("(torch)", "")

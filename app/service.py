@@ -15,7 +15,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from app.encoding import FrameEncoder, bvh_text, dumps, sse_event
+from app.encoding import FrameEncoder, bvh_text, dumps, ndjson_line, sse_event
 from app.errors import Cancelled, GestureError
 from app.inference.generator import GestureModel
 from app.inference.store import ModelStore
@@ -241,7 +241,7 @@ class GestureService:
 
 def event_encoder(format: str) -> Callable[[dict[str, Any]], bytes]:
     """One stream object → its bytes: an SSE event, or one NDJSON line."""
-    return sse_event if format == "sse" else (lambda obj: (dumps(obj) + "\n").encode())
+    return sse_event if format == "sse" else ndjson_line
 
 
 __all__ = [

@@ -38,7 +38,7 @@ from app.speech.transcripts import Transcript
 
 FIRST_BLOCK = 20  # frames of the first encoder block (1 s at 20 FPS): a short wait for the first pose
 ENCODER_BLOCK = 200  # frames of the later blocks (10 s): the encoder's working memory stays ~30 MB
-POSE_BLOCK = 10  # poses handed on together: per-block encoding is cheap, and a block is 0.5 ms of compute
+POSE_BLOCK = 20  # poses handed on together (1 s of motion, under 1 ms of compute): per-block costs are shared
 
 
 def encoder_blocks(frames: int, first: int = FIRST_BLOCK, size: int = ENCODER_BLOCK) -> Iterator[tuple[int, int]]:

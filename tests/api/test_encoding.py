@@ -66,3 +66,20 @@ def test_encoding_in_blocks_equals_frame_by_frame(model: GestureModel, fps: int,
         assert a["index"] == b["index"] and a["time"] == b["time"]
         np.testing.assert_allclose(a["rotations"], b["rotations"], atol=2e-6)
         np.testing.assert_allclose(a["positions"], b["positions"], atol=2e-6)
+
+
+def test_event_json_writes_frames_exactly_as_json_dumps() -> None:
+    """The fast frame path gives the bytes of json.dumps, including -0.0, tiny and huge values, positions."""
+    from app.encoding import dumps, event_json
+
+    rng = np.random.default_rng(3)
+    values = [-0.0, 0.0, 1e-7, -1e-7, 123456.789012, 1e20, -3.5, 0.1 + 0.2, 180.0]
+    for index in (0, 7, 12345):
+        rotations = np.round(np.concatenate([values, rng.normal(0, 90, 36)]), 6).tolist()
+        frame = {"type": "frame", "index": index, "time": round(index / 30, 6), "rotations": rotations}
+        assert event_json(frame) == dumps(frame)
+        frame["positions"] = np.round(rng.normal(0, 50, (15, 3)), 6).tolist()
+        assert event_json(frame) == dumps(frame)
+    for other in ({"type": "end", "frame_count": 3}, {"type": "frame", "index": 1, "time": 0.0, "rotations": [],
+                                                       "extra": 1}):
+        assert event_json(other) == dumps(other)

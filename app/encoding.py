@@ -16,7 +16,7 @@ import numpy as np
 from app.inference.generator import GestureModel
 from app.motion.bvh import write_bvh
 from app.motion.features import features_to_motion
-from app.motion.kinematics import feature_positions
+from app.motion.kinematics import FeatureKinematics
 from app.motion.resample import resample_count, slerp_quaternions
 from app.motion.rotations import continuous_expmap, expmap_to_euler, expmap_to_quaternion, quaternion_to_expmap
 
@@ -86,6 +86,7 @@ class FrameEncoder:
         self.source_frames = source_frames
         self.total = resample_count(source_frames, model.fps, self.fps)
         skeleton = model.template.skeleton
+        self._kinematics = FeatureKinematics(model.template, model.joints) if self.positions else None
         self._by_order: dict[str, list[int]] = {}
         for k, name in enumerate(model.joints):
             self._by_order.setdefault(skeleton.joints[skeleton.index(name)].rotation_order, []).append(k)
@@ -147,9 +148,8 @@ class FrameEncoder:
         if not len(block):
             return []
         positions = None
-        if self.positions:  # forward kinematics batched: one call per push, not per frame
-            flat = block.reshape(len(block), -1)
-            positions = np.round(feature_positions(flat, self.model.template, joints=self.model.joints), DECIMALS)
+        if self._kinematics is not None:  # forward kinematics batched: one call per push, not per frame
+            positions = np.round(self._kinematics.positions(block.reshape(len(block), -1)), DECIMALS)
         rotations = np.round(self._rotations(block), DECIMALS).reshape(len(block), -1).tolist()
         objs = []
         for k, row in enumerate(rotations):

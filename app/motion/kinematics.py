@@ -14,9 +14,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from app.motion.bvh import Motion
-from app.motion.features import features_to_motion, joint_euler
+from app.motion.features import joint_euler
 from app.motion.joints import UPPER_BODY_JOINTS, select_joints
-from app.motion.rotations import euler_to_matrix
+from app.motion.rotations import euler_to_matrix, expmap_to_matrix
 
 
 def local_translations(motion: Motion) -> np.ndarray:
@@ -54,6 +54,48 @@ def joint_positions(motion: Motion, *, hip_centred: bool = True) -> np.ndarray:
     return positions
 
 
+class FeatureKinematics:
+    """Hip-centred positions of the driven joints straight from expmap features, for one template.
+
+    What ``joint_positions(features_to_motion(...))`` gives, without the round trip through Euler angles
+    and without the joints that no driven joint hangs from: the template's constant parts (undriven
+    rotations, offsets, position channels) are multiplied out once, so a stream's blocks cost a few
+    matrix products each.
+    """
+
+    def __init__(self, template: Motion, joints: Sequence[str] = UPPER_BODY_JOINTS) -> None:
+        skeleton = template.skeleton
+        self.driven = list(select_joints(skeleton, joints))
+        first = Motion(skeleton=skeleton, frame_time=template.frame_time, values=template.values[:1])
+        translations = local_translations(first)[0]  # (joints, 3)
+        needed: set[int] = set()
+        for index in self.driven:  # the driven joints and their ancestors, nothing else
+            while index >= 0 and index not in needed:
+                needed.add(index)
+                index = skeleton.joints[index].parent
+        self._order = sorted(needed)  # file order: parents before children
+        self._parent = {i: skeleton.joints[i].parent for i in self._order}
+        self._translation = {i: (np.zeros(3) if self._parent[i] < 0 else translations[i]) for i in self._order}
+        self._fixed = {i: euler_to_matrix(*joint_euler(first, i))[0] for i in self._order if i not in self.driven}
+
+    def positions(self, features: np.ndarray) -> np.ndarray:
+        """(frames, J*3) expmap features → (frames, J, 3) hip-centred positions of the driven joints."""
+        x = np.asarray(features, dtype=np.float64).reshape(len(features), len(self.driven), 3)
+        local = dict(zip(self.driven, np.moveaxis(expmap_to_matrix(x), 1, 0)))  # joint → (frames, 3, 3)
+        rotation: dict[int, np.ndarray] = {}
+        position: dict[int, np.ndarray] = {}
+        for i in self._order:
+            r = local.get(i, self._fixed.get(i))
+            parent = self._parent[i]
+            if parent < 0:
+                rotation[i] = np.broadcast_to(r, (len(x), 3, 3))
+                position[i] = np.broadcast_to(self._translation[i], (len(x), 3))
+            else:
+                rotation[i] = rotation[parent] @ r
+                position[i] = position[parent] + rotation[parent] @ self._translation[i]
+        return np.stack([position[i] for i in self.driven], axis=1)
+
+
 def feature_positions(
     features: np.ndarray, template: Motion, joints: Sequence[str] = UPPER_BODY_JOINTS
 ) -> np.ndarray:
@@ -61,5 +103,4 @@ def feature_positions(
 
     Undriven ancestors (the root's rotation, for one) keep the template's values, as in the BVH we write.
     """
-    motion = features_to_motion(features, template, joints)
-    return joint_positions(motion)[:, list(select_joints(template.skeleton, joints))]
+    return FeatureKinematics(template, joints).positions(features)

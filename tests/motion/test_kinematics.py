@@ -60,3 +60,14 @@ def test_feature_positions_match_full_fk(upper_body, make_smooth_motion) -> None
     # The template fixes the root's rotation; with it equal to frame 0's, frame 0 must match exactly.
     full = joint_positions(motion)[:, list(select_joints(motion.skeleton))]
     np.testing.assert_allclose(positions[0], full[0], atol=1e-9)
+
+
+def test_feature_positions_equal_fk_of_the_written_motion(upper_body, make_smooth_motion) -> None:
+    """Straight from expmaps, every frame: the positions of the BVH we would write (template root turned)."""
+    from app.motion.features import features_to_motion
+
+    motion = make_smooth_motion(upper_body(), 30, 20)
+    template = Motion(motion.skeleton, 0.05, motion.values[7:8].copy())  # a root rotation that is not identity
+    features = np.random.default_rng(2).normal(0, 1.2, (30, 45))  # large angles, past π
+    expected = joint_positions(features_to_motion(features, template))[:, list(select_joints(motion.skeleton))]
+    np.testing.assert_allclose(feature_positions(features, template), expected, atol=1e-9)

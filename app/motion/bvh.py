@@ -478,11 +478,17 @@ def _format_frames(values: np.ndarray, decimals: int | None) -> str:
     if not np.isfinite(values).all():
         raise InvalidMotion("cannot write a BVH with non-finite values (nan or inf)")
     fmt = "%r" if decimals is None else f"%.{int(decimals)}f"
-    line = " ".join([fmt] * n_channels) + "\n"
-    block = max(1, 200_000 // max(1, n_channels))
     values = values + 0.0  # turn -0.0 into 0.0 so files do not fill with "-0.000000"
+    # Channels that never change (undriven joints keep the template's values) are written into the line
+    # template once, so only the moving channels are formatted per frame.
+    constant = (values == values[:1]).all(axis=0)
+    fields = [(fmt % float(values[0, c])).replace("%", "%%") if constant[c] else fmt for c in range(n_channels)]
+    line = " ".join(fields) + "\n"
+    moving = values[:, ~constant]
+    per_line = max(1, moving.shape[1])
+    block = max(1, 200_000 // per_line)
     parts = []
     for start in range(0, n_frames, block):
-        chunk = values[start : start + block]
+        chunk = moving[start : start + block]
         parts.append((line * len(chunk)) % tuple(chunk.ravel().tolist()))
     return "".join(parts)

@@ -66,3 +66,17 @@ def test_features_to_motion_uses_the_model_joints_only(upper_body) -> None:
     np.testing.assert_array_equal(motion.joint_values(leg), np.repeat(template.joint_values(leg), 5, axis=0))
     root = motion.joint_values(0)
     np.testing.assert_array_equal(root, np.repeat(template.joint_values(0), 5, axis=0))  # root keeps rest values
+
+
+@pytest.mark.parametrize("decimals", [6, None, 2])
+def test_format_frames_with_constant_channels_equals_formatting_every_value(decimals: int | None) -> None:
+    """Constant channels are written into the line template: the text is what formatting each value gives."""
+    from app.motion.bvh import _format_frames
+
+    rng = np.random.default_rng(1)
+    values = rng.normal(0, 90, (9, 7))
+    values[:, [0, 3, 6]] = [12.5, -0.0, 1e-9]  # constant columns, one of them negative zero
+    fmt = "%r" if decimals is None else f"%.{decimals}f"
+    expected = "".join(" ".join(fmt % (float(v) + 0.0) for v in row) + "\n" for row in values)
+    assert _format_frames(values, decimals) == expected
+    assert _format_frames(np.full((3, 2), 5.0), decimals) == (" ".join([fmt % 5.0] * 2) + "\n") * 3  # all constant

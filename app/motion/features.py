@@ -86,7 +86,7 @@ def features_to_euler(
     """
     indices = select_joints(template.skeleton, joints)
     rotations = _check_features(features, len(indices))
-    out = np.empty_like(rotations)
+    by_order: dict[str, list[int]] = {}
     for k, joint in enumerate(indices):
         j = template.skeleton.joints[joint]
         if len(j.rotation_order) != 3:
@@ -94,7 +94,11 @@ def features_to_euler(
                 f"joint {j.name!r} of the template has rotation channels {j.rotation_order or 'none'}; "
                 "a driven joint needs all three"
             )
-        out[:, k] = np.unwrap(expmap_to_euler(rotations[:, k], j.rotation_order), period=360.0, axis=0)
+        by_order.setdefault(j.rotation_order, []).append(k)
+    out = np.empty_like(rotations)
+    for order, ks in by_order.items():  # one conversion per rotation order, not per joint
+        out[:, ks] = expmap_to_euler(rotations[:, ks], order)
+    out = np.unwrap(out, period=360.0, axis=0)
     return out.reshape(out.shape[0], -1)
 
 

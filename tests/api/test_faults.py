@@ -41,6 +41,13 @@ def test_a_worker_raising_fails_that_request_only(model_store: Path, tmp_path: P
         assert srv.app.state.runtime.pool.admitted == 0
 
 
+def _admitted(url: str) -> float:
+    """Inference work running or queued, from /metrics."""
+    text = httpx.get(url + "/metrics", timeout=5).text
+    return sum(float(line.split()[-1]) for line in text.splitlines()
+               if line.startswith(("gesture_inference_running ", "gesture_inference_queued ")))
+
+
 def test_sigterm_lets_running_requests_and_streams_finish(tmp_path: Path) -> None:
     """The default bundle on 40 s of speech: a stream and a BVH request in flight when SIGTERM arrives."""
     srv = Server([sys.executable, "-m", "app", "--port", "{port}"],
@@ -59,7 +66,9 @@ def test_sigterm_lets_running_requests_and_streams_finish(tmp_path: Path) -> Non
         worker.start()
         lines_iter = stream.iter_lines()
         lines.append(json.loads(next(lines_iter)))  # the stream has started
-        time.sleep(0.05)
+        deadline = time.monotonic() + 10  # and the BVH request has been admitted too (running or queued)
+        while time.monotonic() < deadline and _admitted(srv.url) < 2:
+            time.sleep(0.005)
         srv.process.send_signal(signal.SIGTERM)
         lines += [json.loads(line) for line in lines_iter if line]
     worker.join(60)

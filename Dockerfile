@@ -25,6 +25,7 @@ COPY --chown=root:root model_store /srv/model_store
 WORKDIR /srv
 ENV PATH=/opt/venv/bin:$PATH \
     PYTHONUNBUFFERED=1 \
+    OPENBLAS_NUM_THREADS=1 \
     GESTURE_MODEL_STORE=/srv/model_store \
     GESTURE_DATA_DIR=/var/lib/gesture \
     GESTURE_HOST=0.0.0.0 \

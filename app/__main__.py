@@ -6,11 +6,19 @@ Flags override GESTURE_* settings. `python -m app worker` runs job items only (n
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
-from pathlib import Path
-from typing import Any
+import os
+
+# Requests run side by side on threads, each on one core; a BLAS thread pool of its own would busy-wait
+# on the other cores (measured: a 10-s request took 120 ms of CPU instead of 48, and ran slower). Set
+# before numpy is imported, which is when OpenBLAS reads it; an operator's own value wins.
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:

@@ -32,6 +32,18 @@ def test_boundaries_libraries_load_no_web_framework_and_no_torch() -> None:
     assert out.stdout.strip() == "[]"
 
 
+def test_entry_point_keeps_blas_single_threaded_before_numpy_loads() -> None:
+    """`python -m app` sets the BLAS thread counts before numpy can read them; an operator's value wins."""
+    code = ("import os, sys; import app.__main__; "
+            "print(os.environ['OPENBLAS_NUM_THREADS'], os.environ['OMP_NUM_THREADS'], 'numpy' in sys.modules)")
+    env = {k: v for k, v in __import__("os").environ.items() if not k.endswith("_NUM_THREADS")}
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True, env=env)
+    assert out.stdout.split() == ["1", "1", "False"]
+    env["OMP_NUM_THREADS"] = "4"
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True, env=env)
+    assert out.stdout.split() == ["1", "4", "False"]
+
+
 def test_settings_from_environment(monkeypatch, tmp_path: Path) -> None:  # noqa: ANN001
     monkeypatch.setenv("GESTURE_MODEL_STORE", str(tmp_path))
     monkeypatch.setenv("GESTURE_API_KEYS", "a, b")

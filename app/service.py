@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import secrets
+import threading
 from collections.abc import AsyncIterator, Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -119,6 +120,8 @@ class GestureService:
     pool: InferencePool
     limits: Limits = field(default_factory=Limits)
     on_frames: Callable[[str, int], None] = lambda model, n: None  # metrics hook
+    _generating: int = field(default=0, init=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, init=False)
 
     def prepare(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions) -> Prepared:
         """Validate and featurise (blocking): decode the WAV, parse the words, build generator inputs."""
@@ -134,14 +137,22 @@ class GestureService:
     def frames(self, prepared: Prepared, should_stop: Callable[[], bool] = lambda: False) -> Iterator[np.ndarray]:
         """The model's 20 FPS expmap frames in small blocks (n, pose_dim) as they are produced, counted for metrics."""
         n = 0
+        with self._lock:
+            self._generating += 1
         try:
-            for block in prepared.model.generate(prepared.speech, prepared.seed):
+            for block in prepared.model.generate(prepared.speech, prepared.seed, alone=self._alone):
                 if should_stop():
                     break
                 n += len(block)
                 yield block
         finally:
+            with self._lock:
+                self._generating -= 1
             self.on_frames(prepared.model.name, n)
+
+    def _alone(self) -> bool:
+        """No other generation (request or job item) in progress and no request waiting: use every core."""
+        return self._generating <= 1 and self.pool.admitted <= 1
 
     def _events(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions,
                 should_stop: Callable[[], bool]) -> Iterator[dict[str, Any] | list[dict[str, Any]]]:

@@ -11,7 +11,7 @@ frame (IOBinding was measured slower for a graph this small: ~270 µs vs ~50 µs
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +65,7 @@ class GestureModel:
         pose_decoder: ort.InferenceSession,
         template: Motion,
         text_encoder: TextEncoder | None,
+        wide_encoder: ort.InferenceSession | None = None,
     ) -> None:
         self.folder = folder
         self.manifest = manifest
@@ -82,6 +83,9 @@ class GestureModel:
         # "runtime": the graph takes each frame's context and we pad the edges; "graph": it pads by itself.
         self.edges: str = str(manifest["window"].get("edges", "graph"))
         self._encoder = speech_encoder
+        # The same graph on several intra-op threads, for blocks whose caller says it runs alone: a lone
+        # request gets the cores, concurrent ones one each (no oversubscription). Results are identical.
+        self._wide_encoder = wide_encoder
         self._decoder = pose_decoder
         self._features = FeatureExtractor(manifest, text_encoder)
         motion = manifest["normalisation"]["motion"]
@@ -96,10 +100,14 @@ class GestureModel:
 
     @classmethod
     def load(cls, folder: Path, *, threads: int = 1) -> "GestureModel":
-        """Verify schema, keys and every sha256 (incl. the shared text encoder), then open the sessions."""
+        """Verify schema, keys and every sha256 (incl. the shared text encoder), then open the sessions.
+
+        ``threads``: intra-op threads of the speech encoder while one request is generating (else one).
+        """
         folder = Path(folder)
         manifest = verify_bundle(folder)
-        encoder = open_session(folder / SPEECH_ENCODER, session_options(threads))
+        encoder = open_session(folder / SPEECH_ENCODER, session_options(1))
+        wide = open_session(folder / SPEECH_ENCODER, session_options(threads)) if threads > 1 else None
         # The per-frame decoder is ~0.2 MFLOP: a thread pool's hand-offs cost more than they save
         # (measured: 54 µs/frame on 1 thread vs 155-235 µs/frame on 2), so it always runs on the caller's thread.
         decoder = open_session(folder / POSE_DECODER, session_options(1))
@@ -126,7 +134,7 @@ class GestureModel:
                     f"text encoder {text_folder} gives {text_encoder.dim}-dim vectors, "
                     f"the model takes {manifest['features']['text_dim']}."
                 )
-        return cls(folder, manifest, encoder, decoder, template, text_encoder)
+        return cls(folder, manifest, encoder, decoder, template, text_encoder, wide)
 
     def speech_features(self, audio: Audio, transcript: Transcript | None) -> SpeechFeatures:
         """Normalised generator inputs for decoded audio and an optional transcript (None → silence)."""
@@ -142,7 +150,7 @@ class GestureModel:
         return np.concatenate(blocks) if blocks else np.empty((0, int(self.manifest["speech_dim"])), np.float32)
 
     def encode_blocks(self, speech: SpeechFeatures, seed: int, first: int = FIRST_BLOCK,
-                      size: int = ENCODER_BLOCK) -> Iterator[np.ndarray]:
+                      size: int = ENCODER_BLOCK, alone: Callable[[], bool] = lambda: True) -> Iterator[np.ndarray]:
         """The speech code block by block, each exactly the whole-utterance result for its frames.
 
         Block [start, stop) needs input frames start - past .. stop + future - 2. A graph that takes the
@@ -158,15 +166,18 @@ class GestureModel:
             parts = (speech.text[real_lo:real_hi], speech.audio[real_lo:real_hi], noise[real_lo:real_hi])
             if self.edges == "runtime":
                 parts = tuple(_zero_padded(x, real_lo - lo, hi - real_hi) for x in parts)
-            (encoded,) = self._encoder.run(["speech"], dict(zip(("text", "audio", "noise"), (x[None] for x in parts))))
+            session = self._wide_encoder if self._wide_encoder is not None and alone() else self._encoder
+            (encoded,) = session.run(["speech"], dict(zip(("text", "audio", "noise"), (x[None] for x in parts))))
             keep = slice(0, stop - start) if self.edges == "runtime" else slice(start - real_lo, stop - real_lo)
             yield np.ascontiguousarray(encoded[0, keep])
 
-    def generate(self, speech: SpeechFeatures, seed: int, block: int = POSE_BLOCK) -> Iterator[np.ndarray]:
+    def generate(self, speech: SpeechFeatures, seed: int, block: int = POSE_BLOCK,
+                 alone: Callable[[], bool] = lambda: True) -> Iterator[np.ndarray]:
         """Yield denormalised float64 expmap frames in blocks of at most ``block``, (n, pose_dim), as made.
 
         Lazy: nothing runs until the first block is asked for, and each later block is computed only
         when the consumer asks, so a streaming response sends one block while the next is not yet made.
+        ``alone``: see :meth:`encode_blocks` (a server passes whether other requests are in progress).
         """
         dim = self.pose_dim
         # previous = [p(t-k), ..., p(t-1)] normalised, oldest first, all starting at the mean pose.
@@ -175,7 +186,7 @@ class GestureModel:
         run = self._decoder.run
         outputs = ["pose"]
         out = np.empty((block, dim), dtype=np.float32)
-        for encoded in self.encode_blocks(speech, seed):
+        for encoded in self.encode_blocks(speech, seed, alone=alone):
             feeds = {"speech": encoded[0:1], "previous": previous}
             for start in range(0, len(encoded), block):
                 n = min(block, len(encoded) - start)

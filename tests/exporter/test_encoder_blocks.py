@@ -81,3 +81,21 @@ def test_graph_that_pads_its_edges_gives_the_same_blocks(tmp_path: Path) -> None
     for first, size in ((20, 200), (3, 10), (1, 1)):
         blocks = np.concatenate(list(model.encode_blocks(speech, seed=1, first=first, size=size)))
         np.testing.assert_allclose(blocks, expected, atol=1e-5, rtol=0)
+
+
+def test_alone_blocks_use_every_thread_and_give_identical_results() -> None:
+    """The multi-threaded session (a request alone) and the one-thread one (requests overlapping) agree
+    bit for bit, and the caller is asked before every block."""
+    model = GestureModel.load(DEFAULT_MODEL_STORE / "demo", threads=2)
+    speech = export.parity_inputs(ModelConfig.from_dict(dict(model.manifest["model"])), 450, seed=8)
+    asked: list[bool] = []
+
+    def alternating() -> bool:
+        asked.append(len(asked) % 2 == 0)
+        return asked[-1]
+
+    mixed = np.concatenate(list(model.encode_blocks(speech, seed=3, alone=alternating)))
+    narrow = np.concatenate(list(model.encode_blocks(speech, seed=3, alone=lambda: False)))
+    wide = np.concatenate(list(model.encode_blocks(speech, seed=3, alone=lambda: True)))
+    assert len(asked) == 4  # blocks [0, 20), [20, 220), [220, 420), [420, 450)
+    assert np.array_equal(mixed, narrow) and np.array_equal(wide, narrow)

@@ -111,23 +111,29 @@ def throughput(url: str, seconds: float, concurrency: int, requests: int) -> flo
 
 
 def torch_eager(store: Path, model_name: str, seconds: float, repeat: int) -> dict[str, float]:
-    """The bundle's generator in torch eager vs the runtime's ONNX path, same features, seed and machine."""
+    """The bundle's generator in torch eager vs the runtime's ONNX path: same weights, features, seed, threads.
+
+    Two torch figures: the model's own code (windows batched as in the export) and the per-window nn.GRU
+    that the paper's model literally computes.
+    """
     import numpy as np
     import torch
 
     from app.inference import GestureModel
+    from app.inference.features import SpeechFeatures
     from app.inference.generator import noise_for
     from exporter.reexport import generator_from_bundle
 
+    threads = torch.get_num_threads()
     folder = store / model_name
-    model = GestureModel.load(folder)  # threads as the service's default (one per session)
+    model = GestureModel.load(folder, threads=threads)  # as the service runs a request that is alone
+    model.wait_for_threads()
     generator = generator_from_bundle(folder)
     frames = int(seconds * model.fps)
     rng = np.random.default_rng(0)
-    from app.inference.features import SpeechFeatures
-
-    speech = SpeechFeatures(rng.standard_normal((frames, model._features.text_dim), dtype=np.float32),
-                            rng.standard_normal((frames, model._features.audio_dim), dtype=np.float32), seconds)
+    dims = model.manifest["features"]
+    speech = SpeechFeatures(rng.standard_normal((frames, dims["text_dim"]), dtype=np.float32),
+                            rng.standard_normal((frames, dims["audio_dim"]), dtype=np.float32), seconds)
     noise = torch.from_numpy(noise_for(1, frames, model.noise_dim))[None]
     text, audio = torch.from_numpy(speech.text)[None], torch.from_numpy(speech.audio)[None]
 
@@ -143,7 +149,9 @@ def torch_eager(store: Path, model_name: str, seconds: float, repeat: int) -> di
     onnx_ms = timed(lambda: model.generate_all(speech, 1))
     with torch.inference_mode():
         torch_ms = timed(lambda: generator.generate(text, audio, noise))
-    return {"onnx_ms": onnx_ms, "torch_ms": torch_ms, "ratio": torch_ms / onnx_ms, "torch_threads": torch.get_num_threads()}
+        naive_ms = timed(lambda: generator.generate(text, audio, noise, naive=True))
+    return {"onnx_ms": onnx_ms, "torch_ms": torch_ms, "ratio": torch_ms / onnx_ms, "torch_naive_ms": naive_ms,
+            "naive_ratio": naive_ms / onnx_ms, "threads": threads}
 
 
 def main() -> int:
@@ -220,7 +228,8 @@ def print_table(r: dict[str, Any]) -> None:
     rows += [
         ("start to ready", f"{r['start_to_ready_ms']:.0f} ms"),
         ("ONNX path vs torch eager (generator, 30 s)",
-         f"{eager['ratio']:.1f}× ({eager['onnx_ms']:.0f} ms vs {eager['torch_ms']:.0f} ms, torch {eager['torch_threads']} threads)"),
+         f"{eager['ratio']:.1f}× ({eager['onnx_ms']:.0f} ms vs {eager['torch_ms']:.0f} ms, {eager['threads']} threads)"),
+        ("ONNX path vs torch, per-window nn.GRU", f"{eager['naive_ratio']:.1f}× ({eager['torch_naive_ms']:.0f} ms)"),
     ]
     width = max(len(name) for name, _ in rows) + 2
     for name, value in rows:

@@ -315,9 +315,12 @@ class GestureGenerator(nn.Module):
         return torch.stack(poses, dim=1)
 
     @torch.no_grad()
-    def generate(self, text: torch.Tensor, audio: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-        """Inference as the runtime does it: free running from the mean pose (zeros). -> (B, T, 45)."""
-        speech = self.encode_speech(text, audio, noise)
+    def generate(self, text: torch.Tensor, audio: torch.Tensor, noise: torch.Tensor, naive: bool = False) -> torch.Tensor:
+        """Inference as the runtime does it: free running from the mean pose (zeros). -> (B, T, 45).
+
+        naive: the reference nn.GRU-per-window encoder (same result, slower; for benchmarks).
+        """
+        speech = (self.encode_speech_naive if naive else self.encode_speech)(text, audio, noise)
         b = speech.shape[0]
         previous = speech.new_zeros(b, self.config.previous_poses * self.config.pose_dim)
         poses = []

@@ -11,6 +11,8 @@ frame (IOBinding was measured slower for a graph this small: ~270 µs vs ~50 µs
 
 from __future__ import annotations
 
+import logging
+import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -35,6 +37,8 @@ from app.speech.audio import Audio
 from app.speech.text import TextEncoder
 from app.speech.transcripts import Transcript
 
+
+log = logging.getLogger("app.inference")
 
 FIRST_BLOCK = 20  # frames of the first encoder block (1 s at 20 FPS): a short wait for the first pose
 ENCODER_BLOCK = 200  # frames of the later blocks (10 s): the encoder's working memory stays ~30 MB
@@ -86,6 +90,7 @@ class GestureModel:
         # The same graph on several intra-op threads, for blocks whose caller says it runs alone: a lone
         # request gets the cores, concurrent ones one each (no oversubscription). Results are identical.
         self._wide_encoder = wide_encoder
+        self._opening: threading.Thread | None = None
         self._decoder = pose_decoder
         self._features = FeatureExtractor(manifest, text_encoder)
         motion = manifest["normalisation"]["motion"]
@@ -107,7 +112,6 @@ class GestureModel:
         folder = Path(folder)
         manifest = verify_bundle(folder)
         encoder = open_session(folder / SPEECH_ENCODER, session_options(1))
-        wide = open_session(folder / SPEECH_ENCODER, session_options(threads)) if threads > 1 else None
         # The per-frame decoder is ~0.2 MFLOP: a thread pool's hand-offs cost more than they save
         # (measured: 54 µs/frame on 1 thread vs 155-235 µs/frame on 2), so it always runs on the caller's thread.
         decoder = open_session(folder / POSE_DECODER, session_options(1))
@@ -134,7 +138,24 @@ class GestureModel:
                     f"text encoder {text_folder} gives {text_encoder.dim}-dim vectors, "
                     f"the model takes {manifest['features']['text_dim']}."
                 )
-        return cls(folder, manifest, encoder, decoder, template, text_encoder, wide)
+        model = cls(folder, manifest, encoder, decoder, template, text_encoder)
+        if threads > 1:  # not needed to serve: opened beside start-up so readiness does not wait for it
+            model._opening = threading.Thread(target=model._open_wide, args=(threads,), name="encoder-threads",
+                                              daemon=True)
+            model._opening.start()
+        return model
+
+    def _open_wide(self, threads: int) -> None:
+        try:
+            self._wide_encoder = open_session(self.folder / SPEECH_ENCODER, session_options(threads))
+        except InvalidBundle:  # the one-thread session of the same file opened: keep serving with it
+            log.exception("the multi-threaded speech encoder could not be opened; requests use one thread")
+
+    def wait_for_threads(self, timeout: float | None = None) -> bool:
+        """Block until the multi-threaded encoder is open (benchmarks, tests); True when it is."""
+        if self._opening is not None:
+            self._opening.join(timeout)
+        return self._wide_encoder is not None
 
     def speech_features(self, audio: Audio, transcript: Transcript | None) -> SpeechFeatures:
         """Normalised generator inputs for decoded audio and an optional transcript (None → silence)."""

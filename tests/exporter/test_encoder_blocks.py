@@ -87,6 +87,7 @@ def test_alone_blocks_use_every_thread_and_give_identical_results() -> None:
     """The multi-threaded session (a request alone) and the one-thread one (requests overlapping) agree
     bit for bit, and the caller is asked before every block."""
     model = GestureModel.load(DEFAULT_MODEL_STORE / "demo", threads=2)
+    assert model.wait_for_threads(60)
     speech = export.parity_inputs(ModelConfig.from_dict(dict(model.manifest["model"])), 450, seed=8)
     asked: list[bool] = []
 

@@ -43,8 +43,9 @@ class Settings(BaseSettings):
 
     workers: int = Field(2, ge=1, description="Inference requests run at once (threads off the event loop).")
     queue_size: int = Field(8, ge=0, description="Requests that may wait for a worker; beyond it → 503.")
-    ort_threads: int = Field(2, ge=1, description="ONNX Runtime intra-op threads of the speech encoder while a "
-                             "request runs alone; requests that overlap run on one thread each.")
+    ort_threads: int = Field(1, ge=1, description="ONNX Runtime intra-op threads of the speech encoder while a "
+                             "request runs alone (overlapping requests run on one each). Above 1, a lone request "
+                             "is faster but ORT's threads spin: more CPU, which counts against a container's quota.")
     retry_after_seconds: int = Field(2, ge=1, description="Retry-After sent with 503 when the queue is full.")
     header_timeout_seconds: float = Field(10.0, gt=0, description="Request line and headers must arrive within this.")
     keep_alive_seconds: float = Field(5.0, gt=0, description="Idle keep-alive connections are closed after this.")

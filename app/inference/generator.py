@@ -42,7 +42,7 @@ log = logging.getLogger("app.inference")
 
 FIRST_BLOCK = 20  # frames of the first encoder block (1 s at 20 FPS): a short wait for the first pose
 ENCODER_BLOCK = 200  # frames of the later blocks (10 s): the encoder's working memory stays ~30 MB
-POSE_BLOCK = 20  # poses handed on together (1 s of motion, under 1 ms of compute): per-block costs are shared
+POSE_BLOCK = 40  # poses handed on together (2 s of motion, about 1 ms of compute): per-block costs are shared
 
 
 def encoder_blocks(frames: int, first: int = FIRST_BLOCK, size: int = ENCODER_BLOCK) -> Iterator[tuple[int, int]]:

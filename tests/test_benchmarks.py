@@ -1,0 +1,27 @@
+"""`python -m benchmarks` keeps working: a quick run against a real server writes every figure."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.slow  # starts a server and runs a few dozen requests: about half a minute
+def test_benchmark_quick_run_writes_every_figure(tmp_path: Path) -> None:
+    out = tmp_path / "figures.json"
+    run = subprocess.run([sys.executable, "-m", "benchmarks", "--quick", "--json", str(out)], cwd=REPO,
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    figures = json.loads(out.read_text())
+    for key in ("bvh_30s", "json_30s", "jsonl_30s", "sse_30s", "jsonl_positions_30s"):
+        assert figures[key]["median_ms"] > 0
+    assert figures["jsonl_30s"]["first_frame_median_ms"] < figures["jsonl_30s"]["median_ms"]
+    assert figures["throughput_c4_10s"] > 0 and figures["start_to_ready_ms"] > 0
+    assert figures["torch_eager_30s"]["ratio"] > 0 and figures["machine"]["cores"] >= 1
+    assert "30-s utterance → BVH" in run.stdout and "start to ready" in run.stdout

@@ -11,14 +11,14 @@ from typing import TYPE_CHECKING, Annotated
 from fastapi import Depends, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from starlette.datastructures import UploadFile
+from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
-from starlette.formparsers import MultiPartException
 
+from app.api.multipart import FieldTooLarge, MultipartError, parse_multipart, text_of
 from app.errors import JobsUnavailable, OverLimit, Unauthorized
+from app.inference.store import ModelStore
 from app.jobs import JobManager, JobRunner
 from app.pool import InferencePool, Ticket
-from app.inference.store import ModelStore
 from app.service import SEED_LIMIT, Format, GestureOptions, GestureService, Rotation
 from app.settings import Settings
 
@@ -156,34 +156,36 @@ async def read_upload(request: Request, runtime: RuntimeDep) -> Upload:
 
 
 async def _parse_upload(request: Request, max_transcript: int, ticket: Ticket) -> Upload:
+    content_type = request.headers.get("content-type", "")
+    # The loop only gathers the (size- and stall-limited) body; parsing runs in a thread (app.api.multipart).
+    body = b"".join([chunk async for chunk in request.stream()])
     try:
-        form = await request.form(max_files=2, max_fields=4, max_part_size=max_transcript)
-    except (MultiPartException, HTTPException) as exc:  # Starlette turns the first into the second in an app
-        if isinstance(exc, HTTPException) and (type(exc) is not HTTPException or exc.status_code != 400):
-            raise  # the body limit's 413 and the stall's 408 pass through as they are
-        message = str(exc.message if isinstance(exc, MultiPartException) else exc.detail)
-        if "Part exceeded maximum size" in message:
-            raise OverLimit(f"The transcript text field is over {max_transcript} bytes; send a shorter transcript "
-                            "or raise GESTURE_MAX_TRANSCRIPT_BYTES.", limit=max_transcript) from exc
-        raise HTTPException(400, f"The multipart body could not be parsed: {message}") from exc
-    try:
-        for name in ("audio", "transcript"):
-            if len(form.getlist(name)) > 1:
-                raise _duplicate(name)
-        audio = form.get("audio")
-        if audio is None:
-            raise _missing("audio", "Field required: a WAV file part named 'audio'")
-        if not isinstance(audio, UploadFile):
-            raise _missing("audio", "'audio' must be a file part (curl -F audio=@speech.wav), not a text field")
-        transcript = form.get("transcript")
-        if isinstance(transcript, UploadFile) and (transcript.size or 0) > max_transcript:
-            raise OverLimit(f"The transcript is {transcript.size} bytes; the limit is {max_transcript} "
+        parts = await run_in_threadpool(parse_multipart, body, content_type, max_files=2, max_fields=4,
+                                        max_field_bytes=max_transcript)
+    except FieldTooLarge as exc:
+        raise OverLimit(f"The transcript text field is over {max_transcript} bytes; send a shorter transcript "
+                        "or raise GESTURE_MAX_TRANSCRIPT_BYTES.", limit=max_transcript) from exc
+    except MultipartError as exc:
+        raise HTTPException(400, f"The multipart body could not be parsed: {exc}") from exc
+    del body
+    for name in ("audio", "transcript"):
+        if sum(p.name == name for p in parts) > 1:
+            raise _duplicate(name)
+    audio = next((p for p in parts if p.name == "audio"), None)
+    if audio is None:
+        raise _missing("audio", "Field required: a WAV file part named 'audio'")
+    if audio.filename is None:
+        raise _missing("audio", "'audio' must be a file part (curl -F audio=@speech.wav), not a text field")
+    transcript = next((p for p in parts if p.name == "transcript"), None)
+    text: bytes | str | None = None
+    if transcript is not None and transcript.filename is not None:
+        if len(transcript.data) > max_transcript:
+            raise OverLimit(f"The transcript is {len(transcript.data)} bytes; the limit is {max_transcript} "
                             "(GESTURE_MAX_TRANSCRIPT_BYTES). Send a shorter one.", limit=max_transcript)
-        text: bytes | str | None
-        text = await transcript.read() if isinstance(transcript, UploadFile) else transcript
-        return Upload(audio=await audio.read(), transcript=text, ticket=ticket)
-    finally:
-        await form.close()
+        text = bytes(transcript.data)
+    elif transcript is not None:
+        text = text_of(transcript, content_type)
+    return Upload(audio=bytes(audio.data), transcript=text, ticket=ticket)
 
 
 UploadDep = Annotated[Upload, Depends(read_upload)]

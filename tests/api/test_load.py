@@ -28,8 +28,8 @@ def gated(model_store: Path, tmp_path: Path) -> Iterator[tuple[ThreadServer, thr
         original = model.generate
         started, release = threading.Event(), threading.Event()
 
-        def generate(speech, seed):  # noqa: ANN001, ANN202 - test double with the model's signature
-            for i, frame in enumerate(original(speech, seed)):
+        def generate(speech, seed, **options):  # noqa: ANN001, ANN003, ANN202 - the model's signature
+            for i, frame in enumerate(original(speech, seed, **(options | {"block": 1}))):  # one frame a block
                 if i == 1:
                     started.set()
                     release.wait(20)

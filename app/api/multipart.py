@@ -1,0 +1,109 @@
+"""multipart/form-data of POST /v1/gestures, parsed in memory off the event loop.
+
+Starlette's form parser runs on the event loop and spools file parts over 1 MB to a temporary file,
+one thread hop per chunk: a 10-MB upload took 55-90 ms of the loop's time. Here the loop only collects
+the (size-limited) body; python-multipart's parser then runs in a worker thread into memory, about
+1 ms a MB. The rules are Starlette's: a named Content-Disposition per part, a cap on files and fields,
+a size cap on text fields, the part names and file names decoded as the request's charset.
+"""
+
+from __future__ import annotations
+
+import codecs
+from dataclasses import dataclass, field
+
+from python_multipart.exceptions import MultipartParseError
+from python_multipart.multipart import MultipartParser, parse_options_header
+
+
+class MultipartError(ValueError):
+    """The body is not multipart/form-data this endpoint can read; the message says why."""
+
+
+class FieldTooLarge(MultipartError):
+    """A text field over its limit (the caller turns it into the limit's own problem)."""
+
+
+@dataclass
+class Part:
+    """One part: its form name, its file name (None for a text field) and its bytes."""
+
+    name: str
+    filename: str | None
+    data: bytearray = field(default_factory=bytearray)
+
+
+def _decode(raw: bytes, charset: str) -> str:
+    try:
+        return raw.decode(charset)
+    except (UnicodeDecodeError, LookupError):
+        return raw.decode("latin-1")
+
+
+def parse_multipart(body: bytes, content_type: str, *, max_files: int, max_fields: int,
+                    max_field_bytes: int) -> list[Part]:
+    """The parts of a whole multipart body, in order. Raises MultipartError or FieldTooLarge."""
+    _, params = parse_options_header(content_type)
+    boundary = params.get(b"boundary")
+    if not boundary:
+        raise MultipartError("Missing boundary in multipart.")
+    charset = params.get(b"charset", b"utf-8").decode("latin-1")
+    try:
+        charset = codecs.lookup(charset).name
+    except LookupError:
+        charset = "latin-1"
+    parts: list[Part] = []
+    header_name, header_value = bytearray(), bytearray()
+    disposition: bytes | None = None
+    counts = {"files": 0, "fields": 0}
+
+    def on_part_begin() -> None:
+        nonlocal disposition
+        disposition = None
+
+    def on_header_field(data: bytes, start: int, end: int) -> None:
+        header_name.extend(data[start:end])
+
+    def on_header_value(data: bytes, start: int, end: int) -> None:
+        header_value.extend(data[start:end])
+
+    def on_header_end() -> None:
+        nonlocal disposition
+        if bytes(header_name).lower() == b"content-disposition":
+            disposition = bytes(header_value)
+        header_name.clear()
+        header_value.clear()
+
+    def on_headers_finished() -> None:
+        _, options = parse_options_header(disposition or b"")
+        if b"name" not in options:
+            raise MultipartError('The Content-Disposition header field "name" must be provided.')
+        kind, limit = ("files", max_files) if b"filename" in options else ("fields", max_fields)
+        counts[kind] += 1
+        if counts[kind] > limit:
+            raise MultipartError(f"Too many {kind}. Maximum number of {kind} is {limit}.")
+        filename = _decode(options[b"filename"], charset) if b"filename" in options else None
+        parts.append(Part(_decode(options[b"name"], charset), filename))
+
+    def on_part_data(data: bytes, start: int, end: int) -> None:
+        part = parts[-1]
+        part.data.extend(data[start:end])
+        if part.filename is None and len(part.data) > max_field_bytes:
+            raise FieldTooLarge(f"The text field {part.name!r} is over {max_field_bytes} bytes.")
+
+    callbacks = {"on_part_begin": on_part_begin, "on_header_field": on_header_field,
+                 "on_header_value": on_header_value, "on_header_end": on_header_end,
+                 "on_headers_finished": on_headers_finished, "on_part_data": on_part_data}
+    parser = MultipartParser(boundary, callbacks)  # type: ignore[arg-type]
+    try:
+        parser.write(body)
+        parser.finalize()
+    except MultipartParseError as exc:
+        raise MultipartError("Invalid multipart data.") from exc
+    return parts
+
+
+def text_of(part: Part, content_type: str) -> str:
+    """A text field's value as Starlette gives it: the request's charset, else latin-1."""
+    _, params = parse_options_header(content_type)
+    return _decode(bytes(part.data), params.get(b"charset", b"utf-8").decode("latin-1"))

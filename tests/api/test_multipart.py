@@ -1,0 +1,86 @@
+"""app.api.multipart reads bodies as Starlette's form parser does (differentially tested), in memory."""
+
+from __future__ import annotations
+
+import asyncio
+
+import httpx
+import pytest
+from starlette.datastructures import Headers, UploadFile
+from starlette.formparsers import MultiPartException, MultiPartParser
+
+from app.api.multipart import FieldTooLarge, MultipartError, parse_multipart, text_of
+
+
+def starlette_form(body: bytes, content_type: str) -> list[tuple[str, str | None, bytes]]:
+    async def stream():  # noqa: ANN202
+        for i in range(0, len(body), 7):  # small chunks: boundaries split across writes
+            yield body[i : i + 7]
+
+    async def run() -> list[tuple[str, str | None, bytes]]:
+        form = await MultiPartParser(Headers({"content-type": content_type}), stream(), max_files=5,
+                                     max_fields=5).parse()
+        out = []
+        for name, value in form.multi_items():
+            if isinstance(value, UploadFile):
+                out.append((name, value.filename, await value.read()))
+            else:
+                out.append((name, None, value.encode("utf-8")))
+        return out
+
+    return asyncio.run(run())
+
+
+def ours(body: bytes, content_type: str, **limits: int) -> list[tuple[str, str | None, bytes]]:
+    parts = parse_multipart(body, content_type, **({"max_files": 5, "max_fields": 5, "max_field_bytes": 1 << 20}
+                                                   | limits))
+    return [(p.name, p.filename, bytes(p.data) if p.filename is not None else text_of(p, content_type).encode())
+            for p in parts]
+
+
+def encoded(files: dict | list | None = None, data: dict | None = None) -> tuple[bytes, str]:
+    request = httpx.Request("POST", "http://x/", files=files, data=data)
+    return request.read(), request.headers["content-type"]
+
+
+@pytest.mark.parametrize("case", [
+    {"files": {"audio": ("s.wav", b"RIFF" + bytes(range(256)) * 40)}},
+    {"files": {"audio": ("s.wav", b"\r\n--not-a-boundary\r\n" * 9), "transcript": ("w.json", b"[]")}},
+    {"files": {"audio": ("süß ä.wav", b"x")}, "data": {"transcript": "hello wörld"}},
+    {"files": [("audio", ("", b""))], "data": {"transcript": ""}},
+])
+def test_parts_match_starlette(case: dict) -> None:
+    body, content_type = encoded(case.get("files"), case.get("data"))
+    assert ours(body, content_type) == starlette_form(body, content_type)
+
+
+def test_hand_written_body_with_quoted_names_and_crlf_in_data() -> None:
+    content_type = "multipart/form-data; boundary=XyZ"
+    body = (b'--XyZ\r\nContent-Disposition: form-data; name="audio"; filename="a \\"b\\".wav"\r\n'
+            b"Content-Type: audio/wav\r\n\r\nline1\r\nline2\r\n"
+            b'--XyZ\r\ncontent-disposition: form-data; name=transcript\r\n\r\n0.0 1.0 hi\r\n--XyZ--\r\n')
+    assert ours(body, content_type) == starlette_form(body, content_type)
+    assert ours(body, content_type)[0][2] == b"line1\r\nline2"
+
+
+@pytest.mark.parametrize(("body", "content_type", "message"), [
+    (b"--a\r\n", "multipart/form-data", "Missing boundary"),
+    (b'--a\r\nContent-Disposition: form-data\r\n\r\nx\r\n--a--\r\n', "multipart/form-data; boundary=a", '"name"'),
+    (b"garbage without any boundary line", "multipart/form-data; boundary=a", "Invalid multipart data"),
+])
+def test_malformed_bodies_say_why(body: bytes, content_type: str, message: str) -> None:
+    with pytest.raises(MultipartError, match=message):
+        parse_multipart(body, content_type, max_files=2, max_fields=4, max_field_bytes=100)
+    with pytest.raises(MultiPartException, match=message):
+        starlette_form(body, content_type)
+
+
+def test_limits_on_files_fields_and_text_size() -> None:
+    body, content_type = encoded([("a", ("1", b"x")), ("b", ("2", b"x")), ("c", ("3", b"x"))])
+    with pytest.raises(MultipartError, match="Too many files"):
+        parse_multipart(body, content_type, max_files=2, max_fields=4, max_field_bytes=100)
+    body, content_type = encoded({"audio": ("s.wav", b"x")}, {"t": "x" * 101})
+    with pytest.raises(FieldTooLarge):
+        parse_multipart(body, content_type, max_files=2, max_fields=4, max_field_bytes=100)
+    files_are_not_capped = encoded({"audio": ("s.wav", b"x" * 1000)})
+    assert len(parse_multipart(*files_are_not_capped, max_files=2, max_fields=4, max_field_bytes=100)[0].data) == 1000

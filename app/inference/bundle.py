@@ -176,12 +176,16 @@ def verify_bundle(folder: Path) -> dict[str, Any]:
 
 
 def session_options(threads: int) -> ort.SessionOptions:
-    """ORT options for a serving process: a fixed intra-op pool, no inter-op parallelism, all graph optimisations."""
+    """ORT options for a serving process: a fixed intra-op pool, no inter-op parallelism, basic graph optimisation.
+
+    Measured on the demo bundle: the extended and layout optimisations make neither graph faster and add
+    about 120 ms to opening the speech encoder (start-up).
+    """
     options = ort.SessionOptions()
     options.intra_op_num_threads = max(1, int(threads))
     options.inter_op_num_threads = 1
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_BASIC
     return options
 
 

@@ -30,40 +30,55 @@ _BLOCK = 2048  # frames per FFT batch: bounds memory on ten-minute training clip
 
 def mfcc_frames(audio: Audio, n_mfcc: int = 26) -> np.ndarray:
     """(frames, n_mfcc) float32 MFCCs: DCT-II (orthonormal) of the dB log-mel of ≥ 26 bands."""
-    return _mfcc(_power_spectrum(audio), n_mfcc)
+    return _mfcc(_power_spectrum(_samples(audio), frame_count(audio.duration)), n_mfcc)
 
 
 def mel_frames(audio: Audio, n_mels: int = 64) -> np.ndarray:
     """(frames, n_mels) float32 log-mel power in dB (absolute reference, so loudness is kept)."""
-    return _log_mel(_power_spectrum(audio), n_mels)
+    return _log_mel(_power_spectrum(_samples(audio), frame_count(audio.duration)), n_mels)
 
 
 def prosody_frames(audio: Audio) -> np.ndarray:
     """(frames, 2) float32: [ln f0 in Hz, or 0 when unvoiced; ln mean-square energy]."""
-    samples, n_frames = _samples(audio), frame_count(audio.duration)
-    return np.stack([_log_pitch(samples, n_frames), _log_energy(samples, n_frames)], axis=1).astype(np.float32)
+    return _prosody(_samples(audio), frame_count(audio.duration))
 
 
 def all_audio_frames(audio: Audio) -> dict[str, np.ndarray]:
     """The three base features at once (one STFT shared by MFCC and mel), for dataset building."""
-    power = _power_spectrum(audio)
+    samples, n_frames = _samples(audio), frame_count(audio.duration)
+    power = _power_spectrum(samples, n_frames)
     return {"mfcc": _mfcc(power, AUDIO_FEATURES["mfcc"]), "mel": _log_mel(power, AUDIO_FEATURES["mel"]),
-            "prosody": prosody_frames(audio)}
+            "prosody": _prosody(samples, n_frames)}
 
 
 def audio_frames(audio: Audio, kind: str) -> np.ndarray:
     """(frames, AUDIO_FEATURES[kind]) float32 for a model's audio input kind, e.g. "mfcc+prosody"."""
+    return audio_frames_at(_samples(audio), kind, 0, frame_count(audio.duration))
+
+
+def audio_frames_at(samples: np.ndarray, kind: str, first: int, count: int) -> np.ndarray:
+    """Rows ``first .. first + count - 1`` of :func:`audio_frames`, from 16 kHz samples that start at sample 0.
+
+    Row i reads only samples i × HOP ± N_FFT / 2, zeros beyond the array: a live stream gets exactly the
+    offline frames once it holds the samples up to (i + 1) × HOP (or its last sample).
+    """
     if kind not in AUDIO_FEATURES:
         raise ValueError(f"unknown audio feature kind {kind!r}; expected one of {sorted(AUDIO_FEATURES)}")
+    samples = np.asarray(samples, dtype=np.float32)
     parts = []
     for part in kind.split("+"):
         if part == "mfcc":
-            parts.append(mfcc_frames(audio, AUDIO_FEATURES["mfcc"]))
+            parts.append(_mfcc(_power_spectrum(samples, count, first), AUDIO_FEATURES["mfcc"]))
         elif part == "mel":
-            parts.append(mel_frames(audio, AUDIO_FEATURES["mel"]))
+            parts.append(_log_mel(_power_spectrum(samples, count, first), AUDIO_FEATURES["mel"]))
         else:
-            parts.append(prosody_frames(audio))
+            parts.append(_prosody(samples, count, first))
     return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
+
+
+def _prosody(samples: np.ndarray, n_frames: int, first: int = 0) -> np.ndarray:
+    return np.stack([_log_pitch(samples, n_frames, first), _log_energy(samples, n_frames, first)],
+                    axis=1).astype(np.float32)
 
 
 def _samples(audio: Audio) -> np.ndarray:
@@ -72,12 +87,13 @@ def _samples(audio: Audio) -> np.ndarray:
     return np.asarray(audio.samples, dtype=np.float32)
 
 
-def _frames(samples: np.ndarray, n_frames: int, width: int) -> np.ndarray:
-    """(n_frames, width) read-only view; frame i covers samples centred on i × HOP, zeros beyond the ends."""
-    half = width // 2
-    padded = np.zeros((max(n_frames - 1, 0)) * HOP + width, dtype=samples.dtype)
-    kept = samples[: max(len(padded) - half, 0)]
-    padded[half : half + len(kept)] = kept
+def _frames(samples: np.ndarray, n_frames: int, width: int, first: int = 0) -> np.ndarray:
+    """(n_frames, width) read-only view; row k covers samples centred on (first + k) × HOP, zeros beyond the ends."""
+    start = first * HOP - width // 2  # sample index of the first row's first sample (negative: padding)
+    padded = np.zeros(max(n_frames - 1, 0) * HOP + width, dtype=samples.dtype)
+    lo, hi = max(start, 0), min(start + len(padded), len(samples))
+    if hi > lo:
+        padded[lo - start : hi - start] = samples[lo:hi]
     return np.lib.stride_tricks.sliding_window_view(padded, width)[::HOP][:n_frames]
 
 
@@ -114,10 +130,9 @@ def _mel_basis(n_mels: int) -> np.ndarray:
     return np.ascontiguousarray(filters.T, dtype=np.float32)
 
 
-def _power_spectrum(audio: Audio) -> np.ndarray:
+def _power_spectrum(samples: np.ndarray, n_frames: int, first: int = 0) -> np.ndarray:
     """(frames, N_FFT // 2 + 1) float32 |STFT|² with a Hann window, in blocks to bound memory."""
-    samples, n_frames = _samples(audio), frame_count(audio.duration)
-    frames, window = _frames(samples, n_frames, N_FFT), _hann(N_FFT)
+    frames, window = _frames(samples, n_frames, N_FFT, first), _hann(N_FFT)
     power = np.empty((n_frames, N_FFT // 2 + 1), dtype=np.float32)
     for start in range(0, n_frames, _BLOCK):
         spectrum = scipy.fft.rfft(frames[start : start + _BLOCK] * window, axis=1)
@@ -135,9 +150,9 @@ def _mfcc(power: np.ndarray, n_mfcc: int) -> np.ndarray:
     return scipy.fft.dct(log_mel, type=2, norm="ortho", axis=1)[:, :n_mfcc].astype(np.float32)
 
 
-def _log_energy(samples: np.ndarray, n_frames: int) -> np.ndarray:
+def _log_energy(samples: np.ndarray, n_frames: int, first: int = 0) -> np.ndarray:
     """(frames,) ln of the Hann-weighted mean square over the N_FFT window."""
-    frames, weights = _frames(samples, n_frames, N_FFT), _hann(N_FFT) ** 2
+    frames, weights = _frames(samples, n_frames, N_FFT, first), _hann(N_FFT) ** 2
     energy = np.empty(n_frames, dtype=np.float64)
     for start in range(0, n_frames, _BLOCK):
         block = frames[start : start + _BLOCK]
@@ -145,7 +160,7 @@ def _log_energy(samples: np.ndarray, n_frames: int) -> np.ndarray:
     return np.log(np.maximum(energy, ENERGY_FLOOR))
 
 
-def _log_pitch(samples: np.ndarray, n_frames: int) -> np.ndarray:
+def _log_pitch(samples: np.ndarray, n_frames: int, first: int = 0) -> np.ndarray:
     """(frames,) ln f0 by YIN (de Cheveigné & Kawahara 2002), vectorised over frames; 0 when unvoiced.
 
     Two orders of magnitude cheaper than librosa.pyin and enough for a prosody input: the
@@ -154,7 +169,7 @@ def _log_pitch(samples: np.ndarray, n_frames: int) -> np.ndarray:
     """
     tau_min, tau_max = int(SAMPLE_RATE // PITCH_FMAX), int(np.ceil(SAMPLE_RATE / PITCH_FMIN))
     n_fft = scipy.fft.next_fast_len(PITCH_WINDOW + tau_max, real=True)  # no circular wrap up to tau_max
-    frames = _frames(samples, n_frames, PITCH_WINDOW)
+    frames = _frames(samples, n_frames, PITCH_WINDOW, first)
     lags = np.arange(tau_max + 1)
     pitch = np.zeros(n_frames, dtype=np.float64)
     for start in range(0, n_frames, _BLOCK):

@@ -190,3 +190,25 @@ def test_app_speech_audio_modules_import_neither_fastapi_nor_torch() -> None:
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
+
+
+@pytest.mark.parametrize("kind", ["mfcc", "mel", "prosody", "mfcc+prosody"])
+def test_audio_frames_at_any_offset_equal_the_whole_utterance(kind: str) -> None:
+    """What a live stream computes: rows from the samples received so far (up to (i + 1) × HOP for row i),
+    in pieces of any size, equal the offline rows."""
+    from app.speech.acoustic import audio_frames, audio_frames_at
+    from app.speech.audio import HOP, Audio, frame_count
+
+    rng = np.random.default_rng(4)
+    seconds = 3.37
+    samples = (0.3 * np.sin(np.arange(int(16000 * seconds)) * 0.05) + 0.05 * rng.standard_normal(int(16000 * seconds)))
+    audio = Audio(samples=samples.astype(np.float32), sample_rate=16000, duration=seconds)
+    whole = audio_frames(audio, kind)
+    n = frame_count(seconds)
+    rows, first = [], 0
+    for count in (1, 7, 2, 30, 13):
+        received = audio.samples[: (first + count) * HOP]  # no sample beyond what these rows need
+        rows.append(audio_frames_at(received, kind, first, count))
+        first += count
+    rows.append(audio_frames_at(audio.samples, kind, first, n - first))  # the end: zeros past the last sample
+    np.testing.assert_allclose(np.concatenate(rows), whole, rtol=1e-5, atol=1e-5)  # FFT batch sizes round apart

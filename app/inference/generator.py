@@ -180,17 +180,26 @@ class GestureModel:
         """
         frames = speech.frames
         noise = noise_for(seed, frames, self.noise_dim)  # one draw for the utterance: seeds do not depend on blocks
-        before, after = self.past, self.future - 1
         for start, stop in encoder_blocks(frames, first, size):
-            lo, hi = start - before, stop + after
-            real_lo, real_hi = max(0, lo), min(frames, hi)
-            parts = (speech.text[real_lo:real_hi], speech.audio[real_lo:real_hi], noise[real_lo:real_hi])
-            if self.edges == "runtime":
-                parts = tuple(_zero_padded(x, real_lo - lo, hi - real_hi) for x in parts)
-            session = self._wide_encoder if self._wide_encoder is not None and alone() else self._encoder
-            (encoded,) = session.run(["speech"], dict(zip(("text", "audio", "noise"), (x[None] for x in parts))))
-            keep = slice(0, stop - start) if self.edges == "runtime" else slice(start - real_lo, stop - real_lo)
-            yield np.ascontiguousarray(encoded[0, keep])
+            yield self.encode_range(speech.text, speech.audio, noise, start, stop, frames, wide=alone())
+
+    def encode_range(self, text: Any, audio: Any, noise: np.ndarray, start: int, stop: int, frames: int,
+                     wide: bool = False) -> np.ndarray:
+        """Speech code of frames [start, stop) from inputs that hold frames 0 .. frames - 1 (sliceable rows).
+
+        Reads input frames start - past .. stop + future - 2 only (a live stream calls it as soon as those
+        exist, with ``frames`` the count it holds); ``wide`` uses the multi-threaded session when open.
+        """
+        before, after = self.past, self.future - 1
+        lo, hi = start - before, stop + after
+        real_lo, real_hi = max(0, lo), min(frames, hi)
+        parts = (text[real_lo:real_hi], audio[real_lo:real_hi], noise[real_lo:real_hi])
+        if self.edges == "runtime":
+            parts = tuple(_zero_padded(x, real_lo - lo, hi - real_hi) for x in parts)
+        session = self._wide_encoder if self._wide_encoder is not None and wide else self._encoder
+        (encoded,) = session.run(["speech"], dict(zip(("text", "audio", "noise"), (x[None] for x in parts))))
+        keep = slice(0, stop - start) if self.edges == "runtime" else slice(start - real_lo, stop - real_lo)
+        return np.ascontiguousarray(encoded[0, keep])
 
     def generate(self, speech: SpeechFeatures, seed: int, block: int = POSE_BLOCK,
                  alone: Callable[[], bool] = lambda: True) -> Iterator[np.ndarray]:
@@ -200,30 +209,42 @@ class GestureModel:
         when the consumer asks, so a streaming response sends one block while the next is not yet made.
         ``alone``: see :meth:`encode_blocks` (a server passes whether other requests are in progress).
         """
-        dim = self.pose_dim
-        # previous = [p(t-k), ..., p(t-1)] normalised, oldest first, all starting at the mean pose.
-        previous = np.tile(self._start, self.previous_poses)[None].copy()  # (1, k*dim) float32
-        window = previous[0]
-        run = self._decoder.run
-        outputs = ["pose"]
-        out = np.empty((block, dim), dtype=np.float32)
+        loop = PoseLoop(self)
         for encoded in self.encode_blocks(speech, seed, alone=alone):
-            feeds = {"speech": encoded[0:1], "previous": previous}
             for start in range(0, len(encoded), block):
-                n = min(block, len(encoded) - start)
-                for k in range(n):
-                    feeds["speech"] = encoded[start + k : start + k + 1]
-                    pose = run(outputs, feeds)[0][0]  # (dim,) normalised
-                    # Shift the history left in place and append the new pose (no new arrays per frame).
-                    window[:-dim] = window[dim:]
-                    window[-dim:] = pose
-                    out[k] = pose
-                yield out[:n] * self._scale + self._mean
+                yield loop.run(encoded[start : start + block])
 
     def generate_all(self, speech: SpeechFeatures, seed: int) -> np.ndarray:
         """The whole rollout as one (frames, pose_dim) float64 array."""
         blocks = list(self.generate(speech, seed, block=ENCODER_BLOCK))
         return np.concatenate(blocks) if blocks else np.empty((0, self.pose_dim), dtype=np.float64)
+
+
+class PoseLoop:
+    """The autoregressive pose decoder of one utterance: speech code rows in, denormalised poses out.
+
+    Fed its own outputs: previous = [p(t-k), ..., p(t-1)] normalised, oldest first, from the mean pose.
+    """
+
+    def __init__(self, model: GestureModel) -> None:
+        self._model = model
+        self._previous = np.tile(model._start, model.previous_poses)[None].copy()  # (1, k*dim) float32
+
+    def run(self, encoded: np.ndarray) -> np.ndarray:
+        """(n, speech_dim) code rows → (n, pose_dim) float64 expmap frames, one decoder call per frame."""
+        model, dim = self._model, self._model.pose_dim
+        window = self._previous[0]
+        run, outputs = model._decoder.run, ["pose"]
+        feeds = {"speech": encoded[0:1], "previous": self._previous}
+        out = np.empty((len(encoded), dim), dtype=np.float32)
+        for k in range(len(encoded)):
+            feeds["speech"] = encoded[k : k + 1]
+            pose = run(outputs, feeds)[0][0]  # (dim,) normalised
+            # Shift the history left in place and append the new pose (no new arrays per frame).
+            window[:-dim] = window[dim:]
+            window[-dim:] = pose
+            out[k] = pose
+        return out * model._scale + model._mean
 
 
 def _zero_padded(x: np.ndarray, before: int, after: int) -> np.ndarray:

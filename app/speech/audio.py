@@ -169,7 +169,7 @@ def decode_wav(data: bytes | Path, *, max_duration: float | None = None) -> Audi
                 reason="out-of-range",
                 peak=peak,
             )
-    mono = _downmix(samples, scale)
+    mono = downmix(samples, scale)
     if info.sample_rate != SAMPLE_RATE:
         mono = soxr.resample(mono, info.sample_rate, SAMPLE_RATE, quality="HQ")
     # The decoded length, not the header's (they agree once normalise_wav has fixed streamed lengths).
@@ -177,7 +177,7 @@ def decode_wav(data: bytes | Path, *, max_duration: float | None = None) -> Audi
     return Audio(samples=np.ascontiguousarray(mono, dtype=np.float32), sample_rate=SAMPLE_RATE, duration=duration)
 
 
-def _downmix(samples: np.ndarray, scale: float) -> np.ndarray:
+def downmix(samples: np.ndarray, scale: float) -> np.ndarray:
     """(n, channels) → (n,) float32 mean of the channels, times ``scale`` (integer full scale → ±1).
 
     Summing columns beats mean(axis=1), which is slow on rows of 2 to 8 values.

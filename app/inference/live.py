@@ -1,0 +1,186 @@
+"""Live input: poses from audio and words that arrive while the person is still speaking.
+
+A :class:`LiveGenerator` takes raw PCM chunks of any length and word lists at any time, and gives back
+every pose whose inputs are complete. Frame t's speech code reads input frames t - past .. t + future - 1,
+and audio frame i reads samples up to (i + 1) × HOP, so pose t leaves as soon as the samples up to
+(t + future) × HOP have arrived: the model's look-ahead (1 s at 20 FPS) is the floor of the delay.
+Every step is the offline one (soxr's stream is bit-identical to its one-shot resampling, audio rows use
+the offline framing, noise is the same single draw, text vectors use the same word windows), so when the
+words arrive before their frames are due the poses equal the offline rollout.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import soxr
+
+from app.errors import InvalidAudio, InvalidTranscript, OverLimit
+from app.inference.generator import GestureModel, PoseLoop
+from app.speech.acoustic import audio_frames_at
+from app.speech.audio import (
+    HOP, MAX_CHANNELS, MAX_FLOAT_PEAK, MAX_SAMPLE_RATE, MIN_SAMPLE_RATE, SAMPLE_RATE, downmix, frame_count,
+)
+from app.speech.text import WordVectors, frame_words
+from app.speech.transcripts import Word
+
+ENCODINGS = {"pcm_s16le": (np.dtype("<i2"), 1.0 / 32768.0), "float32le": (np.dtype("<f4"), 1.0)}
+
+
+class LiveGenerator:
+    """One live utterance: feed :meth:`add_audio` / :meth:`add_words`, then :meth:`finish`.
+
+    Each call returns the new poses, (n, pose_dim) float64 expmap radians at the model's rate.
+    """
+
+    def __init__(self, model: GestureModel, seed: int, *, sample_rate: int, channels: int, encoding: str,
+                 max_seconds: float, max_words: int) -> None:
+        if encoding not in ENCODINGS:
+            raise InvalidAudio(f"encoding {encoding!r} is not supported; send one of {sorted(ENCODINGS)}.")
+        if not (type(sample_rate) is int and MIN_SAMPLE_RATE <= sample_rate <= MAX_SAMPLE_RATE):
+            raise InvalidAudio(f"sample_rate {sample_rate!r} is not supported; send {MIN_SAMPLE_RATE} to "
+                               f"{MAX_SAMPLE_RATE} Hz.")
+        if not (type(channels) is int and 1 <= channels <= MAX_CHANNELS):
+            raise InvalidAudio(f"channels {channels!r} is not supported; send 1 to {MAX_CHANNELS} interleaved channels.")
+        self.model, self.seed = model, seed
+        self.sample_rate, self.channels = sample_rate, channels
+        self._dtype, self._scale = ENCODINGS[encoding]
+        self._max_seconds, self._max_words = max_seconds, max_words
+        self._pending = b""  # bytes of an incomplete sample frame, kept for the next chunk
+        self._resampler = (soxr.ResampleStream(sample_rate, SAMPLE_RATE, 1, dtype="float32", quality="HQ")
+                           if sample_rate != SAMPLE_RATE else None)
+        self._samples = np.zeros(SAMPLE_RATE * 10, dtype=np.float32)  # 16 kHz mono, grown as needed
+        self._n_samples = 0
+        self.input_frames = 0  # sample frames (all channels) received: the offline duration's numerator
+        features = model._features
+        self._features = features
+        self._audio = np.zeros((0, features.audio_dim), dtype=np.float32)  # normalised rows made so far
+        self._noise_rng = np.random.default_rng(seed)  # the offline noise is one draw; rows are its prefix
+        self._noise = np.zeros((0, model.noise_dim), dtype=np.float32)
+        self.words: list[Word] = []
+        self._vectors: WordVectors | None = None
+        self._loop = PoseLoop(model)
+        self.made = 0  # poses made so far
+        self.finished = False
+
+    @property
+    def seconds(self) -> float:
+        return self.input_frames / self.sample_rate
+
+    def add_audio(self, raw: bytes) -> np.ndarray:
+        """Append interleaved samples (any length, even mid-sample); return the poses now complete."""
+        if self.finished:
+            raise InvalidAudio("audio after the end message; start a new session.")
+        data = self._pending + raw
+        width = self._dtype.itemsize * self.channels
+        usable = len(data) - len(data) % width
+        self._pending = data[usable:]
+        samples = np.frombuffer(data[:usable], dtype=self._dtype).reshape(-1, self.channels)
+        if self.seconds + len(samples) / self.sample_rate > self._max_seconds:
+            raise OverLimit(f"The session is over {self._max_seconds:g} s of audio (GESTURE_MAX_AUDIO_SECONDS); "
+                            "end it and start another.", limit=self._max_seconds)
+        if self._dtype.kind == "f" and len(samples):  # as decode_wav checks float files
+            if not np.isfinite(samples).all() or float(np.abs(samples).max()) > MAX_FLOAT_PEAK:
+                raise InvalidAudio("float32 samples must be finite and near full scale (±1); send pcm_s16le or "
+                                   "normalised floats.")
+        mono = downmix(samples, self._scale)  # the offline downmix and scaling, bit for bit
+        self.input_frames += len(samples)
+        if self._resampler is not None:
+            mono = self._resampler.resample_chunk(mono, last=False)
+        self._append(mono)
+        return self._advance(final=False)
+
+    def add_words(self, words: Sequence[Word]) -> None:
+        """Words as an ASR emits them (seconds from the first sample); they count for frames not yet made."""
+        if len(self.words) + len(words) > self._max_words:
+            raise OverLimit(f"The session is over {self._max_words} words (GESTURE_MAX_WORDS).", limit=self._max_words)
+        for word in words:
+            if not (math.isfinite(word.start) and math.isfinite(word.end) and 0 <= word.start <= word.end):
+                raise InvalidTranscript(f"word {word.word!r} has times {word.start}..{word.end}; send seconds from "
+                                        "the first sample with 0 ≤ start ≤ end.")
+        if words:
+            self.words = sorted([*self.words, *words], key=lambda w: (w.start, w.end))
+            self._vectors = None  # a new plan of word windows, encoded when a frame needs it
+
+    def finish(self) -> np.ndarray:
+        """The end of the audio: the remaining poses (zeros past the last sample, as offline)."""
+        if self.finished:
+            return np.empty((0, self.model.pose_dim))
+        self.finished = True
+        if self._resampler is not None:
+            self._append(self._resampler.resample_chunk(np.zeros(0, dtype=np.float32), last=True))
+        return self._advance(final=True)
+
+    @property
+    def total_frames(self) -> int | None:
+        """The utterance's frame count, known once it has finished."""
+        return frame_count(self.seconds, self.model.fps) if self.finished else None
+
+    def _append(self, mono: np.ndarray) -> None:
+        end = self._n_samples + len(mono)
+        if end > len(self._samples):
+            grown = np.zeros(max(end, 2 * len(self._samples)), dtype=np.float32)
+            grown[: self._n_samples] = self._samples[: self._n_samples]
+            self._samples = grown
+        self._samples[self._n_samples : end] = mono
+        self._n_samples = end
+
+    def _advance(self, final: bool) -> np.ndarray:
+        samples = self._samples[: self._n_samples]
+        # Audio rows whose window is complete (all of them at the end, zeros past the last sample).
+        rows = self.total_frames if final else self._n_samples // HOP
+        assert rows is not None
+        if rows > len(self._audio):
+            self._audio = np.concatenate([self._audio, self._audio_rows(samples, len(self._audio), rows)])
+        # Poses whose window of input frames is complete.
+        stop = rows if final else max(0, rows - (self.model.future - 1))
+        if stop <= self.made:
+            return np.empty((0, self.model.pose_dim))
+        need = min(rows, stop + self.model.future - 1)
+        self._grow_noise(need)
+        lo = max(0, self.made - self.model.past)
+        text = _Rows(lo, self._text_rows(lo, need, rows))
+        encoded = self.model.encode_range(text, self._audio, self._noise, self.made, stop, rows)
+        self.made = stop
+        return self._loop.run(encoded)
+
+    def _audio_rows(self, samples: np.ndarray, first: int, stop: int) -> np.ndarray:
+        f = self._features
+        if not f.use_audio:
+            return np.zeros((stop - first, f.audio_dim), dtype=np.float32)
+        return f.audio_norm(audio_frames_at(samples, f.audio_kind, first, stop - first))
+
+    def _grow_noise(self, rows: int) -> None:
+        if rows > len(self._noise):
+            more = self._noise_rng.standard_normal((rows - len(self._noise), self.model.noise_dim), dtype=np.float32)
+            self._noise = np.concatenate([self._noise, more])
+
+    def _text_rows(self, first: int, stop: int, frames: int) -> np.ndarray:
+        """Normalised text rows [first, stop) from the words known now (offline: TextFrames)."""
+        f = self._features
+        if not (f.use_text and f.encoder is not None):
+            return np.zeros((stop - first, f.text_dim), dtype=np.float32)
+        silence = f.text_norm(f.encoder.silence_vector.astype(np.float32)[None])[0]
+        rows = np.tile(silence, (stop - first, 1))
+        if self.words:
+            # Place words as offline would for the whole utterance: no frame count below any word's frames.
+            horizon = max(frames, stop, frame_count(max(w.end for w in self.words), self.model.fps) + 1)
+            owner = frame_words(self.words, horizon, self.model.fps)[first:stop]
+            spoken = owner >= 0
+            if spoken.any():
+                if self._vectors is None:
+                    self._vectors = f.encoder.lazy_word_vectors([w.word for w in self.words])
+                rows[spoken] = f.text_norm(self._vectors.get(owner[spoken]))
+        return rows
+
+
+class _Rows:
+    """Rows ``first ..`` of a longer sequence, sliced with absolute indices (what encode_range reads)."""
+
+    def __init__(self, first: int, rows: np.ndarray) -> None:
+        self._first, self._rows = first, rows
+
+    def __getitem__(self, key: slice) -> np.ndarray:
+        return self._rows[key.start - self._first : key.stop - self._first]

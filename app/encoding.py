@@ -104,6 +104,11 @@ class FrameEncoder:
             return []
         return self._emit(self._complete(block))
 
+    def set_source_frames(self, source_frames: int) -> None:
+        """The model frames of the whole utterance, once known (a live session at its end)."""
+        self.source_frames = source_frames
+        self.total = resample_count(source_frames, self.model.fps, self.fps)
+
     def finish(self) -> list[dict[str, Any]]:
         """Nothing is normally left (no output frame lies after the last model frame); kept for safety."""
         return []

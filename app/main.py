@@ -12,7 +12,7 @@ from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
 from app import __version__
-from app.api import gestures, health, jobs, metrics, models, problems
+from app.api import gestures, health, jobs, live, metrics, models, problems
 from app.api.deps import Runtime
 from app.api.metrics import Metrics
 from app.api.middleware import (
@@ -104,6 +104,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(gestures.router)
     app.include_router(models.router)
     app.include_router(jobs.router)
+    app.include_router(live.router)
     app.include_router(health.router)
     app.include_router(metrics.router)
 

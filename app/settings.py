@@ -43,6 +43,8 @@ class Settings(BaseSettings):
 
     workers: int = Field(2, ge=1, description="Inference requests run at once (threads off the event loop).")
     queue_size: int = Field(8, ge=0, description="Requests that may wait for a worker; beyond it → 503.")
+    max_live_sessions: int = Field(4, ge=0, description="Open WS /v1/live sessions at once; beyond it a new one "
+                                   "is refused (close 1008).")
     ort_threads: int = Field(1, ge=1, description="ONNX Runtime intra-op threads of the speech encoder while a "
                              "request runs alone (overlapping requests run on one each). Above 1, a lone request "
                              "is faster but ORT's threads spin: more CPU, which counts against a container's quota.")

@@ -38,6 +38,7 @@ class Runtime:
     metrics: Metrics
     jobs: JobManager | None = None  # opened at startup (it touches the data directory or Redis)
     runner: JobRunner | None = None
+    live_sessions: int = 0  # open WS /v1/live sessions (touched on the event loop only)
 
 
 async def get_runtime(request: Request) -> Runtime:

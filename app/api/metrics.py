@@ -46,6 +46,7 @@ class Metrics:
                                 registry=r)
         self.frames = Counter("gesture_frames_generated_total", "Model frames generated (20 FPS).", ["model"],
                               registry=r)
+        self.live_sessions = Gauge("gesture_live_sessions", "Open WS /v1/live sessions.", registry=r)
         self.models_ready = Gauge("gesture_models_ready", "Bundles loaded and served.", registry=r)
         self.models_failed = Gauge("gesture_models_failed", "Bundles that failed their checks.", registry=r)
         self.jobs = Gauge("gesture_jobs", "Batch jobs in the job store by state.", ["state"], registry=r)

@@ -1,0 +1,218 @@
+"""WS /v1/live: audio chunks and words in, frames out as soon as the model can make them (DESIGN 6.2).
+
+The protocol layer only: messages are checked here and handed to :class:`app.inference.live.LiveGenerator`
+in a worker thread; frames leave through the same FrameEncoder as the HTTP streams. Every failure ends
+the session with an error message and a close code (1008 policy and limits, 1003 bad data, 1011 ours).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hmac
+import json
+import logging
+import secrets
+from typing import Any
+
+import numpy as np
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from starlette.concurrency import run_in_threadpool
+
+from app.api.deps import Runtime
+from app.encoding import FrameEncoder, event_json
+from app.errors import GestureError, InvalidTranscript, OverLimit, ServiceBusy, Unauthorized
+from app.inference.live import LiveGenerator
+from app.service import SEED_LIMIT, GestureOptions
+from app.speech.transcripts import Word
+
+log = logging.getLogger("app.live")
+router = APIRouter(prefix="/v1", tags=["live"])
+
+POLICY, BAD_DATA, SERVER_FAULT = 1008, 1003, 1011
+START_TIMEOUT_SECONDS = 10.0
+MAX_WORD_LENGTH = 100
+FOREVER = 10**9  # FrameEncoder's frame count while the utterance's length is unknown
+
+
+class BadMessage(GestureError):
+    status = 400
+    code = "bad-message"
+    title = "The message could not be used"
+
+
+class Idle(GestureError):
+    status = 408
+    code = "idle"
+    title = "The session went quiet"
+
+
+def close_code(error: GestureError) -> int:
+    if error.status >= 500 and not isinstance(error, ServiceBusy):
+        return SERVER_FAULT
+    if error.status in (401, 403, 404, 408, 413, 429, 503):
+        return POLICY
+    return BAD_DATA
+
+
+def options_from_query(query: Any) -> GestureOptions:
+    """The query options of /v1/gestures that apply to a live session, checked the same way."""
+    def number(name: str, allowed: range | tuple[int, ...]) -> int | None:
+        if name not in query:
+            return None
+        try:
+            value = int(query[name])
+        except ValueError:
+            value = -1
+        if value not in allowed:
+            raise BadMessage(f"query {name}={query[name][:20]!r} is not valid; use one of {_describe(allowed)}.")
+        return value
+
+    rotation = query.get("rotation", "euler")
+    if rotation not in ("euler", "expmap", "quaternion"):
+        raise BadMessage(f"query rotation={rotation[:20]!r} is not valid; use euler, expmap or quaternion.")
+    positions = query.get("positions", "false").lower()
+    if positions not in ("true", "false", "1", "0"):
+        raise BadMessage("query positions must be true or false.")
+    model = query.get("model")
+    if model is not None and len(model) > 128:
+        raise BadMessage("query model is longer than 128 characters.")
+    return GestureOptions(format="jsonl", seed=number("seed", range(SEED_LIMIT)), model=model,
+                          fps=number("fps", (20, 30, 60)) or 20, rotation=rotation,  # type: ignore[arg-type]
+                          positions=positions in ("true", "1"))
+
+
+def _describe(allowed: range | tuple[int, ...]) -> str:
+    return f"{allowed.start}..{allowed.stop - 1}" if isinstance(allowed, range) else ", ".join(map(str, allowed))
+
+
+def parse_words(message: dict[str, Any]) -> list[Word]:
+    words = message.get("words")
+    if not isinstance(words, list):
+        raise InvalidTranscript('a words message holds "words": [{"word", "start", "end"}, ...].')
+    out = []
+    for item in words:
+        if not (isinstance(item, dict) and isinstance(item.get("word"), str)
+                and all(type(item.get(k)) in (int, float) for k in ("start", "end"))):
+            raise InvalidTranscript('each word is {"word": text, "start": seconds, "end": seconds}.')
+        if len(item["word"]) > MAX_WORD_LENGTH:
+            raise InvalidTranscript(f"a word is over {MAX_WORD_LENGTH} characters.")
+        out.append(Word(item["word"], float(item["start"]), float(item["end"])))
+    return out
+
+
+class LiveSession:
+    """One WebSocket session from start message to close."""
+
+    def __init__(self, websocket: WebSocket, runtime: Runtime) -> None:
+        self.ws, self.runtime, self.settings = websocket, runtime, runtime.settings
+        self.sent = 0
+
+    async def run(self) -> None:
+        await self.ws.accept()
+        runtime = self.runtime
+        if runtime.live_sessions >= self.settings.max_live_sessions:
+            await self.fail(ServiceBusy(f"All {self.settings.max_live_sessions} live sessions are in use "
+                                        "(GESTURE_MAX_LIVE_SESSIONS); retry later.", retry_after=2))
+            return
+        runtime.live_sessions += 1
+        runtime.metrics.live_sessions.inc()
+        try:
+            await self.serve()
+        except WebSocketDisconnect:
+            pass  # the client left: nothing more to make
+        except GestureError as exc:
+            await self.fail(exc)
+        except Exception:  # a bug: said to the client, logged, never a silent cut
+            log.exception("live session failed")
+            await self.fail(GestureError("The server failed during this live session; report the time."))
+        finally:
+            runtime.live_sessions -= 1
+            runtime.metrics.live_sessions.dec()
+
+    async def serve(self) -> None:
+        options = options_from_query(self.ws.query_params)
+        try:
+            start = await asyncio.wait_for(self.message(), START_TIMEOUT_SECONDS)
+        except TimeoutError:
+            raise BadMessage(f"no start message within {START_TIMEOUT_SECONDS:g} s.") from None
+        if not isinstance(start, dict) or start.get("type") != "start":
+            raise BadMessage('the first message is {"type": "start", "sample_rate", "channels", "encoding"}.')
+        self.authenticate(start.get("api_key"))
+        model = self.runtime.store.get(options.model)
+        seed = options.seed if options.seed is not None else secrets.randbelow(SEED_LIMIT)
+        live = LiveGenerator(model, seed, sample_rate=start.get("sample_rate"), channels=start.get("channels", 1),
+                             encoding=start.get("encoding", "pcm_s16le"),
+                             max_seconds=self.settings.max_audio_seconds, max_words=self.settings.max_words)
+        frames = FrameEncoder(model, FOREVER, options)
+        await self.ws.send_text(event_json({
+            "type": "header", "model": {"name": model.name, "version": model.version}, "fps": options.fps,
+            "seed": seed, "joints": list(model.joints), "rotation": options.rotation}))
+        while True:
+            try:
+                message = await asyncio.wait_for(self.message(), self.settings.body_timeout_seconds)
+            except TimeoutError:
+                raise Idle(f"nothing arrived for {self.settings.body_timeout_seconds:g} s "
+                           "(GESTURE_BODY_TIMEOUT_SECONDS); send audio, words or end.") from None
+            if isinstance(message, bytes):
+                await self.send(frames, await run_in_threadpool(live.add_audio, message))
+            elif message.get("type") == "words":
+                live.add_words(parse_words(message))
+            elif message.get("type") == "end":
+                poses = await run_in_threadpool(live.finish)
+                frames.set_source_frames(live.total_frames or 0)
+                await self.send(frames, poses)
+                await self.ws.send_text(event_json({"type": "end", "frame_count": self.sent}))
+                await self.ws.close(1000)
+                return
+            else:
+                raise BadMessage(f"unknown message type {str(message.get('type'))[:40]!r}; send words or end.")
+
+    async def message(self) -> bytes | dict[str, Any]:
+        """The next message: binary audio as bytes, text as a JSON object."""
+        message = await self.ws.receive()
+        if message["type"] == "websocket.disconnect":
+            raise WebSocketDisconnect(message.get("code", 1000))
+        if message.get("bytes") is not None:
+            return message["bytes"]
+        text = message.get("text") or ""
+        if len(text) > self.settings.max_transcript_bytes:
+            raise OverLimit(f"a text message is over {self.settings.max_transcript_bytes} bytes.",
+                            limit=self.settings.max_transcript_bytes)
+        try:
+            parsed = json.loads(text)
+        except ValueError:
+            raise BadMessage("text messages are JSON objects.") from None
+        if not isinstance(parsed, dict):
+            raise BadMessage("text messages are JSON objects.")
+        return parsed
+
+    def authenticate(self, api_key: object) -> None:
+        keys = self.settings.api_keys
+        if not keys:
+            return
+        header = self.ws.headers.get("authorization", "")
+        token = header[7:].strip() if header.lower().startswith("bearer ") else api_key
+        if not isinstance(token, str) or not token:
+            raise Unauthorized("Send the header 'Authorization: Bearer <api key>' or \"api_key\" in the start message.")
+        if not any(hmac.compare_digest(token.encode(), key.encode()) for key in keys):
+            raise Unauthorized("The API key is not valid; check the key you send.")
+
+    async def send(self, frames: FrameEncoder, poses: np.ndarray) -> None:
+        if len(poses):
+            for obj in frames.push(poses):
+                await self.ws.send_text(event_json(obj))
+                self.sent += 1
+
+    async def fail(self, error: GestureError) -> None:
+        try:
+            await self.ws.send_text(json.dumps({"type": "error", "status": error.status, "code": error.code,
+                                                "detail": error.detail}))
+            await self.ws.close(close_code(error))
+        except (WebSocketDisconnect, RuntimeError):  # already gone or closed
+            pass
+
+
+@router.websocket("/live")
+async def live(websocket: WebSocket) -> None:
+    """Live input (DESIGN 6.2); see the README's "Live input"."""
+    await LiveSession(websocket, websocket.app.state.runtime).run()

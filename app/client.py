@@ -3,6 +3,7 @@
     python -m app.client speech.wav --transcript words.tsv -o out.bvh
     python -m app.client speech.wav --format jsonl --fps 30 --seed 7 -o frames.jsonl
     python -m app.client batch corpus/ --out motion/         # a folder through /v1/jobs, resumable
+    python -m app.client live speech.wav --transcript w.json  # WS /v1/live in real time, latency printed
 
 From Python::
 
@@ -128,6 +129,10 @@ def main(argv: list[str] | None = None) -> int:
         from app.batch_client import main as batch_main
 
         return batch_main(argv[1:])
+    if argv[:1] == ["live"]:  # python -m app.client live speech.wav [--transcript words.json]
+        from app.live_client import main as live_main
+
+        return live_main(argv[1:])
     parser = argparse.ArgumentParser(prog="python -m app.client", description="Speech in, gestures out "
                                      "(`python -m app.client batch DIR --out DIR` for a folder).")
     parser.add_argument("audio", type=Path, help="WAV file")

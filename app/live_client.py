@@ -1,0 +1,149 @@
+"""`python -m app.client live speech.wav [--transcript words.json]`: a WAV through WS /v1/live in real time.
+
+It plays the part of a TTS or a microphone: the audio goes out in chunks (100 ms by default) at the pace
+it would be spoken, each word 0.3 s after it ends (as an ASR would emit it), and every frame that comes
+back is timed against the moment of speech it belongs to. Prints the latency it measured; ``-o`` keeps
+the frames as JSON lines. From Python: :func:`stream_live`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlencode
+
+import soundfile as sf
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
+
+
+@dataclass
+class LiveResult:
+    """What a session gave back: the header, the frames, the end (or error) message and each frame's delay."""
+
+    header: dict[str, Any] = field(default_factory=dict)
+    frames: list[dict[str, Any]] = field(default_factory=list)
+    last: dict[str, Any] = field(default_factory=dict)
+    latencies: list[float] = field(default_factory=list)  # seconds from the moment of speech to arrival
+    close_code: int | None = None
+
+    def summary(self) -> str:
+        if not self.latencies:
+            return f"{len(self.frames)} frames, {self.last.get('type')}"
+        ordered = sorted(self.latencies)
+        p95 = ordered[min(len(ordered) - 1, int(0.95 * len(ordered)))]
+        return (f"{len(self.frames)} frames; latency median {statistics.median(ordered):.3f} s, p95 {p95:.3f} s, "
+                f"max {ordered[-1]:.3f} s")
+
+
+def read_words(path: Path | None, duration: float) -> list[dict[str, Any]]:
+    """Any transcript format the service reads, as the live protocol's word objects."""
+    if path is None:
+        return []
+    from app.speech.transcripts import parse_transcript
+
+    transcript = parse_transcript(path.read_bytes(), duration=duration)
+    return [{"word": w.word, "start": w.start, "end": w.end} for w in transcript.words]
+
+
+def stream_live(url: str, audio: Path, transcript: Path | None = None, *, api_key: str | None = None,
+                chunk_seconds: float = 0.1, word_delay: float = 0.3, realtime: bool = True,
+                words_first: bool = False, **params: Any) -> LiveResult:
+    """Send ``audio`` (a WAV) as a live session and collect what comes back.
+
+    ``realtime`` paces the chunks at speaking speed; ``words_first`` sends every word before any audio
+    (a TTS knows its text), otherwise each goes ``word_delay`` after its end. ``params``: seed, model, fps,
+    rotation, positions.
+    """
+    pcm, rate = sf.read(str(audio), dtype="int16", always_2d=True)
+    duration = len(pcm) / rate
+    words = read_words(transcript, duration)
+    query = urlencode({k: str(v).lower() if isinstance(v, bool) else v for k, v in params.items() if v is not None})
+    ws_url = url.replace("http://", "ws://").replace("https://", "wss://").rstrip("/") + "/v1/live" + \
+        (f"?{query}" if query else "")
+    headers = {"Authorization": f"Bearer {api_key}"} if api_key else None
+    result = LiveResult()
+    step = max(1, int(rate * chunk_seconds))
+    with connect(ws_url, additional_headers=headers, max_size=None, open_timeout=30) as ws:
+        ws.send(json.dumps({"type": "start", "sample_rate": rate, "channels": pcm.shape[1], "encoding": "pcm_s16le"}))
+        started = time.perf_counter()
+
+        def send() -> None:
+            pending = list(words)
+            if words_first and pending:
+                ws.send(json.dumps({"type": "words", "words": pending}))
+                pending = []
+            for first in range(0, len(pcm), step):
+                end = min(len(pcm), first + step)
+                if realtime:  # the audio up to `end` exists only at that moment of speech
+                    time.sleep(max(0.0, started + end / rate - time.perf_counter()))
+                ws.send(pcm[first:end].astype("<i2").tobytes())
+                heard = end / rate
+                due = [w for w in pending if w["end"] + word_delay <= heard]
+                if due:
+                    ws.send(json.dumps({"type": "words", "words": due}))
+                    pending = [w for w in pending if w not in due]
+            if pending:
+                ws.send(json.dumps({"type": "words", "words": pending}))
+            ws.send(json.dumps({"type": "end"}))
+
+        sender = threading.Thread(target=send, name="live-sender", daemon=True)
+        sender.start()
+        try:
+            for raw in ws:
+                message = json.loads(raw)
+                kind = message.get("type")
+                if kind == "header":
+                    result.header = message
+                elif kind == "frame":
+                    result.frames.append(message)
+                    if realtime:
+                        result.latencies.append(time.perf_counter() - started - message["time"])
+                else:
+                    result.last = message
+        except ConnectionClosed:
+            pass
+        result.close_code = ws.close_code
+        sender.join(5)
+    return result
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="python -m app.client live", description=__doc__.splitlines()[0])
+    parser.add_argument("audio", type=Path, help="WAV file, sent as pcm_s16le at its own rate and channels")
+    parser.add_argument("--transcript", type=Path, help="words with times, any format the service reads")
+    parser.add_argument("--url", default="http://127.0.0.1:8000", help="service base URL")
+    parser.add_argument("--api-key", help="Bearer token when the service requires one")
+    parser.add_argument("--chunk-ms", type=float, default=100.0, help="audio per message (default 100 ms)")
+    parser.add_argument("--word-delay", type=float, default=0.3, help="seconds after a word ends that it is sent")
+    parser.add_argument("--fast", action="store_true", help="send as fast as possible (no latency figures)")
+    parser.add_argument("-o", "--output", type=Path, help="write the frames as JSON lines")
+    parser.add_argument("--seed", type=int)
+    parser.add_argument("--model")
+    parser.add_argument("--fps", type=int, choices=[20, 30, 60])
+    parser.add_argument("--rotation", choices=["euler", "expmap", "quaternion"])
+    args = parser.parse_args(argv)
+    try:
+        result = stream_live(args.url, args.audio, args.transcript, api_key=args.api_key,
+                             chunk_seconds=args.chunk_ms / 1000, word_delay=args.word_delay, realtime=not args.fast,
+                             seed=args.seed, model=args.model, fps=args.fps, rotation=args.rotation)
+    except (OSError, ConnectionClosed) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.output:
+        args.output.write_text("".join(json.dumps(f) + "\n" for f in result.frames), encoding="utf-8")
+    if result.last.get("type") == "error":
+        print(f"error: {result.last.get('status')} {result.last.get('detail')}", file=sys.stderr)
+        return 1
+    print(result.summary(), file=sys.stderr)
+    return 0
+
+
+__all__ = ["LiveResult", "stream_live"]

@@ -1,0 +1,195 @@
+"""WS /v1/live through a real server: real-time latency with three sessions, equality with /v1/gestures,
+and every malformed or over-limit session ended with an error message and the right close code."""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+import soundfile as sf
+from starlette.testclient import TestClient
+from starlette.websockets import WebSocketDisconnect
+
+from app.live_client import stream_live
+from app.settings import DEFAULT_MODEL_STORE
+from benchmarks.timing import speechlike
+from tests.api.conftest import REPO, Server
+
+SENTENCE = "so I think that we should all go there now because it is getting late".split()
+
+
+@pytest.fixture(scope="module")
+def demo_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """The default bundle (the real windowed encoder) behind `python -m app`."""
+    data = tmp_path_factory.mktemp("live-data")
+    srv = Server([sys.executable, "-m", "app", "--port", "{port}", "--model-store", str(DEFAULT_MODEL_STORE)],
+                 {"GESTURE_DATA_DIR": str(data)}, cwd=REPO)
+    try:
+        srv.wait_ready(60)
+        yield srv
+    finally:
+        srv.stop()
+
+
+@pytest.fixture(scope="module")
+def speech(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """6 s of 44.1 kHz stereo speech-like audio and its words (JSON), as files a client would hold."""
+    folder = tmp_path_factory.mktemp("live-speech")
+    sf.write(folder / "s.wav", speechlike(6.0, 44100, 2), 44100, subtype="PCM_16")
+    words = [{"word": w, "start": round(0.2 + 0.4 * i, 3), "end": round(0.5 + 0.4 * i, 3)} for i, w in enumerate(SENTENCE)]
+    (folder / "w.json").write_text(json.dumps(words))
+    return folder / "s.wav", folder / "w.json"
+
+
+def test_live_frames_arrive_within_the_latency_bound_with_three_sessions(demo_server: Server,
+                                                                        speech: tuple[Path, Path]) -> None:
+    """Audio paced in real time in 100-ms chunks, words 0.3 s after they end, three sessions at once."""
+    results: list = [None] * 3
+
+    def session(i: int) -> None:
+        results[i] = stream_live(demo_server.url, *speech, seed=i)
+
+    threads = [threading.Thread(target=session, args=(i,)) for i in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    for result in results:
+        assert result.last == {"type": "end", "frame_count": 120} and result.close_code == 1000
+        assert [f["index"] for f in result.frames] == list(range(120))
+        latencies = sorted(result.latencies)
+        print(result.summary())
+        assert np.median(latencies) <= 1.2 and latencies[int(0.95 * len(latencies))] <= 1.4
+
+
+def test_live_equals_gestures_for_the_same_seed(demo_server: Server, speech: tuple[Path, Path]) -> None:
+    """Every word before its frames are due: the live frames are the /v1/gestures frames."""
+    wav, words = speech
+    live = stream_live(demo_server.url, wav, words, realtime=False, words_first=True, chunk_seconds=0.07,
+                       seed=11, rotation="expmap", fps=30)
+    body = httpx.post(demo_server.url + "/v1/gestures", params={"format": "json", "seed": 11, "rotation": "expmap",
+                                                                "fps": 30},
+                      files={"audio": ("s.wav", wav.read_bytes()), "transcript": ("w.json", words.read_bytes())},
+                      timeout=60).json()
+    assert live.header["seed"] == 11 and live.header["joints"] == body["joints"]
+    assert len(live.frames) == len(body["frames"]) == live.last["frame_count"]
+    np.testing.assert_allclose([f["rotations"] for f in live.frames], body["frames"], atol=1e-5, rtol=0)
+
+
+# --- refusals: in-process app on the tiny bundle ----------------------------------------------------------------
+
+
+START = {"type": "start", "sample_rate": 16000, "channels": 1, "encoding": "pcm_s16le"}
+
+
+def ended(ws, expect_code: int) -> dict:  # noqa: ANN001
+    """The error message a session ends with, and its close code."""
+    message = json.loads(ws.receive_text())
+    with pytest.raises(WebSocketDisconnect) as closed:
+        ws.receive_text()
+    assert closed.value.code == expect_code, message
+    return message
+
+
+@pytest.mark.parametrize(("first", "code", "status"), [
+    ("not json", 1003, 400),
+    (json.dumps(["start"]), 1003, 400),
+    (json.dumps({"type": "audio"}), 1003, 400),
+    (json.dumps(START | {"encoding": "mp3"}), 1003, 422),
+    (json.dumps(START | {"sample_rate": "16000"}), 1003, 422),
+    (json.dumps(START | {"channels": 0}), 1003, 422),
+])
+def test_bad_start_messages_end_the_session_clearly(make_client, first: str, code: int, status: int) -> None:  # noqa: ANN001
+    client: TestClient = make_client()
+    with client.websocket_connect("/v1/live") as ws:
+        ws.send_text(first)
+        message = ended(ws, code)
+    assert message["type"] == "error" and message["status"] == status and message["detail"]
+    assert client.get("/health/live").status_code == 200  # and the service keeps serving
+
+
+def test_bad_messages_mid_session_and_limits(make_client) -> None:  # noqa: ANN001
+    client: TestClient = make_client(max_audio_seconds=1.0, max_words=2)
+    for bad, code, status in (
+        (lambda ws: ws.send_text("{"), 1003, 400),
+        (lambda ws: ws.send_text(json.dumps({"type": "words", "words": [{"word": "a", "start": 2, "end": 1}]})),
+         1003, 422),
+        (lambda ws: ws.send_text(json.dumps({"type": "words", "words": [{"word": "a", "start": 0, "end": 1}] * 3})),
+         1008, 413),
+        (lambda ws: ws.send_bytes(np.zeros(17000, "<i2").tobytes()), 1008, 413),  # over 1 s of audio
+        (lambda ws: ws.send_text(json.dumps({"type": "pause"})), 1003, 400),
+    ):
+        with client.websocket_connect("/v1/live?seed=1") as ws:
+            ws.send_text(json.dumps(START))
+            assert json.loads(ws.receive_text())["type"] == "header"
+            bad(ws)
+            message = ended(ws, code)
+            assert message["status"] == status, message
+
+
+def test_bad_query_and_unknown_model(make_client) -> None:  # noqa: ANN001
+    client: TestClient = make_client()
+    for query, code, status in (("fps=25", 1003, 400), ("seed=-1", 1003, 400), ("rotation=axis", 1003, 400),
+                                ("model=nope", 1008, 404)):
+        with client.websocket_connect(f"/v1/live?{query}") as ws:
+            ws.send_text(json.dumps(START))
+            assert ended(ws, code)["status"] == status
+
+
+def test_api_key_by_header_or_start_message(make_client) -> None:  # noqa: ANN001
+    client: TestClient = make_client(api_keys=["secret"])
+    with client.websocket_connect("/v1/live") as ws:
+        ws.send_text(json.dumps(START))
+        assert ended(ws, 1008)["status"] == 401
+    with client.websocket_connect("/v1/live") as ws:
+        ws.send_text(json.dumps(START | {"api_key": "wrong"}))
+        assert ended(ws, 1008)["status"] == 401
+    for headers, start in (({"Authorization": "Bearer secret"}, START), ({}, START | {"api_key": "secret"})):
+        with client.websocket_connect("/v1/live", headers=headers) as ws:
+            ws.send_text(json.dumps(start))
+            assert json.loads(ws.receive_text())["type"] == "header"
+            ws.send_bytes(np.zeros(16000, "<i2").tobytes())
+            ws.send_text(json.dumps({"type": "end"}))
+            messages = [json.loads(ws.receive_text()) for _ in range(21)]
+            assert messages[-1] == {"type": "end", "frame_count": 20}
+
+
+def test_sessions_beyond_the_limit_are_refused_and_counted(make_client) -> None:  # noqa: ANN001
+    client: TestClient = make_client(max_live_sessions=1)
+    with client.websocket_connect("/v1/live") as first:
+        first.send_text(json.dumps(START))
+        assert json.loads(first.receive_text())["type"] == "header"
+        assert "gesture_live_sessions 1.0" in client.get("/metrics").text
+        with client.websocket_connect("/v1/live") as second:
+            message = ended(second, 1008)
+            assert message["status"] == 503 and "GESTURE_MAX_LIVE_SESSIONS" in message["detail"]
+    assert "gesture_live_sessions 0.0" in client.get("/metrics").text
+
+
+def test_quiet_and_vanished_clients_free_their_session(make_client) -> None:  # noqa: ANN001
+    import time
+
+    client: TestClient = make_client(body_timeout_seconds=0.3, max_live_sessions=1)
+    with client.websocket_connect("/v1/live") as ws:
+        ws.send_text(json.dumps(START))
+        assert json.loads(ws.receive_text())["type"] == "header"
+        message = ended(ws, 1008)  # nothing for 0.3 s
+        assert message["status"] == 408 and "GESTURE_BODY_TIMEOUT_SECONDS" in message["detail"]
+    with client.websocket_connect("/v1/live") as ws:
+        ws.send_text(json.dumps(START))
+        ws.receive_text()
+        ws.send_bytes(np.zeros(8000, "<i2").tobytes())
+        ws.close()  # gone mid-session
+    deadline = time.monotonic() + 5
+    while "gesture_live_sessions 0.0" not in client.get("/metrics").text and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert "gesture_live_sessions 0.0" in client.get("/metrics").text  # the one place is free again
+    with client.websocket_connect("/v1/live") as ws:
+        ws.send_text(json.dumps(START))
+        assert json.loads(ws.receive_text())["type"] == "header"

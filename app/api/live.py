@@ -105,7 +105,8 @@ class LiveSession:
 
     def __init__(self, websocket: WebSocket, runtime: Runtime) -> None:
         self.ws, self.runtime, self.settings = websocket, runtime, runtime.settings
-        self.sent = 0
+        self.sent = 0  # frames sent
+        self.received = 0  # audio bytes received
 
     async def run(self) -> None:
         await self.ws.accept()
@@ -154,6 +155,11 @@ class LiveSession:
                 raise Idle(f"nothing arrived for {self.settings.body_timeout_seconds:g} s "
                            "(GESTURE_BODY_TIMEOUT_SECONDS); send audio, words or end.") from None
             if isinstance(message, bytes):
+                self.received += len(message)
+                if self.received > self.settings.max_upload_bytes:
+                    raise OverLimit(f"The session sent over {self.settings.max_upload_bytes} bytes of audio "
+                                    "(GESTURE_MAX_UPLOAD_BYTES, as for uploads); end it and start another.",
+                                    limit=self.settings.max_upload_bytes)
                 await self.send(frames, await run_in_threadpool(live.add_audio, message))
             elif message.get("type") == "words":
                 live.add_words(parse_words(message))

@@ -89,8 +89,10 @@ START = {"type": "start", "sample_rate": 16000, "channels": 1, "encoding": "pcm_
 
 
 def ended(ws, expect_code: int) -> dict:  # noqa: ANN001
-    """The error message a session ends with, and its close code."""
+    """The error message a session ends with (frames made before it skipped), and its close code."""
     message = json.loads(ws.receive_text())
+    while message["type"] == "frame":
+        message = json.loads(ws.receive_text())
     with pytest.raises(WebSocketDisconnect) as closed:
         ws.receive_text()
     assert closed.value.code == expect_code, message
@@ -115,7 +117,7 @@ def test_bad_start_messages_end_the_session_clearly(make_client, first: str, cod
 
 
 def test_bad_messages_mid_session_and_limits(make_client) -> None:  # noqa: ANN001
-    client: TestClient = make_client(max_audio_seconds=1.0, max_words=2)
+    client: TestClient = make_client(max_audio_seconds=1.0, max_words=2, max_upload_bytes=30000)
     for bad, code, status in (
         (lambda ws: ws.send_text("{"), 1003, 400),
         (lambda ws: ws.send_text(json.dumps({"type": "words", "words": [{"word": "a", "start": 2, "end": 1}]})),
@@ -123,6 +125,7 @@ def test_bad_messages_mid_session_and_limits(make_client) -> None:  # noqa: ANN0
         (lambda ws: ws.send_text(json.dumps({"type": "words", "words": [{"word": "a", "start": 0, "end": 1}] * 3})),
          1008, 413),
         (lambda ws: ws.send_bytes(np.zeros(17000, "<i2").tobytes()), 1008, 413),  # over 1 s of audio
+        (lambda ws: [ws.send_bytes(np.zeros(4000, "<f4").tobytes()) for _ in range(2)], 1008, 413),  # over the bytes
         (lambda ws: ws.send_text(json.dumps({"type": "pause"})), 1003, 400),
     ):
         with client.websocket_connect("/v1/live?seed=1") as ws:

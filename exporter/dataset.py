@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from app.errors import GestureError
+from app.inference.bundle import TEXT_ENCODER_FILES, hash_files
 from app.motion.bvh import Motion, read_bvh, write_bvh
 from app.motion.features import motion_features, skeleton_template
 from app.motion.joints import UPPER_BODY_JOINTS
@@ -170,7 +171,9 @@ def build_dataset(root: Path, out: Path, encoder_dir: Path, seed: int = 0, progr
     document = {
         "fps": FPS,
         "source": str(root),
-        "text_encoder": {"id": encoder.id, "dim": encoder.dim},
+        # Where the encoder came from and what it was, so `exporter export` can copy it into a new store.
+        "text_encoder": {"id": encoder.id, "dim": encoder.dim, "folder": str(Path(encoder_dir).resolve()),
+                         "files": hash_files(Path(encoder_dir), TEXT_ENCODER_FILES)},
         "streams": {k: int(next(iter(features.values()))[k].shape[1]) for k in STREAMS},
         "joints": list(UPPER_BODY_JOINTS),
         "splits": splits,

@@ -231,7 +231,11 @@ def build_manifest(
 
 
 def text_encoder_reference(out: Path, run: TrainedRun) -> dict[str, Any] | None:
-    """``{"id", "dim", "path", "files"}`` of the shared encoder folder model_store/text-encoders/<id>."""
+    """``{"id", "dim", "path", "files"}`` of the shared encoder folder STORE/text-encoders/<id>.
+
+    A store that lacks it gets a copy of the encoder the run was trained with (the folder `exporter dataset`
+    recorded, checked against its recorded hashes), so a new model needs no separate encoder export.
+    """
     if not run.config.use_text:
         return None
     encoder = run.dataset.get("text_encoder") or {}
@@ -239,16 +243,38 @@ def text_encoder_reference(out: Path, run: TrainedRun) -> dict[str, Any] | None:
     if not encoder_id:
         raise ExporterError("dataset.json names no text_encoder.id; rebuild the features with `exporter dataset`.")
     folder = out.parent / "text-encoders" / encoder_id
-    missing = [n for n in TEXT_ENCODER_FILES if not (folder / n).is_file()]
-    if missing:
-        raise ExporterError(
-            f"text encoder {folder} lacks {', '.join(missing)}; export it with "
-            f"`python -m exporter text-encoder --out {folder}`."
-        )
+    if not all((folder / n).is_file() for n in TEXT_ENCODER_FILES):
+        copy_text_encoder(encoder, folder)
+    files = hash_files(folder, TEXT_ENCODER_FILES)
+    if encoder.get("files") and encoder["files"] != files:
+        raise ExporterError(f"text encoder {folder} differs from the one the run was trained with "
+                            f"({encoder.get('folder')}); use that encoder or rebuild the features.")
     dim = int(json.loads((folder / "encoder.json").read_text(encoding="utf-8"))["dim"])
     if dim != run.config.text_dim:
         raise ExporterError(f"text encoder {folder} is {dim}-dim but the model was trained on {run.config.text_dim}.")
-    return {"id": encoder_id, "dim": dim, "path": f"../text-encoders/{encoder_id}", "files": hash_files(folder, TEXT_ENCODER_FILES)}
+    return {"id": encoder_id, "dim": dim, "path": f"../text-encoders/{encoder_id}", "files": files}
+
+
+def copy_text_encoder(recorded: dict[str, Any], folder: Path) -> None:
+    """Copy the run's text encoder (dataset.json's text_encoder.folder) into a store, atomically."""
+    source = Path(recorded["folder"]) if recorded.get("folder") else None
+    if source is None or not all((source / n).is_file() for n in TEXT_ENCODER_FILES):
+        raise ExporterError(
+            f"text encoder {folder} is missing and the folder the features were built with "
+            f"({source or 'not recorded'}) is not there; export it with "
+            f"`python -m exporter text-encoder --out {folder}`.")
+    if recorded.get("files") and hash_files(source, TEXT_ENCODER_FILES) != recorded["files"]:
+        raise ExporterError(f"text encoder {source} changed since the features were built; rebuild the features.")
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".partial", dir=folder.parent))
+    try:
+        for name in TEXT_ENCODER_FILES:
+            shutil.copyfile(source / name, staging / name)
+        staging.chmod(0o755)
+        staging.rename(folder)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    print(f"copied text encoder {source} → {folder}")
 
 
 # -- parity -----------------------------------------------------------------------------------------

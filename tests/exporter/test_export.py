@@ -132,3 +132,23 @@ def test_export_bundle_is_readable_by_other_users(exported: tuple[Path, GestureG
     bundle, _, _ = exported
     assert bundle.stat().st_mode & 0o005 == 0o005  # others may list and enter it
     assert all(f.stat().st_mode & 0o004 for f in bundle.iterdir())
+
+
+def test_export_into_a_fresh_store_copies_the_runs_text_encoder(tmp_path: Path) -> None:
+    """Bring your own data: the store has no text encoder yet; export copies the one the features used."""
+    from app.inference.bundle import TEXT_ENCODER_FILES, hash_files
+
+    make_run(tmp_path / "run", ModelConfig(**TINY))
+    used = tmp_path / "elsewhere" / "tiny-text"
+    build_tiny_text_encoder(used, dim=8)
+    stats_path = tmp_path / "run" / "stats.json"
+    stats = json.loads(stats_path.read_text())
+    stats["text_encoder"] |= {"folder": str(used), "files": hash_files(used, TEXT_ENCODER_FILES)}
+    stats_path.write_text(json.dumps(stats))
+    store = tmp_path / "fresh-store"
+    export.export_bundle(tmp_path / "run", store / "mine")
+    assert hash_files(store / "text-encoders" / "tiny-text", TEXT_ENCODER_FILES) == stats["text_encoder"]["files"]
+    assert GestureModel.load(store / "mine").text_encoder is not None  # the bundle serves from the new store
+    (used / "encoder.json").write_text((used / "encoder.json").read_text() + " ")  # the source changed since
+    with pytest.raises(export.ExporterError, match="changed since"):
+        export.export_bundle(tmp_path / "run", tmp_path / "other-store" / "mine")

@@ -3,7 +3,9 @@
 DATA is a features folder written by `exporter dataset` (its test split is used) or a GENEA-layout folder
 (every clip is used, features computed by the bundle itself). Clips are cut into segments of equal length;
 up to ``--samples`` of them are evaluated, each generated from the mean pose with its own seed. Metrics are
-on 3D positions of the 15 driven joints in cm: acceleration, jerk, and RMSE against the ground truth.
+on 3D positions of the 15 driven joints in cm: acceleration, jerk, RMSE against the ground truth, and the
+Fréchet Gesture Distance (exporter.fgd; its autoencoder learns from the training split, or from every clip
+of a GENEA-layout folder).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import json
 import sys
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -88,8 +91,25 @@ def segments(clips: Iterator[Clip], frames: int, samples: int, seed: int) -> lis
     return found
 
 
-def evaluate(models: list[GestureModel], data: Path, samples: int, segment_seconds: float, seed: int) -> dict:
-    """The table as a dict: ground_truth, model, mean_pose, then any further bundles by name."""
+def training_positions(data: Path, template: Any) -> list[np.ndarray]:
+    """Positions of the motion FGD's autoencoder learns from: the training split, else every clip."""
+    if (data / "dataset.json").is_file():
+        document = json.loads((data / "dataset.json").read_text())
+        out = []
+        for stem in document["splits"].get("train") or []:
+            with np.load(data / "clips" / f"{stem}.npz") as clip:
+                out.append(feature_positions(clip["motion"].astype(np.float64), template))
+        return out
+    clips, _, _ = find_clips(data)
+    return [feature_positions(motion_features(read_bvh(c.motion)), template) for c in clips]
+
+
+def evaluate(models: list[GestureModel], data: Path, samples: int, segment_seconds: float, seed: int,
+             fgd_epochs: int = 30) -> dict:
+    """The table as a dict: ground_truth, model, mean_pose, then any further bundles by name.
+
+    ``fgd_epochs`` = 0 leaves FGD out.
+    """
     reference = models[0]
     source = features_folder_clips if (data / "dataset.json").is_file() else genea_folder_clips
     frames = int(round(segment_seconds * reference.fps))
@@ -99,8 +119,10 @@ def evaluate(models: list[GestureModel], data: Path, samples: int, segment_secon
     template, fps = reference.template, reference.fps
     mean_pose = np.asarray(reference.manifest["mean_pose"], dtype=np.float64)
     rows: dict[str, dict[str, list[float]]] = {}
+    series: dict[str, list[np.ndarray]] = {}  # positions per row, for FGD
 
     def add(row: str, positions: np.ndarray, truth: np.ndarray) -> None:
+        series.setdefault(row, []).append(positions)
         values = rows.setdefault(row, {"acceleration": [], "jerk": [], "rmse": []})
         values["acceleration"].append(acceleration(positions, fps))
         values["jerk"].append(jerk(positions, fps))
@@ -114,6 +136,13 @@ def evaluate(models: list[GestureModel], data: Path, samples: int, segment_secon
             add("model" if k == 0 else model.name, feature_positions(generated, template), truth)
         add("mean_pose", feature_positions(np.tile(mean_pose, (len(motion), 1)), template), truth)
     table: dict = {row: {metric: summarise(v) for metric, v in values.items()} for row, values in rows.items()}
+    if fgd_epochs > 0:
+        from exporter.fgd import GestureEmbedding, windows
+
+        embedding = GestureEmbedding.train(np.concatenate([windows(p) for p in training_positions(data, template)]),
+                                           epochs=fgd_epochs, seed=seed)
+        for row in table:
+            table[row]["fgd"] = embedding.distance(series[row], series["ground_truth"])
     table["samples"] = len(chosen)
     table["segment_seconds"] = segment_seconds
     return table
@@ -121,12 +150,13 @@ def evaluate(models: list[GestureModel], data: Path, samples: int, segment_secon
 
 def format_table(table: dict) -> str:
     """The paper's layout: one row per model, mean ± std of each metric."""
-    lines = [f"{'':<16}{'Acc. (cm/s²)':>20}{'Jerk (cm/s³)':>22}{'RMSE (cm)':>18}"]
+    lines = [f"{'':<16}{'Acc. (cm/s²)':>20}{'Jerk (cm/s³)':>22}{'RMSE (cm)':>18}{'FGD':>10}"]
     for row, values in table.items():
         if not isinstance(values, dict):
             continue
         cells = [f"{values[m]['mean']:.2f} ± {values[m]['std']:.2f}" for m in ("acceleration", "jerk", "rmse")]
-        lines.append(f"{row:<16}{cells[0]:>20}{cells[1]:>22}{cells[2]:>18}")
+        fgd = f"{values['fgd']:.2f}" if "fgd" in values else "-"
+        lines.append(f"{row:<16}{cells[0]:>20}{cells[1]:>22}{cells[2]:>18}{fgd:>10}")
     lines.append(f"({table['samples']} samples of {table['segment_seconds']:g} s)")
     return "\n".join(lines)
 
@@ -138,6 +168,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--samples", type=int, default=50, help="number of segments to evaluate (default 50)")
     parser.add_argument("--segment-seconds", type=float, default=10.0, help="length of a segment (default 10 s)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the segment choice and the noise")
+    parser.add_argument("--fgd-epochs", type=int, default=30,
+                        help="training epochs of FGD's motion autoencoder (0: no FGD)")
     parser.add_argument("--json", type=Path, help="also write the table as JSON here")
     parser.add_argument("--record", action="store_true",
                         help="store the table in the first bundle's manifest.json under 'metrics'")
@@ -145,7 +177,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     models = [GestureModel.load(path) for path in args.model]
-    table = evaluate(models, args.data, args.samples, args.segment_seconds, args.seed)
+    table = evaluate(models, args.data, args.samples, args.segment_seconds, args.seed, args.fgd_epochs)
     print(format_table(table))
     if args.json:
         args.json.write_text(json.dumps(table, indent=1))

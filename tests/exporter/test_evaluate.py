@@ -34,8 +34,11 @@ def test_evaluate_genea_folder_table(corpus: Path, bundles: list[Path]) -> None:
     assert table["samples"] == 4
     assert set(table) >= {"ground_truth", "model", "mean_pose", "other"}
     for row in ("ground_truth", "model", "mean_pose", "other"):
-        assert set(table[row]) == {"acceleration", "jerk", "rmse"}
+        assert set(table[row]) == {"acceleration", "jerk", "rmse", "fgd"}
     assert table["ground_truth"]["rmse"] == {"mean": 0.0, "std": 0.0}
+    # FGD: the ground truth against itself is 0; a motionless mean pose is far from it.
+    assert table["ground_truth"]["fgd"] == pytest.approx(0.0, abs=1e-6)
+    assert table["mean_pose"]["fgd"] > 0.0 and table["model"]["fgd"] > 0.0
     assert table["mean_pose"]["acceleration"]["mean"] == pytest.approx(0.0, abs=1e-9)
     assert table["ground_truth"]["acceleration"]["mean"] > 10.0  # the demo corpus moves
     assert table["model"]["rmse"]["mean"] > 0.0

@@ -123,6 +123,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--api-key", help="Bearer token when the service requires one")
     parser.add_argument("--chunk-ms", type=float, default=100.0, help="audio per message (default 100 ms)")
     parser.add_argument("--word-delay", type=float, default=0.3, help="seconds after a word ends that it is sent")
+    parser.add_argument("--words-first", action="store_true",
+                        help="send every word before the audio, as a TTS that knows its text would")
     parser.add_argument("--fast", action="store_true", help="send as fast as possible (no latency figures)")
     parser.add_argument("-o", "--output", type=Path, help="write the frames as JSON lines")
     parser.add_argument("--seed", type=int)
@@ -133,6 +135,7 @@ def main(argv: list[str]) -> int:
     try:
         result = stream_live(args.url, args.audio, args.transcript, api_key=args.api_key,
                              chunk_seconds=args.chunk_ms / 1000, word_delay=args.word_delay, realtime=not args.fast,
+                             words_first=args.words_first,
                              seed=args.seed, model=args.model, fps=args.fps, rotation=args.rotation)
     except (OSError, ConnectionClosed) as exc:
         print(f"error: {exc}", file=sys.stderr)

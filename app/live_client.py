@@ -76,6 +76,12 @@ def stream_live(url: str, audio: Path, transcript: Path | None = None, *, api_ke
         started = time.perf_counter()
 
         def send() -> None:
+            try:
+                send_all()
+            except ConnectionClosed:  # the server ended the session; the receiver reports why
+                pass
+
+        def send_all() -> None:
             pending = list(words)
             if words_first and pending:
                 ws.send(json.dumps({"type": "words", "words": pending}))

@@ -196,3 +196,16 @@ def test_quiet_and_vanished_clients_free_their_session(make_client) -> None:  # 
     with client.websocket_connect("/v1/live") as ws:
         ws.send_text(json.dumps(START))
         assert json.loads(ws.receive_text())["type"] == "header"
+
+
+def test_live_command_line_client_writes_the_frames(demo_server: Server, speech: tuple[Path, Path], tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    from app.client import main
+
+    out = tmp_path / "frames.jsonl"
+    wav, words = speech
+    code = main(["live", str(wav), "--transcript", str(words), "--url", demo_server.url, "--fast", "--words-first",
+                 "--seed", "2", "-o", str(out)])
+    assert code == 0 and "120 frames" in capsys.readouterr().err
+    assert [json.loads(line)["index"] for line in out.read_text().splitlines()] == list(range(120))
+    assert main(["live", str(wav), "--url", demo_server.url, "--fast", "--model", "nope"]) == 1  # error said

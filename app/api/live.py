@@ -145,9 +145,11 @@ class LiveSession:
                              encoding=start.get("encoding", "pcm_s16le"),
                              max_seconds=self.settings.max_audio_seconds, max_words=self.settings.max_words)
         frames = FrameEncoder(model, FOREVER, options)
+        # The stream header without duration and frame_count (unknown yet); words arrive as the session goes.
         await self.ws.send_text(event_json({
             "type": "header", "model": {"name": model.name, "version": model.version}, "fps": options.fps,
-            "seed": seed, "joints": list(model.joints), "rotation": options.rotation}))
+            "seed": seed, "joints": list(model.joints), "rotation": options.rotation,
+            "transcript": {"format": "live", "words": 0, "skipped": []}}))
         while True:
             try:
                 message = await asyncio.wait_for(self.message(), self.settings.body_timeout_seconds)
@@ -167,7 +169,7 @@ class LiveSession:
                 poses = await run_in_threadpool(live.finish)
                 frames.set_source_frames(live.total_frames or 0)
                 await self.send(frames, poses)
-                await self.ws.send_text(event_json({"type": "end", "frame_count": self.sent}))
+                await self.ws.send_text(event_json({"type": "end", "frame_count": self.sent, "words": len(live.words)}))
                 await self.ws.close(1000)
                 return
             else:

@@ -61,7 +61,7 @@ def test_live_frames_arrive_within_the_latency_bound_with_three_sessions(demo_se
     for t in threads:
         t.join(60)
     for result in results:
-        assert result.last == {"type": "end", "frame_count": 120} and result.close_code == 1000
+        assert result.last == {"type": "end", "frame_count": 120, "words": len(SENTENCE)} and result.close_code == 1000
         assert [f["index"] for f in result.frames] == list(range(120))
         latencies = sorted(result.latencies)
         print(result.summary())
@@ -78,6 +78,7 @@ def test_live_equals_gestures_for_the_same_seed(demo_server: Server, speech: tup
                       files={"audio": ("s.wav", wav.read_bytes()), "transcript": ("w.json", words.read_bytes())},
                       timeout=60).json()
     assert live.header["seed"] == 11 and live.header["joints"] == body["joints"]
+    assert set(body) - set(live.header) == {"duration", "frame_count", "frames"}  # the stream header's fields
     assert len(live.frames) == len(body["frames"]) == live.last["frame_count"]
     np.testing.assert_allclose([f["rotations"] for f in live.frames], body["frames"], atol=1e-5, rtol=0)
 
@@ -160,7 +161,7 @@ def test_api_key_by_header_or_start_message(make_client) -> None:  # noqa: ANN00
             ws.send_bytes(np.zeros(16000, "<i2").tobytes())
             ws.send_text(json.dumps({"type": "end"}))
             messages = [json.loads(ws.receive_text()) for _ in range(21)]
-            assert messages[-1] == {"type": "end", "frame_count": 20}
+            assert messages[-1] == {"type": "end", "frame_count": 20, "words": 0}
 
 
 def test_sessions_beyond_the_limit_are_refused_and_counted(make_client) -> None:  # noqa: ANN001

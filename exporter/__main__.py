@@ -12,6 +12,7 @@ COMMANDS = {
     "train": "Train the speech-gesture GAN on a features folder.",
     "export": "Export a trained run to a model bundle (ONNX) with a parity check.",
     "reexport": "Rewrite a bundle's graphs with this exporter, from the bundle's own weights.",
+    "ablate": "Train, export and evaluate the paper's ablations alike; write the table.",
     "evaluate": "Print acceleration, jerk and RMSE of a bundle against ground truth.",
     "text-encoder": "Export a Hugging Face BERT-family encoder to ONNX with its tokenizer.",
 }

@@ -168,7 +168,6 @@ async def _parse_upload(request: Request, max_transcript: int, ticket: Ticket) -
                         "or raise GESTURE_MAX_TRANSCRIPT_BYTES.", limit=max_transcript) from exc
     except MultipartError as exc:
         raise HTTPException(400, f"The multipart body could not be parsed: {exc}") from exc
-    del body
     for name in ("audio", "transcript"):
         if sum(p.name == name for p in parts) > 1:
             raise _duplicate(name)

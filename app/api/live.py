@@ -12,17 +12,17 @@ import hmac
 import json
 import logging
 import secrets
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import Runtime
+from app.api.deps import FrameRate, Runtime
 from app.encoding import FrameEncoder, event_json
 from app.errors import GestureError, InvalidTranscript, OverLimit, ServiceBusy, Unauthorized
 from app.inference.live import LiveGenerator
-from app.service import SEED_LIMIT, GestureOptions
+from app.service import SEED_LIMIT, GestureOptions, Rotation
 from app.speech.transcripts import Word
 
 log = logging.getLogger("app.live")
@@ -54,6 +54,11 @@ def close_code(error: GestureError) -> int:
     return BAD_DATA
 
 
+# The value sets of /v1/gestures's query (app.api.deps.gesture_options), so the two cannot drift apart.
+ROTATIONS: tuple[str, ...] = get_args(Rotation)
+FRAME_RATES: tuple[int, ...] = tuple(int(rate) for rate in FrameRate)
+
+
 def options_from_query(query: Any) -> GestureOptions:
     """The query options of /v1/gestures that apply to a live session, checked the same way."""
     def number(name: str, allowed: range | tuple[int, ...]) -> int | None:
@@ -68,8 +73,8 @@ def options_from_query(query: Any) -> GestureOptions:
         return value
 
     rotation = query.get("rotation", "euler")
-    if rotation not in ("euler", "expmap", "quaternion"):
-        raise BadMessage(f"query rotation={rotation[:20]!r} is not valid; use euler, expmap or quaternion.")
+    if rotation not in ROTATIONS:
+        raise BadMessage(f"query rotation={rotation[:20]!r} is not valid; use one of {', '.join(ROTATIONS)}.")
     positions = query.get("positions", "false").lower()
     if positions not in ("true", "false", "1", "0"):
         raise BadMessage("query positions must be true or false.")
@@ -77,7 +82,7 @@ def options_from_query(query: Any) -> GestureOptions:
     if model is not None and len(model) > 128:
         raise BadMessage("query model is longer than 128 characters.")
     return GestureOptions(format="jsonl", seed=number("seed", range(SEED_LIMIT)), model=model,
-                          fps=number("fps", (20, 30, 60)) or 20, rotation=rotation,  # type: ignore[arg-type]
+                          fps=number("fps", FRAME_RATES) or 20, rotation=rotation,  # type: ignore[arg-type]
                           positions=positions in ("true", "1"))
 
 

@@ -51,14 +51,14 @@ class LiveGenerator:
         self._pending = b""  # bytes of an incomplete sample frame, kept for the next chunk
         self._resampler = (soxr.ResampleStream(sample_rate, SAMPLE_RATE, 1, dtype="float32", quality="HQ")
                            if sample_rate != SAMPLE_RATE else None)
-        self._samples = np.zeros(SAMPLE_RATE * 10, dtype=np.float32)  # 16 kHz mono, grown as needed
-        self._n_samples = 0
+        self._samples = Rows(1, SAMPLE_RATE * 10)  # 16 kHz mono
+
         self.input_frames = 0  # sample frames (all channels) received: the offline duration's numerator
         features = model._features
         self._features = features
-        self._audio = np.zeros((0, features.audio_dim), dtype=np.float32)  # normalised rows made so far
+        self._audio = Rows(features.audio_dim)  # normalised audio rows made so far
         self._noise_rng = np.random.default_rng(seed)  # the offline noise is one draw; rows are its prefix
-        self._noise = np.zeros((0, model.noise_dim), dtype=np.float32)
+        self._noise = Rows(model.noise_dim)
         self.words: list[Word] = []
         self._vectors: WordVectors | None = None
         self._loop = PoseLoop(model)
@@ -89,7 +89,7 @@ class LiveGenerator:
         self.input_frames += len(samples)
         if self._resampler is not None:
             mono = self._resampler.resample_chunk(mono, last=False)
-        self._append(mono)
+        self._samples.extend(mono[:, None])
         return self._advance(final=False)
 
     def add_words(self, words: Sequence[Word]) -> None:
@@ -110,7 +110,7 @@ class LiveGenerator:
             return np.empty((0, self.model.pose_dim))
         self.finished = True
         if self._resampler is not None:
-            self._append(self._resampler.resample_chunk(np.zeros(0, dtype=np.float32), last=True))
+            self._samples.extend(self._resampler.resample_chunk(np.zeros(0, dtype=np.float32), last=True)[:, None])
         return self._advance(final=True)
 
     @property
@@ -118,22 +118,13 @@ class LiveGenerator:
         """The utterance's frame count, known once it has finished."""
         return frame_count(self.seconds, self.model.fps) if self.finished else None
 
-    def _append(self, mono: np.ndarray) -> None:
-        end = self._n_samples + len(mono)
-        if end > len(self._samples):
-            grown = np.zeros(max(end, 2 * len(self._samples)), dtype=np.float32)
-            grown[: self._n_samples] = self._samples[: self._n_samples]
-            self._samples = grown
-        self._samples[self._n_samples : end] = mono
-        self._n_samples = end
-
     def _advance(self, final: bool) -> np.ndarray:
-        samples = self._samples[: self._n_samples]
+        samples = self._samples.view[:, 0]
         # Audio rows whose window is complete (all of them at the end, zeros past the last sample).
-        rows = self.total_frames if final else self._n_samples // HOP
+        rows = self.total_frames if final else len(samples) // HOP
         assert rows is not None
         if rows > len(self._audio):
-            self._audio = np.concatenate([self._audio, self._audio_rows(samples, len(self._audio), rows)])
+            self._audio.extend(self._audio_rows(samples, len(self._audio), rows))
         # Poses whose window of input frames is complete.
         stop = rows if final else max(0, rows - (self.model.future - 1))
         if stop <= self.made:
@@ -141,8 +132,8 @@ class LiveGenerator:
         need = min(rows, stop + self.model.future - 1)
         self._grow_noise(need)
         lo = max(0, self.made - self.model.past)
-        text = _Rows(lo, self._text_rows(lo, need, rows))
-        encoded = self.model.encode_range(text, self._audio, self._noise, self.made, stop, rows)
+        text = _FromRow(lo, self._text_rows(lo, need, rows))
+        encoded = self.model.encode_range(text, self._audio.view, self._noise.view, self.made, stop, rows)
         self.made = stop
         return self._loop.run(encoded)
 
@@ -154,8 +145,8 @@ class LiveGenerator:
 
     def _grow_noise(self, rows: int) -> None:
         if rows > len(self._noise):
-            more = self._noise_rng.standard_normal((rows - len(self._noise), self.model.noise_dim), dtype=np.float32)
-            self._noise = np.concatenate([self._noise, more])
+            self._noise.extend(self._noise_rng.standard_normal((rows - len(self._noise), self.model.noise_dim),
+                                                                dtype=np.float32))
 
     def _text_rows(self, first: int, stop: int, frames: int) -> np.ndarray:
         """Normalised text rows [first, stop) from the words known now (offline: TextFrames)."""
@@ -176,7 +167,32 @@ class LiveGenerator:
         return rows
 
 
-class _Rows:
+class Rows:
+    """A float32 (n, width) array that grows by appending rows, in amortised constant time per row."""
+
+    def __init__(self, width: int, capacity: int = 256) -> None:
+        self._data = np.zeros((capacity, width), dtype=np.float32)
+        self._n = 0
+
+    def __len__(self) -> int:
+        return self._n
+
+    @property
+    def view(self) -> np.ndarray:
+        """The rows so far (a view: valid until the next extend)."""
+        return self._data[: self._n]
+
+    def extend(self, rows: np.ndarray) -> None:
+        end = self._n + len(rows)
+        if end > len(self._data):
+            grown = np.zeros((max(end, 2 * len(self._data)), self._data.shape[1]), dtype=np.float32)
+            grown[: self._n] = self._data[: self._n]
+            self._data = grown
+        self._data[self._n : end] = rows
+        self._n = end
+
+
+class _FromRow:
     """Rows ``first ..`` of a longer sequence, sliced with absolute indices (what encode_range reads)."""
 
     def __init__(self, first: int, rows: np.ndarray) -> None:

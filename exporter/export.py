@@ -1,7 +1,8 @@
 """`python -m exporter export RUN --out model_store/NAME`: a trained run → a verified ONNX model bundle.
 
 The generator is exported as two graphs (DESIGN §5): ``speech_encoder.onnx`` (the pose-independent part,
-run once per utterance) and ``pose_decoder.onnx`` (FiLM + output layer, run once per frame). The bundle is
+run once per utterance) and ``pose_decoder.onnx`` (FiLM + output layer, run once per frame), with
+``pose_rollout.onnx``, the decoder's loop over a block of frames in one call (exporter/rollout.py). The bundle is
 written to a temporary folder beside its destination and moved into place only after the parity check:
 torch's own rollout (``GestureGenerator.generate``) against the runtime's (``GestureModel``, onnxruntime)
 on the same speech, noise and start pose over 600 frames, in denormalised radians. A failed check leaves
@@ -30,7 +31,9 @@ from app.errors import GestureError
 from app.inference.bundle import (
     BUNDLE_FILES,
     MANIFEST,
+    OPTIONAL_FILES,
     POSE_DECODER,
+    POSE_ROLLOUT,
     SCHEMA_VERSION,
     SKELETON,
     SPEECH_ENCODER,
@@ -43,6 +46,7 @@ from app.speech.audio import FPS, HOP, SAMPLE_RATE
 from exporter.dataset import audio_statistics
 from exporter.errors import ExporterError
 from exporter.model import SPEECH_DIM, GestureGenerator, ModelConfig
+from exporter.rollout import write_pose_rollout
 
 PARITY_FRAMES = 600  # 30 s at 20 FPS
 PARITY_TOLERANCE = 1e-4  # radians, max abs over all frames and features
@@ -146,8 +150,11 @@ class PoseDecoderGraph(nn.Module):
         return pose if self.generator.config.use_film else pose + 0.0 * previous[:, :1]
 
 
+GRAPH_FILES = (*BUNDLE_FILES, *OPTIONAL_FILES)  # what export_graphs and the skeleton make: every file hashed
+
+
 def export_graphs(generator: GestureGenerator, folder: Path) -> None:
-    """Write speech_encoder.onnx (frames dynamic) and pose_decoder.onnx (batch dynamic) into folder."""
+    """Write speech_encoder.onnx (frames dynamic), pose_decoder.onnx (batch dynamic) and its rollout into folder."""
     c = generator.config
     generator.eval()
     frames = c.window + 5  # any length of at least one window works; the frame axis is dynamic
@@ -169,6 +176,7 @@ def export_graphs(generator: GestureGenerator, folder: Path) -> None:
                 do_constant_folding=False,  # initializers keep their parameter names; ORT folds at load
             )
     generator.eval()  # the exporter restores the wrapper's mode on the whole tree; make sure dropout is off
+    write_pose_rollout(folder / POSE_DECODER, folder / POSE_ROLLOUT)
 
 
 # -- manifest ---------------------------------------------------------------------------------------
@@ -330,7 +338,7 @@ def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, versi
     try:
         export_graphs(generator, staging)
         shutil.copyfile(run.skeleton, staging / SKELETON)
-        manifest = build_manifest(run, name or out.name, version, text_encoder, hash_files(staging, BUNDLE_FILES))
+        manifest = build_manifest(run, name or out.name, version, text_encoder, hash_files(staging, GRAPH_FILES))
         write_manifest(staging, manifest)
         parity = check_parity(generator, staging)
         print(f"parity: max |torch - onnxruntime| = {parity:.3e} rad over {PARITY_FRAMES} frames (tolerance {PARITY_TOLERANCE:g})")

@@ -24,7 +24,7 @@ from app.inference.bundle import BUNDLE_FILES, MANIFEST, POSE_DECODER, SPEECH_EN
 from app.inference.generator import GestureModel
 from exporter.errors import ExporterError
 from exporter.export import (
-    GRAPH_EDGES, PARITY_FRAMES, PARITY_TOLERANCE, write_manifest, check_parity, export_graphs, parity_inputs,
+    GRAPH_EDGES, GRAPH_FILES, PARITY_FRAMES, PARITY_TOLERANCE, write_manifest, check_parity, export_graphs, parity_inputs,
 )
 from exporter.model import GestureGenerator, ModelConfig
 
@@ -75,7 +75,7 @@ def _check_encoder(generator: GestureGenerator, model: GestureModel, folder: Pat
 
 
 def reexport_bundle(folder: Path) -> float:
-    """Replace the bundle's two graphs with freshly exported ones; returns the new parity figure."""
+    """Replace the bundle's graphs with freshly exported ones; returns the new parity figure."""
     folder = Path(folder)
     generator = generator_from_bundle(folder)
     manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
@@ -85,14 +85,14 @@ def reexport_bundle(folder: Path) -> float:
             shutil.copy2(folder / name, staging / name)
         export_graphs(generator, staging)
         manifest["window"]["edges"] = GRAPH_EDGES  # how the new speech encoder takes its context
-        manifest["files"] = hash_files(staging, BUNDLE_FILES)
+        manifest["files"] = hash_files(staging, GRAPH_FILES)
         write_manifest(staging, manifest)
         parity = check_parity(generator, staging)
         if not parity <= PARITY_TOLERANCE:
             raise ExporterError(f"parity check failed: {parity:.3e} rad > {PARITY_TOLERANCE:g}; bundle unchanged.")
         manifest["parity"] = {"max_abs_rad": parity, "frames": PARITY_FRAMES, "tolerance": PARITY_TOLERANCE}
         write_manifest(staging, manifest)
-        for name in (*BUNDLE_FILES, MANIFEST):  # each file replaced atomically; the manifest last
+        for name in (*GRAPH_FILES, MANIFEST):  # each file replaced atomically; the manifest last
             (staging / name).replace(folder / name)
     finally:
         shutil.rmtree(staging, ignore_errors=True)

@@ -23,8 +23,11 @@ MANIFEST = "manifest.json"
 SPEECH_ENCODER = "speech_encoder.onnx"
 POSE_DECODER = "pose_decoder.onnx"
 SKELETON = "skeleton.bvh"
+POSE_ROLLOUT = "pose_rollout.onnx"  # the pose decoder's loop over a block of frames (one Scan)
 # Files every bundle holds beside its manifest; each must be listed in manifest["files"].
 BUNDLE_FILES = (SPEECH_ENCODER, POSE_DECODER, SKELETON)
+# Files a bundle may hold (listed and hashed when present): bundles exported before it run frame by frame.
+OPTIONAL_FILES = (POSE_ROLLOUT,)
 # Files of a text-encoder folder (written by `exporter text-encoder`), hashed in the manifest.
 TEXT_ENCODER_FILES = ("model.onnx", "tokenizer.json", "encoder.json")
 

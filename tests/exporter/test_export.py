@@ -66,7 +66,7 @@ def test_export_bundle_passes_parity(exported: tuple[Path, GestureGenerator, flo
     assert manifest["parity"]["max_abs_rad"] == parity and manifest["parity"]["frames"] == 600
     assert manifest["window"] == {"past": 2, "future": 3, "edges": "runtime"} and manifest["version"] == "0.1.0"
     assert manifest["text_encoder"]["path"] == "../text-encoders/tiny-text"
-    assert set(manifest["files"]) == {"speech_encoder.onnx", "pose_decoder.onnx", "skeleton.bvh"}
+    assert set(manifest["files"]) == {"speech_encoder.onnx", "pose_decoder.onnx", "pose_rollout.onnx", "skeleton.bvh"}
     assert not [p for p in bundle.parent.iterdir() if p.name.endswith(".partial")]  # staging cleaned up
 
 

@@ -37,28 +37,58 @@ def test_generate_all_other_seed_other_frames(model: GestureModel) -> None:
     assert difference.mean() > 1e-3
 
 
+class Counting:
+    """Wraps a session so a test sees when the loop actually runs it."""
+
+    def __init__(self, session, key: str, calls: dict[str, int]) -> None:  # noqa: ANN001
+        self._run, self._key, self._calls = session.run, key, calls
+
+    def run(self, *args, **kwargs):  # noqa: ANN002, ANN003, ANN201
+        self._calls[self._key] += 1
+        return self._run(*args, **kwargs)
+
+
+@pytest.fixture
+def frame_by_frame(tmp_path: Path) -> GestureModel:
+    """The tiny bundle as exported before pose_rollout.onnx: the decoder runs once per frame."""
+    from tests.fixtures.tiny_bundle import build_tiny_bundle
+
+    return GestureModel.load(build_tiny_bundle(tmp_path, rollout=False))
+
+
 def test_generate_streams_block_by_block(model: GestureModel) -> None:
-    calls = {"encoder": 0, "decoder": 0}
-    encoder_run, decoder_run = model._encoder.run, model._decoder.run
-
-    class Counting:  # wraps a session so the test sees when the loop actually runs it
-        def __init__(self, run, key: str) -> None:  # noqa: ANN001
-            self._run, self._key = run, key
-
-        def run(self, *args, **kwargs):  # noqa: ANN002, ANN003, ANN201
-            calls[self._key] += 1
-            return self._run(*args, **kwargs)
-
-    model._encoder, model._decoder = Counting(encoder_run, "encoder"), Counting(decoder_run, "decoder")
+    calls = {"encoder": 0, "rollout": 0}
+    model._encoder, model._rollout = Counting(model._encoder, "encoder", calls), Counting(model._rollout, "rollout", calls)
     blocks = model.generate(_speech(model, frames=30), seed=1, block=10)  # encoder blocks [0, 20), [20, 30)
-    assert calls == {"encoder": 0, "decoder": 0}  # lazy: nothing before the first block is asked for
+    assert calls == {"encoder": 0, "rollout": 0}  # lazy: nothing before the first block is asked for
     first = next(blocks)
     assert first.shape == (10, 45)
-    assert calls == {"encoder": 1, "decoder": 10}  # the first poses are out before the others are computed
+    assert calls == {"encoder": 1, "rollout": 1}  # the first poses are out before the others are computed
     next(blocks)
-    assert calls == {"encoder": 1, "decoder": 20}
+    assert calls == {"encoder": 1, "rollout": 2}
     rest = list(blocks)
-    assert [len(b) for b in rest] == [10] and calls == {"encoder": 2, "decoder": 30}
+    assert [len(b) for b in rest] == [10] and calls == {"encoder": 2, "rollout": 3}
+
+
+def test_generate_frame_by_frame_streams_block_by_block(frame_by_frame: GestureModel) -> None:
+    model, calls = frame_by_frame, {"encoder": 0, "decoder": 0}
+    assert model._rollout is None
+    model._encoder, model._decoder = Counting(model._encoder, "encoder", calls), Counting(model._decoder, "decoder", calls)
+    blocks = model.generate(_speech(model, frames=30), seed=1, block=10)
+    first = next(blocks)
+    assert first.shape == (10, 45) and calls == {"encoder": 1, "decoder": 10}
+    rest = list(blocks)
+    assert [len(b) for b in rest] == [10, 10] and calls == {"encoder": 2, "decoder": 30}
+
+
+def test_rollout_gives_the_per_frame_loop_exactly(model: GestureModel, frame_by_frame: GestureModel) -> None:
+    """Same weights (same seed), the loop in one Scan per block or one call per frame: the same bits."""
+    speech = _speech(model, frames=95)
+    for block in (1, 7, 40):
+        np.testing.assert_array_equal(
+            np.concatenate(list(model.generate(speech, seed=4, block=block))),
+            np.concatenate(list(frame_by_frame.generate(speech, seed=4, block=block))),
+        )
 
 
 def test_generate_matches_numpy_rollout(model: GestureModel, tiny_bundle: Path) -> None:

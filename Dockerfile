@@ -17,6 +17,9 @@ RUN pip install . && pip uninstall --yes pip setuptools wheel
 
 # ---- runtime: the venv, the model store, a non-root user ----
 FROM python:3.11-slim-bookworm AS runtime
+# The base image's own pip and setuptools stay in /usr/local: upgraded past their known vulnerabilities too.
+ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
+RUN python -m pip install --upgrade "pip>=25.3" "setuptools>=80"
 RUN groupadd --system --gid 10001 gesture \
     && useradd --system --uid 10001 --gid 10001 --no-create-home --shell /usr/sbin/nologin gesture \
     && mkdir -p /var/lib/gesture && chown gesture /var/lib/gesture

@@ -89,11 +89,18 @@ def problem_response(
 
 
 def gesture_error_response(request: Request | None, exc: GestureError) -> ProblemResponse:
-    """A library error as a problem; 503 gets Retry-After, 401 gets WWW-Authenticate."""
+    """A library error as a problem; 503 gets Retry-After, 401 gets WWW-Authenticate.
+
+    A 503 raised with ``retry_after=None`` has no Retry-After: retrying will not help until someone fixes
+    the deployment (a bundle that failed its checks), so clients are not told to come back in a second.
+    """
     headers: dict[str, str] = {}
     extra = dict(exc.extra)
     if exc.status == 503:
-        headers["Retry-After"] = str(extra.get("retry_after", 1))
+        if extra.get("retry_after", 1) is None:
+            del extra["retry_after"]
+        else:
+            headers["Retry-After"] = str(extra.get("retry_after", 1))
     if exc.status == 401:
         headers["WWW-Authenticate"] = str(extra.pop("challenge", 'Bearer realm="gestures"'))
     if exc.status >= 500 and not isinstance(exc, ServiceBusy):  # busy is load, counted in metrics, not a fault

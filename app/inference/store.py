@@ -132,7 +132,7 @@ class ModelStore:
         """The model a request asked for (None = default), or the error that says why it cannot run."""
         if name is None and (self.default is None or self.default not in self.bundles):
             # Nothing the client sent is wrong: the deployment has no default model to run.
-            raise ModelNotReady(self.readiness()[1])
+            raise ModelNotReady(self.readiness()[1], retry_after=1 if self.retryable else None)
         name = name or self.default
         status = self.bundles.get(name or "")
         if status is None:
@@ -141,5 +141,6 @@ class ModelStore:
         if status.model is None:
             if status.state == "loading":
                 raise ModelNotReady(f"Model {name!r} is still loading; retry in a moment.")
-            raise ModelNotReady(f"Model {name!r} is not served: {status.error}", model=name)
+            raise ModelNotReady(f"Model {name!r} failed its checks and is not served until the bundle is fixed or "
+                                f"re-exported: {status.error}", model=name, retry_after=None)
         return status.model

@@ -51,6 +51,11 @@ def test_dockerfile_structure() -> None:
     health = next(args for op, args in rows if op == "HEALTHCHECK")
     assert "/health/ready" in health and "urllib" in health
     assert "torch" not in DOCKERFILE.read_text().lower().replace("(no torch)", "").replace("(torch)", "")
+    # Every stage upgrades pip and setuptools past their known vulnerabilities (the runtime keeps the base's).
+    starts = [i for i, (op, _) in enumerate(rows) if op == "FROM"] + [len(rows)]
+    for start, end in zip(starts, starts[1:]):
+        runs = [args for op, args in rows[start:end] if op == "RUN"]
+        assert any("--upgrade" in r and '"pip>=25.3"' in r and '"setuptools>=80"' in r for r in runs), rows[start]
 
 
 def test_dockerfile_lint() -> None:

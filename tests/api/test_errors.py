@@ -17,6 +17,8 @@ def assert_problem(response: httpx.Response, status: int, code: str) -> dict:
     assert body["status"] == status and body["code"] == code
     assert body["type"].endswith(code) and body["title"] and body["detail"]
     assert body["request_id"] == response.headers["X-Request-ID"]
+    # RFC 9457's instance: which request the problem is about; a request line the HTTP parser refused has none.
+    assert body.get("instance") == (None if code == "bad-http" else response.request.url.path)
     return body
 
 

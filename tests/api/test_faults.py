@@ -97,6 +97,9 @@ def test_a_corrupt_or_missing_store_is_not_ready_and_does_not_crash(tmp_path: Pa
                 assert time.monotonic() < deadline
                 time.sleep(0.05)
             assert ready.status_code == 503 and "Retry-After" not in ready.headers
+            # An open endpoint: no store paths and no ONNX Runtime error text (those are in the log).
+            for text in (ready.text, httpx.get(srv.url + "/v2/models/only/ready").text):
+                assert str(tmp_path) not in text and "onnx" not in text.lower() and "protobuf" not in text.lower()
             time.sleep(0.5)
             assert srv.process.poll() is None and httpx.get(srv.url + "/health/live").status_code == 200
         finally:

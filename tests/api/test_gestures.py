@@ -161,4 +161,4 @@ def test_gestures_broken_model_is_not_served(http: httpx.Client, wav_2s: bytes) 
     assert response.status_code == 503
     assert response.json()["code"] == "model-not-ready"
     assert "sha256" in response.json()["detail"] or "match" in response.json()["detail"]
-    assert "Retry-After" in response.headers
+    assert "Retry-After" not in response.headers  # retrying does not fix a bundle

@@ -6,6 +6,7 @@ import asyncio
 import io
 import json
 import socket
+import subprocess
 import sys
 import threading
 import time
@@ -97,6 +98,10 @@ def test_upload_disconnect_is_499_not_500(server: Server, http: httpx.Client) ->
         assert time.monotonic() < deadline, "the disconnect was not counted as 499"
         time.sleep(0.05)
     assert _metric(http, 'gesture_http_requests_total{method="POST",route="/v1/gestures",status="500"}') == before_500
+    records = [json.loads(line) for line in server.logs().splitlines() if line.startswith("{")]
+    assert any(r.get("status") == 499 and r["level"] == "info" for r in records)  # logged as the client's doing
+    assert not any("ClientDisconnect" in r.get("exception", "") or r["level"] == "error" and "disconnect" in
+                   r.get("message", "").lower() for r in records)
 
 
 def test_a_queued_request_whose_client_left_never_runs() -> None:
@@ -252,6 +257,16 @@ def test_logs_are_one_json_object_per_line_with_the_trace(model_store: Path, tmp
     assert any(line.get("trace_id") == trace and line.get("route") == "/v1/models" for line in lines)
 
 
+def test_numpy_warnings_are_json_log_lines() -> None:
+    """A numpy RuntimeWarning in the service's logging setup is one JSON line, not plain text on stderr."""
+    code = ("from app.api.logs import configure_logging; configure_logging(); import numpy as np; "
+            "np.log(np.zeros(1))")
+    err = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stderr
+    [line] = err.splitlines()
+    record = json.loads(line)
+    assert record["logger"] == "py.warnings" and record["level"] == "warning" and "divide by zero" in record["message"]
+
+
 def test_transcript_has_its_own_size_limit(make_client: AppFactory) -> None:
     client = make_client(max_transcript_bytes=1000)
     wav = speech_wav(1.0)
@@ -272,6 +287,14 @@ def test_more_words_than_speech_can_hold_is_refused_before_per_word_work(http: h
                           for i in range(45)) + "]"  # under the test server's word limit, but 45 in one second
     dense = http.post("/v1/gestures", files={"audio": ("s.wav", speech_wav(1.0)), "transcript": ("t", many)})
     assert "a second" in assert_problem(dense, 422, "invalid-transcript")["detail"]
+
+
+def test_5000_zero_length_words_at_the_default_word_limit_are_refused_by_the_count(make_client: AppFactory) -> None:
+    """At the default limit (5,000 words) the same transcript passes the word limit and is refused by the rate."""
+    client = make_client()
+    words = "[" + ",".join(f'{{"word": "w{i}", "start": 1.0, "end": 1.0}}' for i in range(5000)) + "]"
+    response = client.post("/v1/gestures", files={"audio": ("s.wav", speech_wav(3.0)), "transcript": ("t", words)})
+    assert "5000 words for 3.00 s" in assert_problem(response, 422, "invalid-transcript")["detail"]
 
 
 def test_admission_comes_before_the_body_is_read(make_client: AppFactory) -> None:
@@ -317,7 +340,8 @@ def _frames_made(url: str, model: str) -> float:
         return _metric(client, f'gesture_frames_generated_total{{model="{model}"}}')
 
 
-def test_queued_requests_of_clients_who_left_are_not_run(tmp_path: Path) -> None:
+@pytest.mark.parametrize("fmt", ["bvh", "json"])
+def test_queued_requests_of_clients_who_left_are_not_run(tmp_path: Path, fmt: str) -> None:
     """One worker busy with a 40-s request; three more 40-s requests queue behind it and hang up: the
     service makes the frames of the one live client, not 4 × 800."""
     srv = Server([sys.executable, "-m", "app", "--port", "{port}"],
@@ -326,12 +350,12 @@ def test_queued_requests_of_clients_who_left_are_not_run(tmp_path: Path) -> None
     try:
         wav = speech_wav(40.0)
         files = {"audio": ("s.wav", wav, "audio/wav")}
-        request = httpx.Request("POST", srv.url + "/v1/gestures", files=files)
-        raw = (f"POST /v1/gestures HTTP/1.1\r\nHost: x\r\nContent-Type: {request.headers['content-type']}\r\n"
+        request = httpx.Request("POST", srv.url + f"/v1/gestures?format={fmt}", files=files)
+        raw = (f"POST /v1/gestures?format={fmt} HTTP/1.1\r\nHost: x\r\nContent-Type: {request.headers['content-type']}\r\n"
                f"Content-Length: {len(request.read())}\r\n\r\n").encode() + request.read()
         live: dict[str, httpx.Response] = {}
         first = threading.Thread(target=lambda: live.update(r=httpx.post(srv.url + "/v1/gestures", files=files,
-                                                                         timeout=60)))
+                                                                         params={"format": fmt}, timeout=60)))
         first.start()
         time.sleep(0.1)
         gone = [_raw(srv.port, raw) for _ in range(3)]

@@ -37,7 +37,7 @@ EXPOSED_HEADERS = ["Location", "Retry-After", "Content-Disposition", "Idempotent
 def build_runtime(settings: Settings) -> Runtime:
     """The objects one app owns; nothing global, so several apps can live in one process."""
     m = Metrics()
-    store = ModelStore(settings.model_store, default=settings.default_model, threads=settings.ort_threads)
+    store = ModelStore(settings.model_store, default=settings.default_model, threads=settings.encoder_threads)
     pool = InferencePool(settings.workers, settings.queue_size, retry_after=settings.retry_after_seconds,
                          running=m.inference_running, queued=m.inference_queued, on_reject=m.rejected.inc)
     service = GestureService(store, pool, Limits(settings.max_audio_seconds, settings.max_words),

@@ -48,9 +48,10 @@ class Settings(BaseSettings):
     queue_size: int = Field(8, ge=0, description="Requests that may wait for a worker; beyond it → 503.")
     max_live_sessions: int = Field(4, ge=0, description="Open WS /v1/live sessions at once; beyond it a new one "
                                    "is refused (close 1008).")
-    ort_threads: int = Field(1, ge=1, description="ONNX Runtime intra-op threads of the speech encoder while a "
-                             "request runs alone (overlapping requests run on one each). Above 1, a lone request "
-                             "is faster but ORT's threads spin: more CPU, which counts against a container's quota.")
+    encoder_threads: int = Field(2, ge=1, description="Speech-encoder blocks computed side by side, one thread "
+                                 "each, while a request runs alone (overlapping requests encode on their own "
+                                 "worker thread): a lone request is about twice as fast on two cores, for the "
+                                 "same CPU time. 1 turns it off.")
     retry_after_seconds: int = Field(2, ge=1, description="Retry-After sent with 503 when the queue is full.")
     header_timeout_seconds: float = Field(10.0, gt=0, description="Request line and headers must arrive within this.")
     keep_alive_seconds: float = Field(5.0, gt=0, description="Idle keep-alive connections are closed after this.")

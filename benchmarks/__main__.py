@@ -127,7 +127,6 @@ def torch_eager(store: Path, model_name: str, seconds: float, repeat: int) -> di
     threads = torch.get_num_threads()
     folder = store / model_name
     model = GestureModel.load(folder, threads=threads)  # as the service runs a request that is alone
-    model.wait_for_threads()
     generator = generator_from_bundle(folder)
     frames = int(seconds * model.fps)
     rng = np.random.default_rng(0)

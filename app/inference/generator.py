@@ -14,8 +14,9 @@ The rollout halves the loop's time (600 frames: 7 ms vs 14 ms) and holds the GIL
 from __future__ import annotations
 
 import logging
-import threading
+from collections import deque
 from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -44,7 +45,9 @@ from app.speech.transcripts import Transcript
 log = logging.getLogger("app.inference")
 
 FIRST_BLOCK = 20  # frames of the first encoder block (1 s at 20 FPS): a short wait for the first pose
-ENCODER_BLOCK = 200  # frames of the later blocks (10 s): the encoder's working memory stays ~30 MB
+# Frames of the later blocks (5 s): ~15 MB of working memory each, and small enough that side-by-side blocks
+# share the work of a 30-s utterance evenly (measured as fast as 200-frame blocks on one thread).
+ENCODER_BLOCK = 100
 POSE_BLOCK = 40  # poses handed on together (2 s of motion, about 1 ms of compute): per-block costs are shared
 
 
@@ -72,8 +75,8 @@ class GestureModel:
         pose_decoder: ort.InferenceSession,
         template: Motion,
         text_encoder: TextEncoder | None,
-        wide_encoder: ort.InferenceSession | None = None,
         pose_rollout: ort.InferenceSession | None = None,
+        lanes: int = 1,
     ) -> None:
         self.folder = folder
         self.manifest = manifest
@@ -91,10 +94,11 @@ class GestureModel:
         # "runtime": the graph takes each frame's context and we pad the edges; "graph": it pads by itself.
         self.edges: str = str(manifest["window"].get("edges", "graph"))
         self._encoder = speech_encoder
-        # The same graph on several intra-op threads, for blocks whose caller says it runs alone: a lone
-        # request gets the cores, concurrent ones one each (no oversubscription). Results are identical.
-        self._wide_encoder = wide_encoder
-        self._opening: threading.Thread | None = None
+        # Threads that encode blocks side by side for a request that runs alone, each on the one-thread
+        # session (an ORT session may run on several threads at once). Results are identical to one lane;
+        # ORT's own intra-op threads were slower here (their spinning took the cores the lanes now use).
+        self.lanes = max(1, int(lanes))
+        self._lane_pool = ThreadPoolExecutor(self.lanes, thread_name_prefix="encoder") if self.lanes > 1 else None
         self._decoder = pose_decoder
         self._rollout = pose_rollout
         self._features = FeatureExtractor(manifest, text_encoder)
@@ -112,7 +116,7 @@ class GestureModel:
     def load(cls, folder: Path, *, threads: int = 1) -> "GestureModel":
         """Verify schema, keys and every sha256 (incl. the shared text encoder), then open the sessions.
 
-        ``threads``: intra-op threads of the speech encoder while one request is generating (else one).
+        ``threads``: speech-encoder blocks computed side by side while one request is generating (else one).
         """
         folder = Path(folder)
         manifest = verify_bundle(folder)
@@ -147,24 +151,7 @@ class GestureModel:
                     f"text encoder {text_folder} gives {text_encoder.dim}-dim vectors, "
                     f"the model takes {manifest['features']['text_dim']}."
                 )
-        model = cls(folder, manifest, encoder, decoder, template, text_encoder, pose_rollout=rollout)
-        if threads > 1:  # not needed to serve: opened beside start-up so readiness does not wait for it
-            model._opening = threading.Thread(target=model._open_wide, args=(threads,), name="encoder-threads",
-                                              daemon=True)
-            model._opening.start()
-        return model
-
-    def _open_wide(self, threads: int) -> None:
-        try:
-            self._wide_encoder = open_session(self.folder / SPEECH_ENCODER, session_options(threads))
-        except InvalidBundle:  # the one-thread session of the same file opened: keep serving with it
-            log.exception("the multi-threaded speech encoder could not be opened; requests use one thread")
-
-    def wait_for_threads(self, timeout: float | None = None) -> bool:
-        """Block until the multi-threaded encoder is open (benchmarks, tests); True when it is."""
-        if self._opening is not None:
-            self._opening.join(timeout)
-        return self._wide_encoder is not None
+        return cls(folder, manifest, encoder, decoder, template, text_encoder, pose_rollout=rollout, lanes=threads)
 
     def speech_features(self, audio: Audio, transcript: Transcript | None) -> SpeechFeatures:
         """Normalised generator inputs for decoded audio and an optional transcript (None → silence)."""
@@ -183,21 +170,45 @@ class GestureModel:
                       size: int = ENCODER_BLOCK, alone: Callable[[], bool] = lambda: True) -> Iterator[np.ndarray]:
         """The speech code block by block, each exactly the whole-utterance result for its frames.
 
-        Block [start, stop) needs input frames start - past .. stop + future - 2. A graph that takes the
-        context gets exactly those, zeros (the mean) beyond the utterance; one that pads by itself gets
-        them cut at the edges and its extra output rows are dropped.
+        While ``alone()`` (no other request generating) up to ``lanes`` blocks are encoded side by side,
+        ahead of the consumer, which meanwhile decodes the poses of the block before: a lone 30-s request
+        encodes in about half the time on two cores. The inputs are cut here, in block order, on the
+        caller's thread (text vectors are computed lazily, in frame order); the lanes only run the graph.
+        A consumer that stops early leaves at most ``lanes`` blocks computed for nothing.
         """
         frames = speech.frames
         noise = noise_for(seed, frames, self.noise_dim)  # one draw for the utterance: seeds do not depend on blocks
-        for start, stop in encoder_blocks(frames, first, size):
-            yield self.encode_range(speech.text, speech.audio, noise, start, stop, frames, wide=alone())
+        todo = deque(encoder_blocks(frames, first, size))
+        ahead: deque[Future[np.ndarray]] = deque()
+        try:
+            while todo or ahead:
+                while todo and self._lane_pool is not None and len(ahead) < self.lanes and alone():
+                    feeds, keep = self._encoder_inputs(speech.text, speech.audio, noise, *todo.popleft(), frames)
+                    ahead.append(self._lane_pool.submit(self._run_encoder, feeds, keep))
+                if ahead:
+                    yield ahead.popleft().result()
+                else:
+                    yield self._run_encoder(*self._encoder_inputs(speech.text, speech.audio, noise, *todo.popleft(),
+                                                                  frames))
+        finally:
+            for future in ahead:
+                future.cancel()
 
-    def encode_range(self, text: Any, audio: Any, noise: np.ndarray, start: int, stop: int, frames: int,
-                     wide: bool = False) -> np.ndarray:
+    def encode_range(self, text: Any, audio: Any, noise: np.ndarray, start: int, stop: int, frames: int) -> np.ndarray:
         """Speech code of frames [start, stop) from inputs that hold frames 0 .. frames - 1 (sliceable rows).
 
         Reads input frames start - past .. stop + future - 2 only (a live stream calls it as soon as those
-        exist, with ``frames`` the count it holds); ``wide`` uses the multi-threaded session when open.
+        exist, with ``frames`` the count it holds).
+        """
+        return self._run_encoder(*self._encoder_inputs(text, audio, noise, start, stop, frames))
+
+    def _encoder_inputs(self, text: Any, audio: Any, noise: np.ndarray, start: int, stop: int,
+                        frames: int) -> tuple[dict[str, np.ndarray], slice]:
+        """The graph's feeds for block [start, stop) and the rows of its output that belong to the block.
+
+        Block [start, stop) needs input frames start - past .. stop + future - 2. A graph that takes the
+        context gets exactly those, zeros (the mean) beyond the utterance; one that pads by itself gets
+        them cut at the edges and its extra output rows are dropped.
         """
         before, after = self.past, self.future - 1
         lo, hi = start - before, stop + after
@@ -205,9 +216,11 @@ class GestureModel:
         parts = (text[real_lo:real_hi], audio[real_lo:real_hi], noise[real_lo:real_hi])
         if self.edges == "runtime":
             parts = tuple(_zero_padded(x, real_lo - lo, hi - real_hi) for x in parts)
-        session = self._wide_encoder if self._wide_encoder is not None and wide else self._encoder
-        (encoded,) = session.run(["speech"], dict(zip(("text", "audio", "noise"), (x[None] for x in parts))))
         keep = slice(0, stop - start) if self.edges == "runtime" else slice(start - real_lo, stop - real_lo)
+        return dict(zip(("text", "audio", "noise"), (x[None] for x in parts))), keep
+
+    def _run_encoder(self, feeds: dict[str, np.ndarray], keep: slice) -> np.ndarray:
+        (encoded,) = self._encoder.run(["speech"], feeds)
         return np.ascontiguousarray(encoded[0, keep])
 
     def generate(self, speech: SpeechFeatures, seed: int, block: int = POSE_BLOCK,

@@ -4,6 +4,7 @@ its context: the default bundle's real windowed encoder, and graphs that pad the
 from __future__ import annotations
 
 import json
+import threading
 import warnings
 from pathlib import Path
 
@@ -84,10 +85,9 @@ def test_graph_that_pads_its_edges_gives_the_same_blocks(tmp_path: Path) -> None
 
 
 def test_alone_blocks_use_every_thread_and_give_identical_results() -> None:
-    """The multi-threaded session (a request alone) and the one-thread one (requests overlapping) agree
-    bit for bit, and the caller is asked before every block."""
+    """Blocks encoded side by side (a request alone) and one after another (requests overlapping) agree
+    bit for bit, the caller is asked before each block it may hand to a lane, and the lanes are used."""
     model = GestureModel.load(DEFAULT_MODEL_STORE / "demo", threads=2)
-    assert model.wait_for_threads(60)
     speech = export.parity_inputs(ModelConfig.from_dict(dict(model.manifest["model"])), 450, seed=8)
     asked: list[bool] = []
 
@@ -95,8 +95,20 @@ def test_alone_blocks_use_every_thread_and_give_identical_results() -> None:
         asked.append(len(asked) % 2 == 0)
         return asked[-1]
 
+    lanes: set[str] = set()
+    run = model._run_encoder
+
+    def recorded(*args):  # noqa: ANN002, ANN202 - the wrapped method's signature
+        lanes.add(threading.current_thread().name)
+        return run(*args)
+
+    model._run_encoder = recorded  # type: ignore[method-assign]
     mixed = np.concatenate(list(model.encode_blocks(speech, seed=3, alone=alternating)))
+    assert True in asked and False in asked
+    lanes.clear()
     narrow = np.concatenate(list(model.encode_blocks(speech, seed=3, alone=lambda: False)))
+    assert lanes == {threading.current_thread().name}  # requests overlapping: every block on the caller's thread
+    lanes.clear()
     wide = np.concatenate(list(model.encode_blocks(speech, seed=3, alone=lambda: True)))
-    assert len(asked) == 4  # blocks [0, 20), [20, 220), [220, 420), [420, 450)
+    assert len(lanes) == 2 and all(name.startswith("encoder") for name in lanes)  # both lanes took blocks
     assert np.array_equal(mixed, narrow) and np.array_equal(wide, narrow)

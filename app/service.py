@@ -54,6 +54,11 @@ class GestureOptions:
     def check(self, rotation_given: bool = False) -> GestureOptions:
         """Raise InvalidOptions where two options cannot both hold; say which to drop."""
         if self.robot is None:
+            if self.format == "bvh" and (self.rotation != "euler" or self.positions):
+                # A BVH holds Euler angles in each joint's channel order; silently ignoring the option would not do.
+                given = f"rotation={self.rotation}" if self.rotation != "euler" else "positions=true"
+                raise InvalidOptions(f"{given} shapes the frames of format=json, jsonl and sse; a BVH always holds "
+                                     "Euler angles in each joint's channel order. Leave it out, or ask for json.")
             return self
         if self.format == "bvh":
             raise InvalidOptions(f"robot={self.robot} gives the robot's joint angles, which a BVH cannot hold; "

@@ -14,7 +14,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
 
-from app.api.multipart import FieldTooLarge, MultipartError, parse_multipart, text_of
+from app.api.multipart import FieldTooLarge, MultipartError, Part, parse_multipart, text_of
 from app.errors import JobsUnavailable, OverLimit, Unauthorized
 from app.inference.store import ModelStore
 from app.jobs import JobManager, JobRunner
@@ -142,6 +142,11 @@ def _missing(field: str, msg: str) -> RequestValidationError:
     return RequestValidationError([{"loc": ("body", field), "msg": msg, "type": "missing", "input": None}])
 
 
+def _unknown(field: str, hint: str) -> RequestValidationError:
+    return RequestValidationError([{"loc": ("body", field), "type": "value_error", "input": None,
+                                    "msg": f"Unknown part '{field}'. {hint}."}])
+
+
 def _duplicate(field: str) -> RequestValidationError:
     return RequestValidationError([{"loc": ("body", field), "type": "value_error", "input": None,
                                     "msg": f"Send one '{field}' part; this request has several."}])
@@ -165,7 +170,8 @@ async def _parse_upload(request: Request, max_transcript: int, ticket: Ticket) -
     # The loop only gathers the (size- and stall-limited) body; parsing runs in a thread (app.api.multipart).
     body = b"".join([chunk async for chunk in request.stream()])
     try:
-        parts = await run_in_threadpool(parse_multipart, body, content_type, max_files=2, max_fields=4,
+        # More parts than the two read are allowed here so that a duplicate or a misnamed part gets its own 422.
+        parts = await run_in_threadpool(parse_multipart, body, content_type, max_files=4, max_fields=4,
                                         max_field_bytes=max_transcript)
     except FieldTooLarge as exc:
         raise OverLimit(f"The transcript text field is over {max_transcript} bytes; send a shorter transcript "
@@ -175,21 +181,27 @@ async def _parse_upload(request: Request, max_transcript: int, ticket: Ticket) -
     for name in ("audio", "transcript"):
         if sum(p.name == name for p in parts) > 1:
             raise _duplicate(name)
+    unknown = next((p.name for p in parts if p.name not in ("audio", "transcript")), None)
+    if unknown is not None:
+        raise _unknown(unknown, "Send 'audio' (a WAV file) and optionally 'transcript'")
     audio = next((p for p in parts if p.name == "audio"), None)
     if audio is None:
         raise _missing("audio", "Field required: a WAV file part named 'audio'")
     if audio.filename is None:
         raise _missing("audio", "'audio' must be a file part (curl -F audio=@speech.wav), not a text field")
     transcript = next((p for p in parts if p.name == "transcript"), None)
-    text: bytes | str | None = None
-    if transcript is not None and transcript.filename is not None:
-        if len(transcript.data) > max_transcript:
-            raise OverLimit(f"The transcript is {len(transcript.data)} bytes; the limit is {max_transcript} "
-                            "(GESTURE_MAX_TRANSCRIPT_BYTES). Send a shorter one.", limit=max_transcript)
-        text = bytes(transcript.data)
-    elif transcript is not None:
-        text = text_of(transcript, content_type)
+    text = transcript_of(transcript, content_type, max_transcript) if transcript is not None else None
     return Upload(audio=bytes(audio.data), transcript=text, ticket=ticket)
+
+
+def transcript_of(part: Part, content_type: str, max_transcript: int) -> bytes | str:
+    """A transcript part's content: a file's bytes (its format is detected), or a text field's text."""
+    if part.filename is None:
+        return text_of(part, content_type)
+    if len(part.data) > max_transcript:
+        raise OverLimit(f"The transcript is {len(part.data)} bytes; the limit is {max_transcript} "
+                        "(GESTURE_MAX_TRANSCRIPT_BYTES). Send a shorter one.", limit=max_transcript)
+    return bytes(part.data)
 
 
 UploadDep = Annotated[Upload, Depends(read_upload)]

@@ -8,6 +8,7 @@ all pass through :func:`problem_response`.
 
 from __future__ import annotations
 
+import json
 import logging
 from collections.abc import Iterator
 from typing import Any
@@ -59,6 +60,10 @@ class BodyStalled(StarletteHTTPException):
 
 class ProblemResponse(JSONResponse):
     media_type = PROBLEM_MEDIA_TYPE
+
+    def render(self, content: Any) -> bytes:
+        # A detail may quote what a client sent; a lone UTF-16 surrogate in it must not turn a 4xx into a 500.
+        return json.dumps(content, ensure_ascii=False, allow_nan=False, separators=(",", ":")).encode("utf-8", "replace")
 
 
 def problem_body(status: int, code: str, title: str, detail: str, request_id: str | None,

@@ -9,9 +9,12 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Request
+from fastapi.exceptions import RequestValidationError
 from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException
 
-from app.api.deps import Authorized, RuntimeDep
+from app.api.deps import Authorized, RuntimeDep, transcript_of
+from app.api.multipart import FieldTooLarge, MultipartError, parse_multipart
 from app.api.schemas import TranscriptWords, problem_responses
 from app.errors import InvalidTranscript, OverLimit
 from app.speech.transcripts import parse_transcript
@@ -26,8 +29,9 @@ router = APIRouter(prefix="/v1", tags=["transcripts"], dependencies=[Authorized]
     response_model=TranscriptWords,
     openapi_extra={"requestBody": {"required": True, "content": {"*/*": {"schema": {
         "type": "string", "format": "binary",
-        "description": "The transcript file as the body, in any format /v1/gestures reads."}}}}},
-    responses=problem_responses(401, 413, 422),
+        "description": "The transcript file as the body, in any format /v1/gestures reads, or multipart/form-data "
+                       "with a 'transcript' part as /v1/gestures takes it."}}}}},
+    responses=problem_responses(400, 401, 413, 422),
 )
 async def read_transcript(
     request: Request,
@@ -45,7 +49,28 @@ async def read_transcript(
     if not body.strip():
         raise InvalidTranscript("The request body is empty: send the transcript file itself as the body "
                                 "(curl --data-binary @words.json).")
-    parsed = await run_in_threadpool(parse_transcript, bytes(body), duration=duration,
+    content_type = request.headers.get("content-type", "")
+    transcript: bytes | str = bytes(body)
+    if content_type.startswith("multipart/form-data"):  # the form /v1/gestures takes, without the audio
+        transcript = await run_in_threadpool(_transcript_part, transcript, content_type, limit)
+    parsed = await run_in_threadpool(parse_transcript, transcript, duration=duration,
                                      max_words=runtime.settings.max_words)
     return TranscriptWords(format=parsed.format, skipped=list(parsed.skipped),
                            words=[{"word": w.word, "start": w.start, "end": w.end} for w in parsed.words])
+
+
+def _transcript_part(body: bytes, content_type: str, limit: int) -> bytes | str:
+    """The 'transcript' part of a multipart body; an 'audio' part is refused (give ``?duration=``)."""
+    try:
+        parts = parse_multipart(body, content_type, max_files=2, max_fields=2, max_field_bytes=limit)
+    except FieldTooLarge as exc:
+        raise OverLimit(f"The transcript is over {limit} bytes (GESTURE_MAX_TRANSCRIPT_BYTES).", limit=limit) from exc
+    except MultipartError as exc:
+        raise HTTPException(400, f"The multipart body could not be parsed: {exc}") from exc
+    names = [p.name for p in parts]
+    if names != ["transcript"]:
+        hint = ("this endpoint reads no audio: give its length as ?duration=SECONDS" if "audio" in names
+                else "send one part named 'transcript' (a file or a text field)")
+        raise RequestValidationError([{"loc": ("body", "transcript"), "type": "value_error", "input": None,
+                                       "msg": f"The form has the parts {names}; {hint}."}])
+    return transcript_of(parts[0], content_type, limit)

@@ -75,16 +75,18 @@ def pair_parts(parts: list[Part], max_items: int) -> list[tuple[str, Part, Part 
         stem = stem_of(part.filename)
         if not part.filename or "/" in part.filename or "\\" in part.filename or not _SAFE_STEM.match(stem):
             problems.append(f"{part.field} file name {part.filename!r} is not usable as an item name (send a "
-                            "plain file name of letters, digits, '.', '_', '-' or spaces, up to 128 characters)")
+                            "plain file name of ASCII letters, digits, '.', '_', '-' or spaces, up to 128 "
+                            "characters: item names go into URLs and headers)")
             continue
         seen = audio if part.field == "audio" else transcripts
         if stem in seen:
             problems.append(f"two {part.field} parts share the name {stem!r}; give each item its own file name")
         seen[stem] = part
-    problems += [f"transcript {transcripts[s].filename!r} has no audio part named {s!r}.wav"
+    problems += [f"transcript {transcripts[s].filename!r} pairs with an audio file named {s + '.wav'!r}, which "
+                 "the job does not have (a transcript is named after its audio: a.wav with a.json)"
                  for s in transcripts if s not in audio]
     if problems:
-        raise InvalidJob("The job's parts do not pair up by file name: " + "; ".join(problems) + ".",
+        raise InvalidJob("The job's parts cannot be made into items: " + "; ".join(problems) + ".",
                          problems=problems)
     if not audio:
         raise InvalidJob("The job has no audio: send one or more file parts named 'audio' "

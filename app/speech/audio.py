@@ -28,7 +28,9 @@ MIN_SAMPLE_RATE = 8000
 MAX_SAMPLE_RATE = 96000
 MAX_CHANNELS = 8
 WAV_CONTAINERS = frozenset({"WAV", "WAVEX", "RF64"})
-# Linear PCM, float and the two G.711 companded codecs: what libsndfile decodes losslessly and fast.
+# Linear PCM, float and the two G.711 companded codecs: what libsndfile decodes losslessly and fast. ADPCM and
+# GSM 6.10 stay refused (with how to convert): their decoders are where libsndfile's memory-safety bugs have
+# been, and this endpoint reads uploads from anyone.
 SUPPORTED_SUBTYPES = frozenset({"PCM_U8", "PCM_16", "PCM_24", "PCM_32", "FLOAT", "DOUBLE", "ULAW", "ALAW"})
 _FLOAT_SUBTYPES = frozenset({"FLOAT", "DOUBLE"})
 # Float audio is full scale at ±1; louder than 60 dB over that is not a recording but garbage (1e19 overflows

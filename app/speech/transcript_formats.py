@@ -19,8 +19,9 @@ Read = tuple[str, list[RawWord], list[str]]
 
 SUPPORTED = (
     'the service JSON [{"word", "start", "end"}], Google ASR / GENEA 2020 JSON (alternatives[].words[]), '
-    "GENEA 2022/23 TSV (start<TAB>end<TAB>word), Gentle JSON, Whisper / WhisperX JSON, AWS Transcribe, Rev.ai, "
-    "Deepgram or AssemblyAI JSON, a Praat TextGrid (text format), or SRT/WebVTT with one word per cue"
+    "GENEA 2022/23 TSV (start<TAB>end<TAB>word), Gentle JSON, Whisper / WhisperX / faster-whisper JSON, AWS "
+    "Transcribe, Azure Speech, Rev.ai, Deepgram or AssemblyAI JSON, a Praat TextGrid (text format) or Montreal "
+    "Forced Aligner JSON, a CTM file (Kaldi, NeMo), or SRT/WebVTT with one word per cue"
 )
 # Google writes durations as "1.500s"; protobuf JSON may also give {"seconds": "1", "nanos": 500000000}.
 _GOOGLE_START = ("start_time", "startTime", "startOffset", "start_offset")
@@ -52,13 +53,25 @@ def read_json(document: object) -> Read:
             return _read_google(items)
         if all("word" in item for item in items):
             return _read_service(items)
+        if all("words" in item for item in items):  # faster-whisper: [asdict(segment) for segment in segments]
+            return _read_whisper({"segments": items})
+        if all("NBest" in item for item in items):  # Azure Speech SDK: one detailed result per utterance
+            return services.read_azure({"recognizedPhrases": items})
     elif isinstance(document, dict):
         if isinstance(document.get("response"), dict):  # a long-running recognize operation
             document = document["response"]
         for test, read in ((services.is_aws, services.read_aws), (services.is_deepgram, services.read_deepgram),
-                           (services.is_revai, services.read_revai), (services.is_assemblyai, services.read_assemblyai)):
+                           (services.is_revai, services.read_revai), (services.is_assemblyai, services.read_assemblyai),
+                           (services.is_azure, services.read_azure)):
             if test(document):
                 return read(document)
+        if isinstance(document.get("tiers"), dict):
+            return _read_mfa_json(document["tiers"])
+        if isinstance(document.get("results"), dict):  # Google v2 batchRecognize: results by audio URI
+            files = [f for f in document["results"].values() if isinstance(f, dict)]
+            results = [r for f in files for r in _dicts((f.get("transcript") or f.get("inlineResult", {})
+                                                         .get("transcript") or {}).get("results", []), '"results"')]
+            return _read_google(results)
         if "results" in document:
             return _read_google(_dicts(document["results"], '"results"'))
         if "alternatives" in document:
@@ -151,8 +164,8 @@ def _read_whisper(document: dict[str, Any]) -> Read:
     notes: list[str] = []
     for where, item in located:
         word = _text(item.get("word", item.get("text", "")), f"the word of {where}")
-        if "start" not in item or "end" not in item:
-            # WhisperX cannot align numerals and some symbols; they come without times.
+        if any(_untimed(item.get(key)) for key in ("start", "end")):
+            # WhisperX cannot align numerals and some symbols; they come without times, or with null or NaN.
             notes.append(f'"{word}" ({where}) has no times and was skipped')
             continue
         if word:
@@ -160,35 +173,91 @@ def _read_whisper(document: dict[str, Any]) -> Read:
     return "whisper-json", words, notes
 
 
+def _untimed(value: object) -> bool:
+    return value is None or (isinstance(value, float) and math.isnan(value))
+
+
+def _read_mfa_json(tiers: dict[str, Any]) -> Read:
+    """Montreal Forced Aligner JSON (``--output_format json``): tiers.{words, phones}.entries[[start, end, label]]."""
+    named = [(name, tier) for name, tier in tiers.items() if isinstance(tier, dict)]
+    name, tier = _word_tier(named)
+    entries = tier.get("entries")
+    if not isinstance(entries, list) or not all(isinstance(e, list) and len(e) >= 3 for e in entries):
+        raise InvalidTranscript(f'Tier "{name}" of the aligner JSON must hold entries [start, end, "word"]; '
+                                "send the file as the aligner wrote it.")
+    notes = [f'tier "{n}" was ignored; words were read from tier "{name}"' for n, _ in named if n != name]
+    words = []
+    for i, (start, end, label, *_) in enumerate(entries):
+        label = _text(label, f'entry {i} of tier "{name}"')
+        if label.lower() not in _SILENCE_LABELS:
+            where = f'tier "{name}" entry {i}'
+            words.append(RawWord(label, _seconds(start, f"start of {where}"), _seconds(end, f"end of {where}"), where))
+    return "mfa-json", words, notes
+
+
+def _word_tier(tiers: list[tuple[str, Any]]) -> tuple[str, Any]:
+    """The tier that holds words: named so (words, word, ortho, ...), else the first not named for phones."""
+    if not tiers:
+        raise InvalidTranscript("The transcript has no tier; it needs a word tier such as Montreal Forced Aligner's "
+                                '"words".')
+    lowered = [(name.strip().lower(), tier) for name, tier in tiers]
+    for index, (name, _tier) in enumerate(lowered):
+        if name.endswith(("words", "word", "wrd")) or name.startswith(("ortho", "ort", "transcri")):
+            return tiers[index]
+    for index, (name, _tier) in enumerate(lowered):
+        if "phon" not in name and "segment" not in name:
+            return tiers[index]
+    return tiers[0]
+
+
 def read_tsv(text: str) -> Read:
-    """GENEA 2022/23 TSV: ``start<TAB>end<TAB>word`` per line; a header line and blank lines are tolerated."""
+    """GENEA 2022/23 TSV: ``start<TAB>end<TAB>word`` per line; a header line and blank lines are tolerated.
+
+    Also read: Audacity label tracks (their spectral-selection lines start with a backslash) and CTM
+    (``recording channel start duration word [confidence ...]``, Kaldi and NeMo), told apart by their first
+    line. Whisper's own TSV (``start end text`` in milliseconds, one phrase a line) is refused: it has no word times.
+    """
+    lines = [(n, line) for n, line in enumerate(text.splitlines(), start=1) if line.strip()]
+    content = [line for _, line in lines if not line.startswith(";;")]
+    if content and _is_whisper_tsv(content):
+        raise InvalidTranscript(
+            "This is Whisper's TSV output: one phrase a line with times in milliseconds, so the words' times are "
+            "unknown. Send Whisper's JSON with word times instead (whisper --word_timestamps True --output_format "
+            "json), or WhisperX JSON.")
+    if content and _is_ctm(content[0]):
+        return _read_ctm(lines)
     words: list[RawWord] = []
     notes: list[str] = []
     seen_content = extra_noted = False
-    for number, line in enumerate(text.splitlines(), start=1):
-        if not line.strip():
-            continue
+    for number, line in lines:
+        if line.startswith("\\"):
+            continue  # an Audacity label's spectral selection (low and high frequency), not a word
         fields = [f.strip() for f in line.rstrip("\t\r\n ").split("\t")] if "\t" in line else line.split(None, 2)
         if len(fields) >= 2 and all(_COMMA_DECIMAL.fullmatch(f) for f in fields[:2]):
             raise InvalidTranscript(
                 f'Line {number} of the TSV transcript writes times with a decimal comma ("{fields[0]}"); '
                 "write them with a decimal point, e.g. 1.25."
             )
-        try:
-            start, end = float(fields[0]), float(fields[1])
-        except (ValueError, IndexError) as exc:
+        if len(fields) < 2 or not all(_DECIMAL.fullmatch(f) for f in fields[:2]):
             if not seen_content and not any(c.isdigit() for c in line) and ("\t" in line or "start" in line.lower()):
                 seen_content = True  # a header such as "start\tend\tword"
                 continue
-            if not seen_content:
-                raise InvalidTranscript(f"The transcript is not in a known format; send {SUPPORTED}.") from exc
+            if not seen_content and not ("\t" in line and any(c.isdigit() for c in fields[0])):
+                raise InvalidTranscript(f"The transcript is not in a known format; send {SUPPORTED}.")
             raise InvalidTranscript(
                 f'Line {number} of the TSV transcript ("{line.strip()[:60]}") does not start with two times; '
                 f"write start<TAB>end<TAB>word with times in seconds, or send one of {SUPPORTED}."
-            ) from exc
+            )
+        start, end = (_seconds(f, f"the {which} time on line {number}") for f, which in zip(fields, ("start", "end")))
         seen_content = True
         # A tab-separated file's third column is the word; further columns (speaker, confidence) are not.
         word = (fields[2] if "\t" in line else " ".join(fields[2:])).strip() if len(fields) > 2 else ""
+        rest = word.split()
+        if "\t" not in line and len(rest) == 2 and _DECIMAL.fullmatch(rest[1]):  # "start end word confidence"
+            word = rest[0]
+            if not extra_noted:
+                notes.append(f"line {number} ends with a number after the word: read as a confidence and ignored")
+                extra_noted = True
         if "\t" in line and len(fields) > 3 and not extra_noted:
             notes.append(f"line {number} has {len(fields)} columns: the word was read from the third, the rest ignored")
             extra_noted = True
@@ -197,6 +266,46 @@ def read_tsv(text: str) -> Read:
             continue
         words.append(RawWord(word, start, end, f"line {number}"))
     return "genea-tsv", words, notes
+
+
+# A plain decimal time: no underscores, hex, "inf" or "nan", which float() would also take.
+_DECIMAL = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+
+
+def _is_whisper_tsv(lines: list[str]) -> bool:
+    """``start end text`` header, then integer milliseconds and a phrase: ``whisper --output_format tsv``."""
+    if lines[0].strip().lower().split() != ["start", "end", "text"] or len(lines) < 2:
+        return False
+    fields = lines[1].split("\t")
+    return len(fields) >= 3 and fields[0].strip().isdigit() and fields[1].strip().isdigit() and " " in fields[2].strip()
+
+
+def _is_ctm(line: str) -> bool:
+    """``recording channel start duration word ...``: the third and fourth fields are times, the fifth a word."""
+    fields = line.split()
+    return (len(fields) >= 5 and bool(_DECIMAL.fullmatch(fields[2])) and bool(_DECIMAL.fullmatch(fields[3]))
+            and not _DECIMAL.fullmatch(fields[4]) and not line.startswith(";;"))
+
+
+def _read_ctm(lines: list[tuple[int, str]]) -> Read:
+    """CTM: one word a line with its start and duration; ``;;`` comment lines are skipped."""
+    words: list[RawWord] = []
+    recordings: set[str] = set()
+    for number, line in lines:
+        if line.startswith(";;"):
+            continue
+        fields = line.split()
+        if len(fields) < 5:
+            raise InvalidTranscript(f'Line {number} of the CTM file ("{line.strip()[:60]}") does not have the '
+                                    "fields recording, channel, start, duration and word.")
+        where = f"line {number}"
+        start = _seconds(fields[2] if _DECIMAL.fullmatch(fields[2]) else "x", f"the start on {where}")
+        duration = _seconds(fields[3] if _DECIMAL.fullmatch(fields[3]) else "x", f"the duration on {where}")
+        recordings.add(fields[0])
+        if fields[4].lower() not in _SILENCE_LABELS:
+            words.append(RawWord(fields[4], start, start + duration, where))
+    notes = [f"the CTM holds {len(recordings)} recordings; their words were read as one"] if len(recordings) > 1 else []
+    return "ctm", words, notes
 
 
 _COMMA_DECIMAL = re.compile(r"\d+,\d+")
@@ -251,10 +360,10 @@ def read_textgrid(text: str) -> Read:
                     take(float), take(str)
     if not tiers:
         raise InvalidTranscript("The TextGrid has no interval tier; it needs a word tier such as Montreal Forced Aligner's \"words\".")
-    word_tiers = [t for t in tiers if t[0].strip().lower().endswith(("words", "word"))]
-    candidates = word_tiers or [t for t in tiers if "phone" not in t[0].lower()] or tiers
-    name, intervals = candidates[0]
+    name, intervals = _word_tier(tiers)
     notes = [f'tier "{n}" was ignored; words were read from tier "{name}"' for n, _ in tiers if n != name]
+    if "phon" in name.lower():
+        notes.append(f'no tier is named for words; tier "{name}" was read as words')
     words = [
         RawWord(label.strip(), xmin, xmax, f'tier "{name}" interval {i + 1}')
         for i, (xmin, xmax, label) in enumerate(intervals)

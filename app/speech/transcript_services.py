@@ -1,4 +1,5 @@
-"""Readers of the JSON that hosted speech-to-text services return: AWS Transcribe, Rev.ai, Deepgram, AssemblyAI.
+"""Readers of the JSON that hosted speech-to-text services return: AWS Transcribe, Rev.ai, Deepgram, AssemblyAI,
+Azure Speech.
 
 Each keeps only words with their own times; punctuation and words the service did not time are noted and
 skipped, so a user sees what was left out. Shapes follow each service's documented response.
@@ -103,3 +104,48 @@ def read_assemblyai(document: dict[str, Any]) -> Read:
             words.append(RawWord(text, _number(item.get("start"), f"start of {where}", 1e-3),
                                  _number(item.get("end"), f"end of {where}", 1e-3), where))
     return "assemblyai-json", words, []
+
+
+TICK = 1e-7  # Azure times are in ticks of 100 ns
+
+
+def is_azure(document: dict[str, Any]) -> bool:
+    """Batch transcription (recognizedPhrases[]) or one Speech SDK result with the detailed format (NBest[])."""
+    return isinstance(document.get("recognizedPhrases"), list) or isinstance(document.get("NBest"), list)
+
+
+def read_azure(document: dict[str, Any]) -> Read:
+    """Azure Speech: the best of each phrase's nBest/NBest, its words with offset and duration in ticks.
+
+    Batch transcription writes recognizedPhrases[].nBest[].words[] (word, offsetInTicks, durationInTicks); the
+    SDK's detailed result (or a list of them, one per utterance) NBest[].Words[] (Word, Offset, Duration).
+    """
+    phrases = document.get("recognizedPhrases", [document])
+    words: list[RawWord] = []
+    notes: list[str] = []
+    channels = {p.get("channel", 0) for p in _list(phrases, '"recognizedPhrases"')}
+    if len(channels) > 1:
+        notes.append(f"{len(channels)} channels found: words were read from channel {min(channels)}")
+    for p, phrase in enumerate(phrases):
+        if phrase.get("channel", 0) != min(channels):
+            continue
+        best = _list(phrase.get("nBest", phrase.get("NBest", [])), f'"nBest" of phrase {p}')
+        if not best:
+            continue
+        items = _list(best[0].get("words", best[0].get("Words", [])), f'"words" of phrase {p}')
+        if not items and (best[0].get("lexical") or best[0].get("Lexical")):
+            raise InvalidTranscript("The Azure Speech result has no word times; ask for them (batch: "
+                                    '"wordLevelTimestampsEnabled": true; SDK: request_word_level_timestamps()).')
+        for w, item in enumerate(items):
+            text = str(item.get("word", item.get("Word", ""))).strip()
+            where = f"phrase {p} word {w}"
+            offset = item.get("offsetInTicks", item.get("Offset"))
+            duration = item.get("durationInTicks", item.get("Duration"))
+            if not text:
+                continue
+            if offset is None or duration is None:
+                notes.append(f'"{text}" ({where}) has no times and was skipped')
+                continue
+            start = _number(offset, f"offset of {where}", TICK)
+            words.append(RawWord(text, start, start + _number(duration, f"duration of {where}", TICK), where))
+    return "azure-speech-json", words, notes

@@ -45,7 +45,8 @@ def read_subtitles(text: str) -> Read:
         groups = match.groups()
         start, end = _seconds(groups[:4]), _seconds(groups[4:])
         body: list[str] = []
-        for following in lines[number:]:
+        for index in range(number, len(lines)):  # by index: slicing the rest per cue made a file of n cues O(n²)
+            following = lines[index]
             if not following.strip() or _CUE.match(following):
                 break
             body.append(following)

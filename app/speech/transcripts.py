@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -99,10 +100,13 @@ def _short(value: object) -> str:
     return text if len(text) <= 40 else text[:37] + "..."
 
 
+_LONE_SURROGATE = re.compile("[\ud800-\udfff]")  # half a UTF-16 pair: not text, nothing encodes it
+
+
 def decode_text(data: bytes | str) -> tuple[str, list[str]]:
     """Bytes to text: UTF-8 (BOM or not), UTF-16 with a BOM (Praat's choice), else Windows-1252 with a note."""
-    if isinstance(data, str):
-        return data.removeprefix("\ufeff"), []
+    if isinstance(data, str):  # a form field: already text, but it may carry lone surrogates
+        return _LONE_SURROGATE.sub("\ufffd", data.removeprefix("\ufeff")), []
     if data.startswith(b"\xef\xbb\xbf"):
         data = data[3:]
     elif data.startswith((b"\xff\xfe", b"\xfe\xff")):
@@ -165,9 +169,14 @@ def _read(stripped: str, text: str) -> tuple[str, list[RawWord], list[str]]:
 
 
 def _load_json(text: str) -> object:
-    """json.loads with every way it fails (syntax, numbers over 4300 digits, nesting too deep) as a 422."""
+    """json.loads with every way it fails (syntax, numbers over 4300 digits, nesting too deep) as a 422.
+
+    JSON may escape half of a UTF-16 pair ("\\ud83d", as a tool that cut an emoji in two writes); such lone
+    surrogates are not text (nothing can encode them), so each becomes U+FFFD here, where the strings enter.
+    """
     try:
-        return json.loads(text)
+        document = json.loads(text)
+        return _without_lone_surrogates(document) if "\\u" in text else document
     except json.JSONDecodeError as exc:
         raise InvalidTranscript(
             f"The transcript looks like JSON but does not parse: {exc.msg} at line {exc.lineno} column {exc.colno}. "
@@ -180,8 +189,22 @@ def _load_json(text: str) -> object:
         ) from exc
 
 
+def _without_lone_surrogates(value: object) -> object:
+    if isinstance(value, str):
+        return _LONE_SURROGATE.sub("\ufffd", value)
+    if isinstance(value, list):
+        return [_without_lone_surrogates(v) for v in value]
+    if isinstance(value, dict):
+        return {_without_lone_surrogates(k): _without_lone_surrogates(v) for k, v in value.items()}
+    return value
+
+
 def _describe(index: int, raw: RawWord) -> str:
-    return f'word {index} "{raw.word}" ({raw.where}, {raw.start:.3f}-{raw.end:.3f} s)'
+    return f'word {index} "{_short(raw.word)}" ({raw.where}, {_time(raw.start)}-{_time(raw.end)} s)'
+
+
+def _time(value: float) -> str:
+    return f"{value:.3f}" if abs(value) < 1e7 else f"{value:.3g}"  # a detail never holds a 300-digit number
 
 
 def validate_words(raw: Sequence[RawWord], *, duration: float | None = None) -> tuple[Word, ...]:

@@ -106,7 +106,7 @@ def test_jobs_cancel_a_finished_job_is_409(http: httpx.Client) -> None:
 
 @pytest.mark.parametrize(("files", "named"), [
     ([("audio", ("a.wav", speech_wav(1.0), "audio/wav")), ("transcript", ("b.json", words_json(2, 1), "text/plain"))],
-     "'b.json' has no audio"),
+     "'b.json' pairs with an audio file named 'b.wav'"),
     ([("audio", ("a.wav", speech_wav(1.0), "audio/wav")), ("audio", ("a.wav", speech_wav(1.0), "audio/wav"))],
      "share the name 'a'"),
     ([("audio", ("../up.wav", speech_wav(1.0), "audio/wav"))], "'../up.wav'"),

@@ -78,7 +78,7 @@ def test_tsv_decimal_comma_is_refused_not_read_as_a_header() -> None:
 
 
 def test_tsv_header_with_digits_in_first_line_is_not_silently_skipped() -> None:
-    with pytest.raises(InvalidTranscript, match="not in a known format"):
+    with pytest.raises(InvalidTranscript, match="Line 1 .* does not start with two times"):
         parse_transcript("1O.5\t11\thello\n")
 
 

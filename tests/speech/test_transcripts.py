@@ -268,8 +268,10 @@ def test_validate_reversed_times_are_rejected() -> None:
 
 
 def test_validate_not_finite_is_rejected() -> None:
-    with pytest.raises(InvalidTranscript, match="not a finite number"):
-        parse_transcript("0\tnan\thi")
+    with pytest.raises(InvalidTranscript, match="is nan, which is not a time"):
+        parse_transcript('[{"word": "hi", "start": 0, "end": NaN}]')  # json.loads takes NaN; times must not
+    with pytest.raises(InvalidTranscript, match="does not start with two times"):
+        parse_transcript("0.5\t1.0\thello\n0\tnan\thi")  # nor "inf", "nan", "1_0" or hex in a TSV
 
 
 def test_validate_start_after_audio_is_rejected() -> None:

@@ -1,0 +1,52 @@
+"""Files as outside tools and careless clients send them, through a real server: each a clear 4xx or a 200,
+never a 500, and the next request served."""
+
+from __future__ import annotations
+
+import httpx
+
+from tests.api.test_errors import assert_problem
+
+SURROGATE = b'[{"word": "\\ud83d", "start": 0.5, "end": 1.0}]'  # an emoji cut in two by a JavaScript tool
+
+
+def test_half_a_utf16_pair_is_never_a_500(http: httpx.Client, wav_2s: bytes) -> None:
+    for fmt in ("bvh", "json", "jsonl", "sse"):
+        response = http.post("/v1/gestures", params={"format": fmt}, files={"audio": ("s.wav", wav_2s),
+                                                                          "transcript": ("t.json", SURROGATE)})
+        assert response.status_code == 200, (fmt, response.text)
+    assert http.post("/v1/gestures", files={"audio": ("s.wav", wav_2s)},
+                     data={"transcript": SURROGATE.decode()}).status_code == 200
+    words = http.post("/v1/transcripts", content=SURROGATE).json()["words"]
+    assert words == [{"word": "\ufffd", "start": 0.5, "end": 1.0}]
+    reversed_times = b'[{"word": "\\ud83d", "start": 5, "end": 2}]'  # a 422 whose detail quotes the word
+    detail = assert_problem(http.post("/v1/transcripts", content=reversed_times), 422, "invalid-transcript")["detail"]
+    assert "ends before it starts" in detail
+
+
+def test_unknown_and_repeated_parts_are_named(http: httpx.Client, wav_2s: bytes) -> None:
+    words = b'[{"word": "hi", "start": 0.5, "end": 1.0}]'
+    misnamed = http.post("/v1/gestures", files={"audio": ("s.wav", wav_2s), "words": ("t.json", words)})
+    body = assert_problem(misnamed, 422, "invalid-request")
+    assert body["errors"][0]["loc"] == ["body", "words"] and "'transcript'" in body["errors"][0]["msg"]
+    twice = http.post("/v1/gestures", files=[("audio", ("s.wav", wav_2s)), ("transcript", ("a.json", words)),
+                                             ("transcript", ("b.json", words))])
+    assert "Send one 'transcript' part" in assert_problem(twice, 422, "invalid-request")["errors"][0]["msg"]
+    assert http.post("/v1/gestures", files={"audio": ("s.wav", wav_2s)}).status_code == 200
+
+
+def test_transcripts_endpoint_takes_the_gestures_form_too(http: httpx.Client, wav_2s: bytes) -> None:
+    words = b"0.5\t1.0\thello\n"
+    as_file = http.post("/v1/transcripts", files={"transcript": ("t.tsv", words)}).json()
+    as_field = http.post("/v1/transcripts", files={"transcript": (None, words.decode())}).json()  # a text field
+    assert as_file["words"] == as_field["words"] == [{"word": "hello", "start": 0.5, "end": 1.0}]
+    with_audio = http.post("/v1/transcripts", files={"transcript": ("t.tsv", words), "audio": ("s.wav", b"RIFF")})
+    assert "?duration=" in assert_problem(with_audio, 422, "invalid-request")["errors"][0]["msg"]
+
+
+def test_options_a_bvh_cannot_hold_are_refused(http: httpx.Client, wav_2s: bytes) -> None:
+    files = {"audio": ("s.wav", wav_2s)}
+    for params in ({"rotation": "quaternion"}, {"rotation": "expmap"}, {"positions": "true"}):
+        response = http.post("/v1/gestures", params={"format": "bvh", **params}, files=files)
+        assert "a BVH always holds Euler angles" in assert_problem(response, 422, "invalid-options")["detail"]
+    assert http.post("/v1/gestures", params={"format": "bvh", "rotation": "euler"}, files=files).status_code == 200

@@ -1,0 +1,122 @@
+"""More transcripts as outside tools write them: Azure, faster-whisper, MFA JSON, Google v2 batch, CTM, Whisper's
+TSV, Audacity's spectral lines, TextGrid tier names, and JSON that carries half of a UTF-16 pair."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from app.errors import InvalidTranscript
+from app.speech.transcripts import Transcript, parse_transcript
+
+EXPECTED = [("Hello", 0.1, 0.45), ("world", 0.5, 0.9), ("again", 1.2, 1.6)]
+
+
+def spans(transcript: Transcript) -> list[tuple[str, float, float]]:
+    return [(w.word, round(w.start, 6), round(w.end, 6)) for w in transcript.words]
+
+
+def test_azure_batch_transcription_reads_the_best_words_in_ticks() -> None:
+    def word(w: str, start: float, end: float) -> dict[str, object]:
+        return {"word": w, "offset": f"PT{start}S", "duration": f"PT{end - start:.2f}S",
+                "offsetInTicks": start * 1e7, "durationInTicks": round((end - start) * 1e7), "confidence": 0.9}
+
+    phrase = {"recognitionStatus": "Success", "channel": 0, "offsetInTicks": 1e6, "durationInTicks": 1.5e7,
+              "nBest": [{"confidence": 0.9, "lexical": "hello world again", "words": [word(*w) for w in EXPECTED]},
+                        {"confidence": 0.1, "lexical": "yellow", "words": [word("yellow", 0.1, 0.9)]}]}
+    doc = {"source": "https://x/a.wav", "durationInTicks": 2e7, "combinedRecognizedPhrases": [], "recognizedPhrases": [phrase]}
+    transcript = parse_transcript(json.dumps(doc), duration=2.0)
+    assert transcript.format == "azure-speech-json" and spans(transcript) == EXPECTED
+
+
+def test_azure_sdk_results_read_nbest_words_and_say_when_times_are_missing() -> None:
+    def result(words: list[tuple[str, float, float]]) -> dict[str, object]:
+        return {"Id": "x", "RecognitionStatus": "Success", "Offset": 1e6, "Duration": 1e7, "DisplayText": "Hi.",
+                "NBest": [{"Confidence": 0.9, "Lexical": " ".join(w for w, _, _ in words),
+                           "Words": [{"Word": w, "Offset": round(a * 1e7), "Duration": round((b - a) * 1e7)}
+                                     for w, a, b in words]}]}
+    one = parse_transcript(json.dumps(result(EXPECTED)), duration=2.0)
+    several = parse_transcript(json.dumps([result(EXPECTED[:2]), result(EXPECTED[2:])]), duration=2.0)
+    assert spans(one) == spans(several) == EXPECTED
+    bare = {"RecognitionStatus": "Success", "NBest": [{"Lexical": "hello world", "Confidence": 0.9}]}
+    with pytest.raises(InvalidTranscript, match="no word times; ask for them"):
+        parse_transcript(json.dumps(bare))
+
+
+def test_faster_whisper_segments_and_whisperx_untimed_words() -> None:
+    segments = [{"id": 1, "seek": 0, "start": 0.1, "end": 1.6, "text": " Hello world again", "tokens": [1],
+                 "words": [{"start": a, "end": b, "word": f" {w}", "probability": 0.9} for w, a, b in EXPECTED]}]
+    assert spans(parse_transcript(json.dumps(segments), duration=2.0)) == EXPECTED
+    # WhisperX leaves numerals it cannot align with null or NaN times: skipped with a note, not a refusal.
+    words = [{"word": w, "start": a, "end": b} for w, a, b in EXPECTED]
+    words.insert(1, {"word": "1990", "start": None, "end": None, "score": float("nan")})
+    words.insert(2, {"word": "2000", "start": float("nan"), "end": float("nan")})
+    transcript = parse_transcript(json.dumps({"segments": [{"start": 0.1, "end": 1.6, "words": words}]}), duration=2.0)
+    assert spans(transcript) == EXPECTED and len(transcript.skipped) == 2 and "1990" in transcript.skipped[0]
+
+
+def test_mfa_json_and_google_v2_batch() -> None:
+    mfa = {"start": 0, "end": 2.0, "tiers": {"phones": {"type": "interval", "entries": [[0.1, 0.2, "HH"]]},
+                                              "words": {"type": "interval", "entries": [[a, b, w] for w, a, b in EXPECTED]
+                                                        + [[1.6, 2.0, ""]]}}}
+    transcript = parse_transcript(json.dumps(mfa), duration=2.0)
+    assert transcript.format == "mfa-json" and spans(transcript) == EXPECTED and "phones" in transcript.skipped[0]
+    words = [{"word": w, "startOffset": f"{a}s", "endOffset": f"{b}s"} for w, a, b in EXPECTED]
+    batch = {"results": {"gs://bucket/a.wav": {"transcript": {"results": [{"alternatives": [{"words": words}]}]}}}}
+    assert spans(parse_transcript(json.dumps(batch), duration=2.0)) == EXPECTED
+
+
+@pytest.mark.parametrize("recording", ["cold_corpus", "1"])
+def test_ctm_from_kaldi_and_nemo(recording: str) -> None:
+    kaldi = "".join(f"{recording} 1 {a:.2f} {b - a:.2f} {w} 0.98\n" for w, a, b in EXPECTED)
+    nemo = ";; a comment\n" + "".join(f"{recording} 1 {a:.2f} {b - a:.2f} {w} NA lex NA\n" for w, a, b in EXPECTED)
+    for text in (kaldi, nemo):
+        transcript = parse_transcript(text, duration=2.0)
+        assert transcript.format == "ctm" and spans(transcript) == EXPECTED
+
+
+def test_whisper_tsv_is_refused_with_how_to_get_word_times() -> None:
+    with pytest.raises(InvalidTranscript, match="Whisper's TSV output.*--word_timestamps True"):
+        parse_transcript("start\tend\ttext\n100\t1600\tHello world again\n")
+    # The same header over word rows in seconds is a GENEA-style TSV, not Whisper's.
+    assert spans(parse_transcript("start\tend\ttext\n" + "".join(f"{a}\t{b}\t{w}\n" for w, a, b in EXPECTED))) == EXPECTED
+
+
+def test_tsv_variants_audacity_spectral_lines_and_a_confidence_column() -> None:
+    audacity = "".join(f"{a:.6f}\t{b:.6f}\t{w}\n\\\t100.000000\t4000.000000\n" for w, a, b in EXPECTED)
+    assert spans(parse_transcript(audacity, duration=2.0)) == EXPECTED
+    spaced = parse_transcript("".join(f"{a} {b} {w} 0.98\n" for w, a, b in EXPECTED), duration=2.0)
+    assert spans(spaced) == EXPECTED and "confidence" in spaced.skipped[0]
+    with pytest.raises(InvalidTranscript, match="is 1e308, which is not a time"):
+        parse_transcript("1e308\t2\thello\n")
+
+
+def _textgrid(*tiers: tuple[str, list[tuple[float, float, str]]]) -> str:
+    head = f'File type = "ooTextFile"\nObject class = "TextGrid"\n\nxmin = 0\nxmax = 2\ntiers? <exists>\nsize = {len(tiers)}\nitem []:\n'
+    body = ""
+    for t, (name, intervals) in enumerate(tiers, start=1):
+        body += (f'    item [{t}]:\n        class = "IntervalTier"\n        name = "{name}"\n        xmin = 0\n'
+                 f"        xmax = 2\n        intervals: size = {len(intervals)}\n")
+        for i, (a, b, w) in enumerate(intervals, start=1):
+            body += f'        intervals [{i}]:\n            xmin = {a}\n            xmax = {b}\n            text = "{w}"\n'
+    return head + body
+
+
+def test_textgrid_word_tier_by_its_usual_names() -> None:
+    phones = [(0.1, 0.2, "HH"), (0.2, 0.45, "AH0")]
+    for name in ("ortho", "ORT-MAU", "transcription", "Word"):
+        transcript = parse_transcript(_textgrid(("phon", phones), (name, EXPECTED and [(a, b, w) for w, a, b in EXPECTED])), duration=2.0)
+        assert spans(transcript) == EXPECTED, name
+    only_phones = parse_transcript(_textgrid(("phones", phones)), duration=2.0)
+    assert [w.word for w in only_phones.words] == ["HH", "AH0"] and "read as words" in only_phones.skipped[-1]
+
+
+def test_half_a_utf16_pair_in_json_becomes_the_replacement_character() -> None:
+    """A tool that cut an emoji in two writes "\\ud83d": that is not text, so it is replaced where it enters."""
+    transcript = parse_transcript('[{"word": "\\ud83d", "start": 0.1, "end": 0.4}, {"word": "ok\\udc00", "start": 0.5, "end": 0.9}]')
+    assert [w.word for w in transcript.words] == ["\ufffd", "ok\ufffd"]
+    with pytest.raises(InvalidTranscript, match='"start" of item 0 is "\ufffd"'):
+        parse_transcript('[{"word": "ok", "start": "\\ud83d", "end": 2}]')
+    whole = parse_transcript('[{"word": "\\ud83d\\ude00", "start": 0.1, "end": 0.4}]')  # a whole pair is kept
+    assert whole.words[0].word == "\U0001f600"

@@ -33,11 +33,19 @@ def _seconds(groups: tuple[str | None, ...]) -> float:
 
 
 def read_subtitles(text: str) -> Read:
-    """Cues of one word each → words; a cue with several words → an error that says how to get word times."""
+    """Cues of one word each → words; a cue with several words → an error that says how to get word times.
+
+    Two layouts that time each word inside longer cues are read too: Whisper's ``--highlight_words`` (one cue
+    per word, the word underlined in its line) and YouTube's karaoke captions (``<00:00:01.700><c> word</c>``,
+    each word starting at its inline time and ending where the next begins; their rolling repeats of the
+    previous line, cues without inline times, are skipped).
+    """
     kind = "webvtt" if text.lstrip().startswith("WEBVTT") else "srt"
     label = "WebVTT" if kind == "webvtt" else "SRT"
     lines = text.splitlines()
+    karaoke = _INLINE_TIME.search(text) is not None
     words: list[RawWord] = []
+    notes: list[str] = []
     for number, line in enumerate(lines, start=1):
         match = _CUE.match(line)
         if not match:
@@ -50,10 +58,19 @@ def read_subtitles(text: str) -> Read:
             if not following.strip() or _CUE.match(following):
                 break
             body.append(following)
-        cue_text = " ".join(_TAG.sub(" ", " ".join(body)).split())
+        raw = " ".join(body)
+        underlined = _UNDERLINED.search(raw)
+        if underlined:
+            raw = underlined.group(1)
+        elif karaoke and _INLINE_TIME.search(raw):
+            words += _karaoke_words(raw, start, end, number)
+            continue
+        cue_text = " ".join(_TAG.sub(" ", raw).split())
         if not cue_text:
             continue
         if len(cue_text.split()) > 1:
+            if karaoke:
+                continue  # a rolling caption's repeat of the line before
             raise InvalidTranscript(
                 f"The {label} subtitles time whole phrases (line {number}: \"{cue_text[:40]}\"), not single words, "
                 "so the words' times are unknown. Send word times instead: a Montreal Forced Aligner TextGrid, "
@@ -61,4 +78,27 @@ def read_subtitles(text: str) -> Read:
                 "(whisper --word_timestamps True --max_words_per_line 1)."
             )
         words.append(RawWord(cue_text, start, end, f"cue at line {number}"))
-    return kind, words, []
+    if karaoke:
+        notes.append("karaoke captions: each word ends where the next begins")
+    return kind, words, notes
+
+
+_UNDERLINED = re.compile(r"<u>(.*?)</u>")
+_INLINE_TIME = re.compile(rf"<{_TIME}>")
+
+
+def _karaoke_words(raw: str, start: float, end: float, number: int) -> list[RawWord]:
+    """``first<t1><c> second</c><t2><c> third</c>``: each piece's word from its time to the next one's."""
+    times, pieces, at = [start], [], 0
+    for match in _INLINE_TIME.finditer(raw):
+        pieces.append(raw[at : match.start()])
+        times.append(_seconds(match.groups()))
+        at = match.end()
+    pieces.append(raw[at:])
+    times.append(end)
+    words = []
+    for k, piece in enumerate(pieces):
+        word = " ".join(_TAG.sub(" ", piece).split())
+        if word:
+            words.append(RawWord(word, times[k], max(times[k], times[k + 1]), f"cue at line {number} word {k + 1}"))
+    return words

@@ -31,6 +31,8 @@ class _Span:
 
 # (signature test, what it looks like, extension for the ffmpeg hint)
 _SIGNATURES: tuple[tuple[Callable[[bytes], bool], str, str], ...] = (
+    (lambda b: b.startswith(b"NIST_1A"), "NIST SPHERE (TIMIT and other LDC corpora)", "sph"),
+    (lambda b: b.startswith(b"riff\x2e\x91\xcf\x11"), "Sony Wave64", "w64"),
     (lambda b: b.startswith(b"ID3") or (len(b) > 1 and b[0] == 0xFF and b[1] & 0xF6 in (0xF2, 0xF4, 0xF6)), "MP3", "mp3"),
     (lambda b: len(b) > 1 and b[0] == 0xFF and b[1] & 0xF6 == 0xF0, "AAC", "aac"),
     (lambda b: b.startswith(b"fLaC"), "FLAC", "flac"),
@@ -57,6 +59,10 @@ def check_magic(blob: bytes) -> None:
             reason="truncated",
         )
     start = _printable(blob[:4])
+    if blob[:2] in (b"\xff\xfe", b"\xfe\xff"):  # before the MP3 test: FF FE also looks like an MP3 frame sync
+        raise InvalidAudio(
+            "The upload is UTF-16 text, not a WAV file (Praat saves TextGrids so: a transcript belongs in the "
+            "transcript field); send the speech as a WAV file.", reason="not-wav", detected="text")
     for test, kind, ext in _SIGNATURES:
         if test(blob):
             raise InvalidAudio(
@@ -141,6 +147,13 @@ def normalise_wav(blob: bytes) -> bytes:
                 raise InvalidAudio(
                     f"The WAV 'fmt ' chunk is {size} bytes, too short to describe the audio; re-export the file, "
                     "e.g. `ffmpeg -i in.wav -c:a pcm_s16le out.wav`.",
+                    reason="unreadable-header",
+                )
+            channels, rate = struct.unpack_from(endian + "HI", blob, body + 2)
+            if channels == 0 or not 1 <= rate <= 10_000_000:  # libsndfile would only say "SF_INFO incomplete"
+                raise InvalidAudio(
+                    f"The WAV header gives {channels} channels at {rate} Hz, which no recording has: the header is "
+                    "damaged; re-export the file, e.g. `ffmpeg -i in.wav -c:a pcm_s16le out.wav`.",
                     reason="unreadable-header",
                 )
             fmt = _Span(body, size)

@@ -186,7 +186,7 @@ def test_probe_wav_says_a_cut_header_is_truncated(make_wav: MakeWav, keep: int) 
 
 def test_probe_wav_maps_libsndfile_errors_on_a_bad_header(make_wav: MakeWav) -> None:
     data = bytearray(make_wav())
-    data[22:24] = struct.pack("<H", 0)  # zero channels: a complete layout libsndfile still refuses
+    data[34:36] = struct.pack("<H", 0)  # zero bits per sample: a complete layout libsndfile still refuses
     with pytest.raises(InvalidAudio, match="header is damaged") as caught:
         probe_wav(bytes(data))
     assert isinstance(caught.value.__cause__, sf.LibsndfileError)  # raise ... from
@@ -279,3 +279,23 @@ def test_frame_count_other_rates_and_bad_input() -> None:
     assert frame_count(1.0, fps=60) == 60 and frame_count(0.51, fps=30) == 16
     with pytest.raises(ValueError):
         frame_count(-1.0)
+
+
+def test_files_that_are_not_wav_are_named_for_what_they_are() -> None:
+    """UTF-16 text (a Praat TextGrid) is not an MP3 frame, NIST SPHERE is not text, Wave64 is Wave64."""
+    samples = np.zeros(1600, np.float32)
+    for fmt, named in (("NIST", "NIST SPHERE"), ("W64", "Wave64")):
+        buffer = io.BytesIO()
+        sf.write(buffer, samples, 8000, format=fmt, subtype="PCM_16")
+        with pytest.raises(InvalidAudio, match=named):
+            probe_wav(buffer.getvalue())
+    with pytest.raises(InvalidAudio, match="UTF-16 text.*transcript field"):
+        probe_wav('File type = "ooTextFile"\n'.encode("utf-16"))
+
+
+@pytest.mark.parametrize(("channels", "rate"), [(1, 0), (0, 16000), (1, 4_000_000_000)])
+def test_a_header_with_no_rate_or_no_channels_is_called_damaged(channels: int, rate: int) -> None:
+    blob = bytearray(wav_bytes(np.zeros(1600), 16000))
+    struct.pack_into("<HI", blob, 22, channels, rate)  # the fmt chunk's channel count and sample rate
+    with pytest.raises(InvalidAudio, match=f"{channels} channels at {rate} Hz.*damaged"):
+        probe_wav(bytes(blob))

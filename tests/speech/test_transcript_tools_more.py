@@ -120,3 +120,16 @@ def test_half_a_utf16_pair_in_json_becomes_the_replacement_character() -> None:
         parse_transcript('[{"word": "ok", "start": "\\ud83d", "end": 2}]')
     whole = parse_transcript('[{"word": "\\ud83d\\ude00", "start": 0.1, "end": 0.4}]')  # a whole pair is kept
     assert whole.words[0].word == "\U0001f600"
+
+
+def test_whisper_highlighted_words_and_youtube_karaoke_captions() -> None:
+    line = "Hello world again"
+    highlight = "WEBVTT\n\n" + "".join(
+        f"00:00:0{a:.3f} --> 00:00:0{b:.3f}\n{line.replace(w, f'<u>{w}</u>')}\n\n" for w, a, b in EXPECTED)
+    assert spans(parse_transcript(highlight, duration=2.0)) == EXPECTED
+    karaoke = ("WEBVTT\nKind: captions\n\n00:00:00.100 --> 00:00:01.600 align:start position:0%\n"
+               "Hello<00:00:00.500><c> world</c><00:00:01.200><c> again</c>\n\n"
+               "00:00:01.600 --> 00:00:01.610 align:start position:0%\nHello world again\n\n")  # the rolling repeat
+    transcript = parse_transcript(karaoke, duration=2.0)
+    assert spans(transcript) == [("Hello", 0.1, 0.5), ("world", 0.5, 1.2), ("again", 1.2, 1.6)]
+    assert "karaoke" in transcript.skipped[0]

@@ -36,7 +36,7 @@ router = APIRouter(prefix="/v1", tags=["transcripts"], dependencies=[Authorized]
 async def read_transcript(
     request: Request,
     runtime: RuntimeDep,
-    duration: Annotated[float | None, Query(gt=0, le=86400, description="Seconds of the audio it belongs to: "
+    duration: Annotated[float | None, Query(gt=0, le=86400, allow_inf_nan=False, description="Seconds of the audio it belongs to: "
                                                                       "words past it are refused as in /v1/gestures.")] = None,
 ) -> TranscriptWords:
     """The detected format, the words with their times, and notes on what was skipped."""

@@ -94,6 +94,10 @@ def _printable(head: bytes) -> str:
     return "".join(chr(c) if 32 <= c < 127 else f"\\x{c:02x}" for c in head)
 
 
+_KNOWN_IDS = frozenset({b"fmt ", b"data", b"LIST", b"fact", b"cue ", b"bext", b"JUNK", b"junk", b"id3 ", b"ID3 ",
+                        b"smpl", b"inst", b"PEAK", b"iXML", b"_PMX", b"acid", b"plst", b"labl", b"note", b"FLLR"})
+
+
 def _is_chunk_id(cid: bytes) -> bool:
     """Four printable ASCII bytes, as every RIFF chunk id is ('fmt ', 'LIST', 'id3 ', ...)."""
     return len(cid) == 4 and all(32 <= c < 127 for c in cid) and cid != b"    "
@@ -130,11 +134,15 @@ def normalise_wav(blob: bytes) -> bytes:
     offset = 12
     while offset + 8 <= len(blob):
         cid = blob[offset : offset + 4]
+        # A writer that forgot the pad byte after an odd-sized chunk: the next id starts one byte earlier. What
+        # is read here is then the id's last three letters and a size byte, which may itself be printable
+        # ("ataB"), so a well-known id one byte earlier also counts.
+        earlier = blob[offset - 1 : offset + 3]
+        if previous_odd and _is_chunk_id(earlier) and (not _is_chunk_id(cid) or (earlier in _KNOWN_IDS
+                                                                                 and cid not in _KNOWN_IDS)):
+            offset, previous_odd, rewrite = offset - 1, False, True
+            continue
         if not _is_chunk_id(cid):
-            # A writer that forgot the pad byte after an odd-sized chunk: the next id starts one byte earlier.
-            if previous_odd and _is_chunk_id(blob[offset - 1 : offset + 3]):
-                offset, previous_odd, rewrite = offset - 1, False, True
-                continue
             break  # bytes after the last chunk that are not a chunk (junk, zeros): ignored
         (size,) = struct.unpack_from(endian + "I", blob, offset + 4)
         body = offset + 8

@@ -50,6 +50,13 @@ LAYOUTS = {
 }
 
 
+def test_a_missing_pad_byte_before_a_size_whose_low_byte_is_printable() -> None:
+    """The data size's low byte is 0x42 ("B"): one byte on, "ataB" also looks like a chunk id, "data" one earlier wins."""
+    samples = PCM[: 0x7C42]
+    audio = decode_wav(riff(FMT + chunk(b"LIST", b"abc", pad=False) + chunk(b"data", samples)))
+    assert audio.duration == pytest.approx(len(samples) / (2 * RATE))
+
+
 @pytest.mark.parametrize("name", LAYOUTS)
 def test_decode_wav_reads_real_writer_layouts(name: str) -> None:
     audio = decode_wav(LAYOUTS[name])

@@ -239,10 +239,11 @@ def read_tsv(text: str) -> Read:
                 "write them with a decimal point, e.g. 1.25."
             )
         if len(fields) < 2 or not all(_DECIMAL.fullmatch(f) for f in fields[:2]):
-            if not seen_content and not any(c.isdigit() for c in line) and ("\t" in line or "start" in line.lower()):
-                seen_content = True  # a header such as "start\tend\tword"
+            if (not seen_content and not any(c.isdigit() for c in line) and not _is_float(fields[0])
+                    and ("\t" in line or "start" in line.lower())):
+                seen_content = True  # a header such as "start\tend\tword" (not "nan\tinf\tword")
                 continue
-            if not seen_content and not ("\t" in line and any(c.isdigit() for c in fields[0])):
+            if not seen_content and not ("\t" in line and (any(c.isdigit() for c in fields[0]) or _is_float(fields[0]))):
                 raise InvalidTranscript(f"The transcript is not in a known format; send {SUPPORTED}.")
             raise InvalidTranscript(
                 f'Line {number} of the TSV transcript ("{line.strip()[:60]}") does not start with two times; '
@@ -270,6 +271,14 @@ def read_tsv(text: str) -> Read:
 
 # A plain decimal time: no underscores, hex, "inf" or "nan", which float() would also take.
 _DECIMAL = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _is_whisper_tsv(lines: list[str]) -> bool:

@@ -133,3 +133,9 @@ def test_whisper_highlighted_words_and_youtube_karaoke_captions() -> None:
     transcript = parse_transcript(karaoke, duration=2.0)
     assert spans(transcript) == [("Hello", 0.1, 0.5), ("world", 0.5, 1.2), ("again", 1.2, 1.6)]
     assert "karaoke" in transcript.skipped[0]
+
+
+@pytest.mark.parametrize("line", ["nan\tnan\tword", "inf\t1\tword", "1_0\t2\tword", "0x1\t2\tword"])
+def test_tsv_times_that_float_would_take_are_refused_not_skipped_as_a_header(line: str) -> None:
+    with pytest.raises(InvalidTranscript, match="Line 1 .* does not start with two times"):
+        parse_transcript(line + "\n")

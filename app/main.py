@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
@@ -42,7 +43,9 @@ def build_runtime(settings: Settings) -> Runtime:
                          running=m.inference_running, queued=m.inference_queued, on_reject=m.rejected.inc)
     service = GestureService(store, pool, Limits(settings.max_audio_seconds, settings.max_words),
                              on_frames=lambda model, n: m.frames.labels(model).inc(n))
-    return Runtime(settings=settings, store=store, pool=pool, service=service, metrics=m)
+    runtime = Runtime(settings=settings, store=store, pool=pool, service=service, metrics=m)
+    service.busy_elsewhere = lambda: runtime.live_sessions > 0  # live input needs its share of the cores at once
+    return runtime
 
 
 async def _load_models(runtime: Runtime) -> None:
@@ -82,6 +85,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        if "GESTURE_ORT_THREADS" in os.environ:  # renamed: a pinned value must not be ignored without a word
+            log.warning("GESTURE_ORT_THREADS is no longer read; set GESTURE_ENCODER_THREADS (blocks encoded side by "
+                        "side for a request that runs alone, default 2; 1 turns it off)")
         runtime.store.discover()
         await asyncio.to_thread(open_jobs, runtime)
         loading = asyncio.create_task(_load_models(runtime))

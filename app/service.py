@@ -141,6 +141,8 @@ class GestureService:
     pool: InferencePool
     limits: Limits = field(default_factory=Limits)
     on_frames: Callable[[str, int], None] = lambda model, n: None  # metrics hook
+    # Work outside the pool that also needs the cores now (open live sessions): a request is then not alone.
+    busy_elsewhere: Callable[[], bool] = lambda: False
     _generating: int = field(default=0, init=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, init=False)
 
@@ -173,7 +175,7 @@ class GestureService:
 
     def _alone(self) -> bool:
         """No other generation (request or job item) in progress and no request waiting: use every core."""
-        return self._generating <= 1 and self.pool.admitted <= 1
+        return self._generating <= 1 and self.pool.admitted <= 1 and not self.busy_elsewhere()
 
     def _events(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions,
                 should_stop: Callable[[], bool]) -> Iterator[dict[str, Any] | list[dict[str, Any]]]:

@@ -1,7 +1,7 @@
 """`python -m benchmarks`: the service's performance figures, measured through a real server.
 
     python -m benchmarks [--repeat 7] [--json benchmark-results.json] [--model-store model_store] [--quick]
-                         [--set GESTURE_ORT_THREADS=2 ...]
+                         [--set GESTURE_ENCODER_THREADS=1 ...]
 
 Starts `python -m app` on the default bundle (loopback HTTP, the same machine), and prints each figure of
 the README's Performance table: warm medians of repeated runs, with the cold first request beside them.
@@ -160,7 +160,7 @@ def main() -> int:
     parser.add_argument("--model-store", type=Path, default=REPO / "model_store")
     parser.add_argument("--quick", action="store_true", help="fewer runs and no 299-s figures (a smoke run)")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                        help="a service setting for the servers started, e.g. GESTURE_ORT_THREADS=2")
+                        help="a service setting for the servers started, e.g. GESTURE_ENCODER_THREADS=1")
     args = parser.parse_args()
     env = dict(item.split("=", 1) for item in args.set)
     repeat = 2 if args.quick else args.repeat

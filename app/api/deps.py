@@ -183,7 +183,8 @@ async def _parse_upload(request: Request, max_transcript: int, ticket: Ticket) -
             raise _duplicate(name)
     unknown = next((p.name for p in parts if p.name not in ("audio", "transcript")), None)
     if unknown is not None:
-        raise _unknown(unknown, "Send 'audio' (a WAV file) and optionally 'transcript'")
+        raise _unknown(unknown, "Send 'audio' (a WAV file) and optionally 'transcript'; options such as format "
+                                "and seed go in the query string")
     audio = next((p for p in parts if p.name == "audio"), None)
     if audio is None:
         raise _missing("audio", "Field required: a WAV file part named 'audio'")

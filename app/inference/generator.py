@@ -129,7 +129,8 @@ class GestureModel:
         rollout = None
         if POSE_ROLLOUT in manifest["files"]:  # verified with the rest; bundles without it loop per frame
             rollout = open_session(folder / POSE_ROLLOUT, session_options(1))
-            _check_io(rollout, ("speech", "previous"), "poses", folder / POSE_ROLLOUT)
+            for output in ("poses", "last"):
+                _check_io(rollout, ("speech", "previous"), output, folder / POSE_ROLLOUT)
         try:
             template = read_bvh(folder / SKELETON)
             # Every driven joint must exist with three rotation channels, or encoding fails per request.

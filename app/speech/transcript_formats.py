@@ -68,10 +68,7 @@ def read_json(document: object) -> Read:
         if isinstance(document.get("tiers"), dict):
             return _read_mfa_json(document["tiers"])
         if isinstance(document.get("results"), dict):  # Google v2 batchRecognize: results by audio URI
-            files = [f for f in document["results"].values() if isinstance(f, dict)]
-            results = [r for f in files for r in _dicts((f.get("transcript") or f.get("inlineResult", {})
-                                                         .get("transcript") or {}).get("results", []), '"results"')]
-            return _read_google(results)
+            return _read_google(_google_v2_results(document["results"]))
         if "results" in document:
             return _read_google(_dicts(document["results"], '"results"'))
         if "alternatives" in document:
@@ -132,6 +129,22 @@ def _read_google(results: list[dict[str, Any]]) -> Read:
     return "google-asr-json", words, notes
 
 
+def _google_v2_results(files: dict[str, Any]) -> list[dict[str, Any]]:
+    """The recognition results of a v2 batchRecognize response (``results`` keyed by audio URI)."""
+    results: list[dict[str, Any]] = []
+    for uri, item in files.items():
+        holder = item.get("inlineResult", item) if isinstance(item, dict) else None
+        transcript = holder.get("transcript") if isinstance(holder, dict) else None
+        if not isinstance(transcript, dict):
+            why = ("its results were written to " + str(item["uri"])) if isinstance(item, dict) and "uri" in item \
+                else ("Google reports an error for it: " + str(item["error"])[:200]) if isinstance(item, dict) \
+                and "error" in item else "it holds no transcript"
+            raise InvalidTranscript(f"The Google batch response has no words for {str(uri)[:100]}: {why}. Send the "
+                                    "transcript file itself (with word times: enableWordTimeOffsets).")
+        results += _dicts(transcript.get("results", []), f'"results" of {str(uri)[:100]}')
+    return results
+
+
 def _read_gentle(items: list[dict[str, Any]]) -> Read:
     words: list[RawWord] = []
     notes: list[str] = []
@@ -154,12 +167,13 @@ def _read_whisper(document: dict[str, Any]) -> Read:
         located = [(f"word {w}", item) for w, item in enumerate(_dicts(document[key], f'"{key}"'))]
     else:
         segments = _dicts(document.get("segments"), '"segments"')
-        if segments and not any("words" in s for s in segments):
+        if segments and not any(s.get("words") is not None for s in segments):
             raise InvalidTranscript(
-                "The Whisper JSON has segments but no word times; run Whisper with word_timestamps=True, call the "
+                "The Whisper JSON has segments but no word times; run Whisper or faster-whisper with "
+                "word_timestamps=True, call the "
                 'OpenAI API with response_format="verbose_json" and timestamp_granularities=["word"], or use WhisperX.'
             )
-        located = [(f"segment {s} word {w}", item) for s, seg in enumerate(segments) for w, item in enumerate(_dicts(seg.get("words", []), f"words of segment {s}"))]
+        located = [(f"segment {s} word {w}", item) for s, seg in enumerate(segments) for w, item in enumerate(_dicts(seg.get("words") or [], f"words of segment {s}"))]
     words: list[RawWord] = []
     notes: list[str] = []
     for where, item in located:
@@ -200,13 +214,14 @@ def _word_tier(tiers: list[tuple[str, Any]]) -> tuple[str, Any]:
     if not tiers:
         raise InvalidTranscript("The transcript has no tier; it needs a word tier such as Montreal Forced Aligner's "
                                 '"words".')
-    lowered = [(name.strip().lower(), tier) for name, tier in tiers]
-    for index, (name, _tier) in enumerate(lowered):
-        if name.endswith(("words", "word", "wrd")) or name.startswith(("ortho", "ort", "transcri")):
-            return tiers[index]
-    for index, (name, _tier) in enumerate(lowered):
-        if "phon" not in name and "segment" not in name:
-            return tiers[index]
+    lowered = [name.strip().lower() for name, _ in tiers]
+    # In order of trust: named for words; an orthographic tier (which may hold phrases, so only when no tier
+    # is named for words); any tier not named for phones.
+    for fits in (lambda n: n.endswith(("words", "word", "wrd")), lambda n: n.startswith(("ortho", "ort", "transcri")),
+                 lambda n: "phon" not in n and "segment" not in n):
+        for index, name in enumerate(lowered):
+            if fits(name):
+                return tiers[index]
     return tiers[0]
 
 
@@ -285,21 +300,27 @@ def _is_whisper_tsv(lines: list[str]) -> bool:
     """``start end text`` header, then integer milliseconds and a phrase: ``whisper --output_format tsv``."""
     if lines[0].strip().lower().split() != ["start", "end", "text"] or len(lines) < 2:
         return False
-    fields = lines[1].split("\t")
-    return len(fields) >= 3 and fields[0].strip().isdigit() and fields[1].strip().isdigit() and " " in fields[2].strip()
+    fields = [f.strip() for f in lines[1].split("\t")]
+    # Integer milliseconds (a phrase, or a time past 100 that seconds would hardly be in a word's first line).
+    return (len(fields) >= 3 and fields[0].isdigit() and fields[1].isdigit()
+            and (" " in fields[2] or int(fields[1]) >= 100))
 
 
 def _is_ctm(line: str) -> bool:
     """``recording channel start duration word ...``: the third and fourth fields are times, the fifth a word."""
     fields = line.split()
-    return (len(fields) >= 5 and bool(_DECIMAL.fullmatch(fields[2])) and bool(_DECIMAL.fullmatch(fields[3]))
-            and not _DECIMAL.fullmatch(fields[4]) and not line.startswith(";;"))
+    return ("\t" not in line and len(fields) >= 5 and bool(_DECIMAL.fullmatch(fields[2]))
+            and bool(_DECIMAL.fullmatch(fields[3])) and not _DECIMAL.fullmatch(fields[4]) and not line.startswith(";;"))
 
 
 def _read_ctm(lines: list[tuple[int, str]]) -> Read:
-    """CTM: one word a line with its start and duration; ``;;`` comment lines are skipped."""
+    """CTM: one word a line with its start and duration; ``;;`` comment lines are skipped.
+
+    A CTM may hold several recordings or channels (two speakers of a call); the words of the first are read, as
+    one recording's motion is made from one voice, and the others are named in a note.
+    """
     words: list[RawWord] = []
-    recordings: set[str] = set()
+    sources: dict[tuple[str, str], int] = {}
     for number, line in lines:
         if line.startswith(";;"):
             continue
@@ -307,13 +328,21 @@ def _read_ctm(lines: list[tuple[int, str]]) -> Read:
         if len(fields) < 5:
             raise InvalidTranscript(f'Line {number} of the CTM file ("{line.strip()[:60]}") does not have the '
                                     "fields recording, channel, start, duration and word.")
+        for value, what in ((fields[2], "start"), (fields[3], "duration")):
+            if not _DECIMAL.fullmatch(value):
+                raise InvalidTranscript(f'The {what} on line {number} of the CTM file is "{value[:40]}"; CTM times '
+                                        "are seconds written with a decimal point, e.g. 1.25.")
+        source = (fields[0], fields[1])
+        sources[source] = sources.get(source, 0) + 1
+        if source != next(iter(sources)):
+            continue
         where = f"line {number}"
-        start = _seconds(fields[2] if _DECIMAL.fullmatch(fields[2]) else "x", f"the start on {where}")
-        duration = _seconds(fields[3] if _DECIMAL.fullmatch(fields[3]) else "x", f"the duration on {where}")
-        recordings.add(fields[0])
+        start = _seconds(fields[2], f"the start on {where}")
         if fields[4].lower() not in _SILENCE_LABELS:
-            words.append(RawWord(fields[4], start, start + duration, where))
-    notes = [f"the CTM holds {len(recordings)} recordings; their words were read as one"] if len(recordings) > 1 else []
+            words.append(RawWord(fields[4], start, start + _seconds(fields[3], f"the duration on {where}"), where))
+    first, *others = sources
+    notes = [f"the CTM holds {len(sources)} recordings or channels: words were read from {' '.join(first)}; "
+             + ", ".join(f"{' '.join(o)} ({sources[o]} words)" for o in others[:5]) + " were not"] if others else []
     return "ctm", words, notes
 
 

@@ -118,17 +118,12 @@ def read_azure(document: dict[str, Any]) -> Read:
     """Azure Speech: the best of each phrase's nBest/NBest, its words with offset and duration in ticks.
 
     Batch transcription writes recognizedPhrases[].nBest[].words[] (word, offsetInTicks, durationInTicks); the
-    SDK's detailed result (or a list of them, one per utterance) NBest[].Words[] (Word, Offset, Duration).
+    SDK's detailed result (or a list of them, one per utterance) NBest[].Words[] (Word, Offset, Duration). A
+    stereo recording has phrases per channel: the channel with the most words is read, and the note says so.
     """
-    phrases = document.get("recognizedPhrases", [document])
-    words: list[RawWord] = []
-    notes: list[str] = []
-    channels = {p.get("channel", 0) for p in _list(phrases, '"recognizedPhrases"')}
-    if len(channels) > 1:
-        notes.append(f"{len(channels)} channels found: words were read from channel {min(channels)}")
-    for p, phrase in enumerate(phrases):
-        if phrase.get("channel", 0) != min(channels):
-            continue
+    by_channel: dict[str, tuple[list[RawWord], list[str]]] = {}
+    for p, phrase in enumerate(_list(document.get("recognizedPhrases", [document]), '"recognizedPhrases"')):
+        words, notes = by_channel.setdefault(str(phrase.get("channel", 0)), ([], []))
         best = _list(phrase.get("nBest", phrase.get("NBest", [])), f'"nBest" of phrase {p}')
         if not best:
             continue
@@ -148,4 +143,11 @@ def read_azure(document: dict[str, Any]) -> Read:
                 continue
             start = _number(offset, f"offset of {where}", TICK)
             words.append(RawWord(text, start, start + _number(duration, f"duration of {where}", TICK), where))
+    if not by_channel:
+        return "azure-speech-json", [], []
+    channel = max(by_channel, key=lambda c: len(by_channel[c][0]))  # the first of equals: dicts keep order
+    words, notes = by_channel[channel]
+    if len(by_channel) > 1:
+        notes = [f"{len(by_channel)} channels found: words were read from channel {channel[:20]}, the one with "
+                 "the most words", *notes]
     return "azure-speech-json", words, notes

@@ -35,17 +35,19 @@ def _seconds(groups: tuple[str | None, ...]) -> float:
 def read_subtitles(text: str) -> Read:
     """Cues of one word each → words; a cue with several words → an error that says how to get word times.
 
-    Two layouts that time each word inside longer cues are read too: Whisper's ``--highlight_words`` (one cue
-    per word, the word underlined in its line) and YouTube's karaoke captions (``<00:00:01.700><c> word</c>``,
-    each word starting at its inline time and ending where the next begins; their rolling repeats of the
-    previous line, cues without inline times, are skipped).
+    Two layouts that time each word inside longer cues are read too. Whisper's ``--highlight_words``: one cue per
+    word with the word underlined in its line; the cues it adds for the gaps between words repeat the line
+    without an underline and are skipped. YouTube's karaoke captions: ``word<00:00:01.700><c> word</c>`` lines,
+    each word starting at its inline time and ending where the next begins; the plain lines that repeat the
+    line before are skipped. The notes say how many cues were skipped.
     """
     kind = "webvtt" if text.lstrip().startswith("WEBVTT") else "srt"
     label = "WebVTT" if kind == "webvtt" else "SRT"
     lines = text.splitlines()
     karaoke = _INLINE_TIME.search(text) is not None
+    highlight = not karaoke and "<u>" in text
     words: list[RawWord] = []
-    notes: list[str] = []
+    repeats = 0
     for number, line in enumerate(lines, start=1):
         match = _CUE.match(line)
         if not match:
@@ -55,22 +57,26 @@ def read_subtitles(text: str) -> Read:
         body: list[str] = []
         for index in range(number, len(lines)):  # by index: slicing the rest per cue made a file of n cues O(n²)
             following = lines[index]
-            if not following.strip() or _CUE.match(following):
+            # A cue ends at an empty line; YouTube's cues hold lines of one space, which do not end them.
+            if (not following.strip() if not karaoke else not following) or _CUE.match(following):
                 break
             body.append(following)
-        raw = " ".join(body)
-        underlined = _UNDERLINED.search(raw)
-        if underlined:
-            raw = underlined.group(1)
-        elif karaoke and _INLINE_TIME.search(raw):
-            words += _karaoke_words(raw, start, end, number)
+        if karaoke:
+            timed = [part for part in body if _INLINE_TIME.search(part)]
+            if timed:
+                words += _karaoke_words(" ".join(timed), start, end, number)
+            elif " ".join(_TAG.sub(" ", " ".join(body)).split()):
+                repeats += 1
             continue
-        cue_text = " ".join(_TAG.sub(" ", raw).split())
+        raw = " ".join(body)
+        underlined = _UNDERLINED.search(raw) if highlight else None
+        cue_text = " ".join(_TAG.sub(" ", underlined.group(1) if underlined else raw).split())
         if not cue_text:
             continue
         if len(cue_text.split()) > 1:
-            if karaoke:
-                continue  # a rolling caption's repeat of the line before
+            if highlight and not underlined:
+                repeats += 1  # a gap between two highlighted words: the line again, nothing underlined
+                continue
             raise InvalidTranscript(
                 f"The {label} subtitles time whole phrases (line {number}: \"{cue_text[:40]}\"), not single words, "
                 "so the words' times are unknown. Send word times instead: a Montreal Forced Aligner TextGrid, "
@@ -78,8 +84,11 @@ def read_subtitles(text: str) -> Read:
                 "(whisper --word_timestamps True --max_words_per_line 1)."
             )
         words.append(RawWord(cue_text, start, end, f"cue at line {number}"))
+    notes = []
     if karaoke:
         notes.append("karaoke captions: each word ends where the next begins")
+    if repeats:
+        notes.append(f"{repeats} cues without word times (repeats of a line shown before) were skipped")
     return kind, words, notes
 
 

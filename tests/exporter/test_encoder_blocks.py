@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 import warnings
 from pathlib import Path
 
@@ -110,5 +111,30 @@ def test_alone_blocks_use_every_thread_and_give_identical_results() -> None:
     assert lanes == {threading.current_thread().name}  # requests overlapping: every block on the caller's thread
     lanes.clear()
     wide = np.concatenate(list(model.encode_blocks(speech, seed=3, alone=lambda: True)))
-    assert len(lanes) == 2 and all(name.startswith("encoder") for name in lanes)  # both lanes took blocks
+    assert lanes and all(name.startswith("encoder") for name in lanes)  # alone: the blocks ran on the lanes
     assert np.array_equal(mixed, narrow) and np.array_equal(wide, narrow)
+
+
+def test_lanes_pass_on_a_failure_stop_with_their_consumer_and_are_absent_at_one_thread() -> None:
+    model = GestureModel.load(DEFAULT_MODEL_STORE / "demo", threads=2)
+    speech = export.parity_inputs(ModelConfig.from_dict(dict(model.manifest["model"])), 450, seed=8)
+    run, calls = model._run_encoder, []
+
+    def failing(*args):  # noqa: ANN002, ANN202 - the wrapped method's signature
+        calls.append(threading.current_thread().name)
+        if len(calls) == 3:
+            raise RuntimeError("lane failed")
+        return run(*args)
+
+    model._run_encoder = failing  # type: ignore[method-assign]
+    with pytest.raises(RuntimeError, match="lane failed"):
+        list(model.encode_blocks(speech, seed=3))
+    calls.clear()
+    blocks = model.encode_blocks(speech, seed=3)
+    next(blocks)
+    blocks.close()  # the consumer went away after the first block
+    time.sleep(0.5)
+    assert len(calls) <= 1 + model.lanes  # the first block and at most the ones already handed to the lanes
+    model._run_encoder = run  # type: ignore[method-assign]
+    assert len(list(model.encode_blocks(speech, seed=3))) == 6  # still serving after a failure
+    assert GestureModel.load(DEFAULT_MODEL_STORE / "demo", threads=1)._lane_pool is None

@@ -139,3 +139,65 @@ def test_whisper_highlighted_words_and_youtube_karaoke_captions() -> None:
 def test_tsv_times_that_float_would_take_are_refused_not_skipped_as_a_header(line: str) -> None:
     with pytest.raises(InvalidTranscript, match="Line 1 .* does not start with two times"):
         parse_transcript(line + "\n")
+
+
+def test_words_tier_wins_over_an_orthographic_phrase_tier() -> None:
+    phrase = [(0.1, 1.6, "Hello world again")]
+    for other in ("transcription", "ortho"):
+        transcript = parse_transcript(_textgrid((other, phrase), ("words", [(a, b, w) for w, a, b in EXPECTED]),
+                                                ("phones", [(0.1, 0.2, "HH")])), duration=2.0)
+        assert spans(transcript) == EXPECTED, other
+
+
+@pytest.mark.parametrize(("item", "said"), [({"uri": "gs://out/a.json"}, "written to gs://out/a.json"),
+                                            ({"error": {"code": 3, "message": "bad audio"}}, "bad audio"),
+                                            ({"transcript": "x"}, "holds no transcript")])
+def test_google_v2_batch_without_a_transcript_says_why(item: dict, said: str) -> None:
+    with pytest.raises(InvalidTranscript, match=said):
+        parse_transcript(json.dumps({"results": {"gs://b/a.wav": item}}))
+    with pytest.raises(InvalidTranscript, match="holds no transcript"):
+        parse_transcript(json.dumps({"results": {"gs://b/a.wav": {"inlineResult": []}}}))
+
+
+def test_azure_reads_the_channel_with_words() -> None:
+    def phrase(channel: object, words: list[tuple[str, float, float]]) -> dict[str, object]:
+        return {"channel": channel, "recognitionStatus": "Success" if words else "NoMatch",
+                "nBest": [{"lexical": " ".join(w for w, _, _ in words),
+                           "words": [{"word": w, "offsetInTicks": a * 1e7, "durationInTicks": (b - a) * 1e7}
+                                     for w, a, b in words]}] if words else []}
+    for silent, spoken in ((0, 1), ("0", [1])):  # an empty channel 0; channel values of odd types never a 500
+        transcript = parse_transcript(json.dumps({"recognizedPhrases": [phrase(silent, []), phrase(spoken, EXPECTED)]}),
+                                      duration=2.0)
+        assert spans(transcript) == EXPECTED and "the one with the most words" in transcript.skipped[0]
+
+
+def test_ctm_reads_the_first_channel_and_names_the_others() -> None:
+    text = "".join(f"sw1 {ch} {a:.2f} {b - a:.2f} {w}\n" for ch, (w, a, b) in zip("ABA", EXPECTED))
+    transcript = parse_transcript(text, duration=2.0)
+    assert [w.word for w in transcript.words] == ["Hello", "again"] and "sw1 B (1 words) were not" in transcript.skipped[0]
+    with pytest.raises(InvalidTranscript, match='start on line 2 of the CTM file is "1,5"'):
+        parse_transcript("utt 1 0.5 0.3 hello\nutt 1 1,5 0.3 world\n")
+    # Five tab-separated columns are a GENEA TSV with extra columns, not a CTM.
+    assert parse_transcript("0.0\t0.5\thello\t4\tfive\n").format == "genea-tsv"
+
+
+def test_real_youtube_and_whisper_highlight_layouts() -> None:
+    youtube = ("WEBVTT\nKind: captions\nLanguage: en\n\n"
+               "00:00:00.100 --> 00:00:01.000 align:start position:0%\n \nHello<00:00:00.500><c> world</c>\n\n"
+               "00:00:01.000 --> 00:00:01.010 align:start position:0%\nHello world\n \n\n"
+               "00:00:01.010 --> 00:00:01.600 align:start position:0%\nHello world\nagain<00:00:01.400><c> too</c>\n\n")
+    transcript = parse_transcript(youtube, duration=2.0)
+    assert [w.word for w in transcript.words] == ["Hello", "world", "again", "too"]
+    assert spans(transcript)[1] == ("world", 0.5, 1.0) and "1 cues without word times" in transcript.skipped[1]
+    gaps = ("WEBVTT\n\n00:00:00.100 --> 00:00:00.450\n<u>Hello</u> world again\n\n"
+            "00:00:00.450 --> 00:00:00.500\nHello world again\n\n"  # Whisper's cue for the gap between two words
+            "00:00:00.500 --> 00:00:00.900\nHello <u>world</u> again\n\n00:00:01.200 --> 00:00:01.600\nHello world <u>again</u>\n")
+    assert spans(parse_transcript(gaps, duration=2.0)) == EXPECTED
+
+
+def test_whisper_json_without_word_times_says_how_to_get_them() -> None:
+    segments = [{"id": 0, "start": 0.1, "end": 1.6, "text": " Hello world again", "words": None}]
+    with pytest.raises(InvalidTranscript, match="faster-whisper with word_timestamps=True"):
+        parse_transcript(json.dumps(segments))
+    with pytest.raises(InvalidTranscript, match="Whisper's TSV"):
+        parse_transcript("start\tend\ttext\n0\t1200\tOkay.\n")  # a one-word first segment, still milliseconds

@@ -5,8 +5,8 @@ kubelet would); resident memory stays flat. The figures are printed (run with -s
 
 The load comes from its own process at a lower CPU priority (nice 10). On a two-core machine a load
 generator at equal priority takes the cores the server would have in a deployment, where clients run on
-other machines: 32 client threads then measured liveness p99 97-161 ms, the same server with the load
-yielding 39-46 ms. The probe runs at normal priority, as a kubelet does.
+other machines: with 32 client threads at equal priority this test measured liveness p99 97-161 ms, with the
+load yielding 19-26 ms. The probe runs at normal priority, as a kubelet does.
 """
 
 from __future__ import annotations

@@ -407,4 +407,8 @@ def read_textgrid(text: str) -> Read:
         for i, (xmin, xmax, label) in enumerate(intervals)
         if label.strip().lower() not in _SILENCE_LABELS and math.isfinite(xmin)
     ]
+    unreadable = sum(not math.isfinite(xmin) and label.strip().lower() not in _SILENCE_LABELS
+                     for xmin, _, label in intervals)
+    if unreadable:
+        notes.append(f"{unreadable} intervals of tier \"{name}\" start at a time too large to read and were skipped")
     return "textgrid", words, notes

@@ -45,7 +45,8 @@ def read_subtitles(text: str) -> Read:
     label = "WebVTT" if kind == "webvtt" else "SRT"
     lines = text.splitlines()
     karaoke = _INLINE_TIME.search(text) is not None
-    highlight = not karaoke and "<u>" in text
+    # Whisper underlines a word in most cues; an underline here and there is emphasis, not word times.
+    highlight = not karaoke and text.count("<u>") * 2 > text.count("-->") > 0
     words: list[RawWord] = []
     repeats = 0
     for number, line in enumerate(lines, start=1):

@@ -201,3 +201,14 @@ def test_whisper_json_without_word_times_says_how_to_get_them() -> None:
         parse_transcript(json.dumps(segments))
     with pytest.raises(InvalidTranscript, match="Whisper's TSV"):
         parse_transcript("start\tend\ttext\n0\t1200\tOkay.\n")  # a one-word first segment, still milliseconds
+
+
+def test_an_underline_here_and_there_is_emphasis_and_unreadable_textgrid_times_are_noted() -> None:
+    emphasis = ("WEBVTT\n\n00:00:00.100 --> 00:00:00.450\n<u>Hello</u>\n\n00:00:00.500 --> 00:00:00.900\nworld\n\n"
+                "00:00:01.200 --> 00:00:01.600\nagain\n\n00:00:01.700 --> 00:00:01.900\n<u>Note</u> this phrase\n")
+    with pytest.raises(InvalidTranscript, match="time whole phrases"):  # not read as the word "Note"
+        parse_transcript(emphasis)
+    assert spans(parse_transcript(emphasis.rsplit("\n\n", 1)[0] + "\n", duration=2.0)) == EXPECTED
+    grid = _textgrid(("words", [(a, b, w) for w, a, b in EXPECTED])).replace("xmin = 1.2\n", "xmin = 1e400\n")
+    transcript = parse_transcript(grid, duration=2.0)
+    assert [w.word for w in transcript.words] == ["Hello", "world"] and "too large to read" in transcript.skipped[-1]

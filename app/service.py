@@ -174,7 +174,8 @@ class GestureService:
             self.on_frames(prepared.model.name, n)
 
     def _alone(self) -> bool:
-        """No other generation (request or job item) in progress and no request waiting: use every core."""
+        """No other generation (request or job item) in progress, no request waiting and no live session: use
+        every core."""
         return self._generating <= 1 and self.pool.admitted <= 1 and not self.busy_elsewhere()
 
     def _events(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions,

@@ -169,15 +169,8 @@ async def _parse_upload(request: Request, max_transcript: int, ticket: Ticket) -
     content_type = request.headers.get("content-type", "")
     # The loop only gathers the (size- and stall-limited) body; parsing runs in a thread (app.api.multipart).
     body = b"".join([chunk async for chunk in request.stream()])
-    try:
-        # More parts than the two read are allowed here so that a duplicate or a misnamed part gets its own 422.
-        parts = await run_in_threadpool(parse_multipart, body, content_type, max_files=4, max_fields=4,
-                                        max_field_bytes=max_transcript)
-    except FieldTooLarge as exc:
-        raise OverLimit(f"The transcript text field is over {max_transcript} bytes; send a shorter transcript "
-                        "or raise GESTURE_MAX_TRANSCRIPT_BYTES.", limit=max_transcript) from exc
-    except MultipartError as exc:
-        raise HTTPException(400, f"The multipart body could not be parsed: {exc}") from exc
+    # More parts than the two read are allowed here so that a duplicate or a misnamed part gets its own 422.
+    parts = await run_in_threadpool(form_parts, body, content_type, 4, max_transcript)
     for name in ("audio", "transcript"):
         if sum(p.name == name for p in parts) > 1:
             raise _duplicate(name)
@@ -193,6 +186,18 @@ async def _parse_upload(request: Request, max_transcript: int, ticket: Ticket) -
     transcript = next((p for p in parts if p.name == "transcript"), None)
     text = transcript_of(transcript, content_type, max_transcript) if transcript is not None else None
     return Upload(audio=bytes(audio.data), transcript=text, ticket=ticket)
+
+
+def form_parts(body: bytes, content_type: str, max_parts: int, max_transcript: int) -> list[Part]:
+    """A multipart body's parts (blocking: run it in a thread), its failures as the API's problems."""
+    try:
+        return parse_multipart(body, content_type, max_files=max_parts, max_fields=max_parts,
+                               max_field_bytes=max_transcript)
+    except FieldTooLarge as exc:
+        raise OverLimit(f"The transcript text field is over {max_transcript} bytes; send a shorter transcript "
+                        "or raise GESTURE_MAX_TRANSCRIPT_BYTES.", limit=max_transcript) from exc
+    except MultipartError as exc:
+        raise HTTPException(400, f"The multipart body could not be parsed: {exc}") from exc
 
 
 def transcript_of(part: Part, content_type: str, max_transcript: int) -> bytes | str:

@@ -11,10 +11,8 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Request
 from fastapi.exceptions import RequestValidationError
 from starlette.concurrency import run_in_threadpool
-from starlette.exceptions import HTTPException
 
-from app.api.deps import Authorized, RuntimeDep, transcript_of
-from app.api.multipart import FieldTooLarge, MultipartError, parse_multipart
+from app.api.deps import Authorized, RuntimeDep, form_parts, transcript_of
 from app.api.schemas import TranscriptWords, problem_responses
 from app.errors import InvalidTranscript, OverLimit
 from app.speech.transcripts import parse_transcript
@@ -61,12 +59,7 @@ async def read_transcript(
 
 def _transcript_part(body: bytes, content_type: str, limit: int) -> bytes | str:
     """The 'transcript' part of a multipart body; an 'audio' part is refused (give ``?duration=``)."""
-    try:
-        parts = parse_multipart(body, content_type, max_files=2, max_fields=2, max_field_bytes=limit)
-    except FieldTooLarge as exc:
-        raise OverLimit(f"The transcript is over {limit} bytes (GESTURE_MAX_TRANSCRIPT_BYTES).", limit=limit) from exc
-    except MultipartError as exc:
-        raise HTTPException(400, f"The multipart body could not be parsed: {exc}") from exc
+    parts = form_parts(body, content_type, 2, limit)
     names = [p.name for p in parts]
     if names != ["transcript"]:
         hint = ("this endpoint reads no audio: give its length as ?duration=SECONDS" if "audio" in names

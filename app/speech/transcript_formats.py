@@ -310,7 +310,7 @@ def _is_ctm(line: str) -> bool:
     """``recording channel start duration word ...``: the third and fourth fields are times, the fifth a word."""
     fields = line.split()
     return ("\t" not in line and len(fields) >= 5 and bool(_DECIMAL.fullmatch(fields[2]))
-            and bool(_DECIMAL.fullmatch(fields[3])) and not _DECIMAL.fullmatch(fields[4]) and not line.startswith(";;"))
+            and bool(_DECIMAL.fullmatch(fields[3])) and not _DECIMAL.fullmatch(fields[4]))
 
 
 def _read_ctm(lines: list[tuple[int, str]]) -> Read:

@@ -58,8 +58,9 @@ def read_subtitles(text: str) -> Read:
         body: list[str] = []
         for index in range(number, len(lines)):  # by index: slicing the rest per cue made a file of n cues O(n²)
             following = lines[index]
-            # A cue ends at an empty line; YouTube's cues hold lines of one space, which do not end them.
-            if (not following.strip() if not karaoke else not following) or _CUE.match(following):
+            # A cue ends at a blank line; YouTube's karaoke cues hold lines of one space, which do not end them.
+            blank = not following if karaoke else not following.strip()
+            if blank or _CUE.match(following):
                 break
             body.append(following)
         if karaoke:

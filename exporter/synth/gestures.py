@@ -13,6 +13,7 @@ Gestures start 0.1–0.2 s before their word and move with minimum-jerk profiles
 
 from __future__ import annotations
 
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,8 +46,10 @@ HAND_GESTURES: dict[str, tuple[tuple[float, float, float], ...]] = {
 KINDS = tuple(HAND_GESTURES)
 # A beat stroke of amplitude 1 (right side): forearm and hand drop, then come back.
 BEAT = ((0.0, 0.0, -8.0), (0.0, 0.0, -40.0), (20.0, 0.0, 0.0))
-BEAT_DOWN, BEAT_UP = 0.17, 0.24  # seconds to the beat's apex and back
-CONTENT_GESTURE_P = 0.6  # chance that a stressed non-trigger word gets a gesture of its own
+BEAT_DOWN, BEAT_UP = 0.2, 0.28  # seconds to the beat's apex and back
+CONTENT_GESTURE_P = 0.6  # share of stressed non-trigger words that habitually get a gesture of their own
+SKIP_P = 0.05  # chance that a habitual gesture is left out this time
+OTHER_HAND_P = 0.05  # chance that a one-handed gesture is made with the other hand this time
 CONTENT_KINDS = ("you", "spread", "point_away", "raise", "self", "point_down")
 # Human motion statistics these settings were tuned to (15 upper-body joints, hip-centred, 20 FPS; measured
 # by `python -m exporter stats`): mean speed 12-20 cm/s, acceleration 110-180 cm/s², jerk 1,750-2,900 cm/s³.
@@ -89,28 +92,34 @@ def loudness(samples: np.ndarray, n_frames: int, fps: float = BVH_FPS) -> np.nda
     return np.clip((db - reference + 24.0) / 24.0, 0.0, 1.0)
 
 
+def habit(word: str) -> tuple[str, str]:
+    """The gesture kind and hand this speaker habitually uses with ``word`` (a stable hash of the word).
+
+    People have gesture habits: the same word tends to bring the same gesture with the same hand. That
+    makes the corpus's gestures follow from its words (a model can learn them) and still vary: timing,
+    size and now and then another hand change between repetitions.
+    """
+    digest = zlib.crc32(word.lower().encode("utf-8"))
+    kind = TRIGGERS.get(word.lower()) or CONTENT_KINDS[digest % len(CONTENT_KINDS)]
+    side = "head" if kind == "shake" else "both" if kind == "spread" else ("right", "left")[(digest >> 8) % 3 == 0]
+    return kind, side
+
+
 def _word_gestures(words: tuple[SpokenWord, ...], loud: np.ndarray, rng: np.random.Generator) -> list[Gesture]:
     out: list[Gesture] = []
     for word in words:
-        kind = TRIGGERS.get(word.text.lower())
+        trigger = word.text.lower() in TRIGGERS
         frames = slice(int(word.start * BVH_FPS), int(word.end * BVH_FPS) + 1)
-        if kind is None:
-            if word.stress is None or word.filler or rng.random() >= CONTENT_GESTURE_P:
-                continue
-            kind = str(rng.choice(CONTENT_KINDS))
-            amplitude = float(rng.uniform(1.05, 1.5)) * (0.6 + 0.4 * float(loud[frames].max(initial=0.0)))
-        elif rng.random() < 0.1:  # people do not gesture on every trigger word
+        if not trigger and (word.stress is None or word.filler or (zlib.crc32(word.text.lower().encode()) >> 16) % 100 >= 100 * CONTENT_GESTURE_P):
             continue
-        else:
-            amplitude = 1.05 + 0.35 * float(loud[frames].max(initial=0.0))  # louder words, bigger gestures
+        if rng.random() < SKIP_P:  # people do not gesture on every word they habitually gesture on
+            continue
+        kind, side = habit(word.text)
+        if side in ("right", "left") and rng.random() < OTHER_HAND_P:
+            side = "left" if side == "right" else "right"
+        amplitude = float(rng.uniform(0.95, 1.15)) * (1.05 + 0.35 * float(loud[frames].max(initial=0.0)))
         onset = word.start - rng.uniform(0.1, 0.2)
-        if kind == "shake":
-            side = "head"
-        elif kind == "spread":
-            side = "both"
-        else:
-            side = "right" if rng.random() < 0.65 else "left"
-        peak = onset + rng.uniform(0.3, 0.45)
+        peak = onset + rng.uniform(0.35, 0.5)
         hold_end = max(word.end + rng.uniform(0.1, 0.3), peak + 0.05)
         out.append(Gesture(kind, side, onset, peak, hold_end, float(rng.uniform(0.55, 0.75)), amplitude))
     return out
@@ -130,7 +139,7 @@ def _gesture_track(gestures: list[Gesture], kinds: tuple[str, ...], t: np.ndarra
         else:
             times.append(g.onset)
             values.append(np.zeros(len(kinds)))
-        peak = max(g.peak, times[-1] + 0.25)
+        peak = max(g.peak, times[-1] + 0.35)
         for key, value in ((peak, target), (max(g.hold_end, peak + 0.05), target), (max(g.hold_end, peak + 0.05) + g.release, np.zeros(len(kinds)))):
             times.append(key)
             values.append(value)
@@ -186,7 +195,7 @@ def _beats(words: tuple[SpokenWord, ...], loud: np.ndarray, t: np.ndarray, rng: 
             hands[:, 0] += bump
         if mode in (1, 2):
             hands[:, 1] += bump
-        nods += size * stroke(t, apex, down=0.14, up=0.24)
+        nods += size * stroke(t, apex, down=0.18, up=0.26)
     return hands, nods
 
 
@@ -264,7 +273,7 @@ def _idle(angles: np.ndarray, t: np.ndarray, rng: np.random.Generator, j: dict[s
     angles[:, j["Head"], 2] += 3.0 * drift[:, 1]
     # Motion capture is never still: small variability of every arm joint, faster than the sway.
     for name in ARM + tuple(a.replace("Right", "Left") for a in ARM):
-        angles[:, j[name]] += 1.7 * slow_noise(rng, n, BVH_FPS, 2.0, dims=3)
+        angles[:, j[name]] += 1.0 * slow_noise(rng, n, BVH_FPS, 2.0, dims=3)
     root = np.zeros((n, 3))
     root[:, 0] = 1.2 * sway[:, 4]
     root[:, 1] = HIP_HEIGHT + 0.15 * breath

@@ -33,8 +33,11 @@ def test_evaluate_genea_folder_table(corpus: Path, bundles: list[Path]) -> None:
     table = evaluate(models, corpus, samples=4, segment_seconds=5.0, seed=0)
     assert table["samples"] == 4
     assert set(table) >= {"ground_truth", "model", "mean_pose", "other"}
-    for row in ("ground_truth", "model", "mean_pose", "other"):
+    for row in ("ground_truth", "mean_pose"):
         assert set(table[row]) == {"speed", "acceleration", "jerk", "rmse", "fgd"}
+    for row in ("model", "other"):  # generators also say how far apart two seeds' motions are
+        assert set(table[row]) == {"speed", "acceleration", "jerk", "rmse", "fgd", "seeds_apart"}
+        assert table[row]["seeds_apart"]["mean"] > 0.0
     assert table["ground_truth"]["rmse"] == {"mean": 0.0, "std": 0.0}
     # FGD: the ground truth against itself is 0; a motionless mean pose is far from it.
     assert table["ground_truth"]["fgd"] == pytest.approx(0.0, abs=1e-6)

@@ -18,7 +18,8 @@ from exporter.__main__ import main as exporter_main
 from exporter.metrics import acceleration, jerk
 from exporter.synth import clip_durations, synth_corpus
 from exporter.synth.envelopes import keyframe_track, minimum_jerk
-from exporter.synth.gestures import BVH_FPS, _word_gestures, gesture_motion, loudness
+from exporter.metrics import rmse
+from exporter.synth.gestures import BVH_FPS, _word_gestures, gesture_motion, habit, loudness
 from exporter.synth.skeleton import demo_skeleton, rest_angles
 from exporter.synth.speech import SAMPLE_RATE, EspeakVoice, Speech, espeak_path, speak
 
@@ -251,3 +252,26 @@ def test_synth_corpus_with_espeak_is_consistent(tmp_path: Path) -> None:
     assert words and words[-1]["end"] <= len(samples) / SAMPLE_RATE
     again = synth_corpus(tmp_path / "again", minutes=0.1, seed=1, speech="espeak")
     assert again[0].read_bytes() == wavs[0].read_bytes()
+
+
+def test_the_same_word_brings_the_same_gesture_with_the_same_hand() -> None:
+    assert habit("house") == habit("House")  # a habit of the word, not of its spelling in the sentence
+    assert habit("you") == ("you", "right") or habit("you") == ("you", "left")
+    assert habit("all") == ("spread", "both") and habit("no")[0] == "shake"
+    kinds = {habit(w)[0] for w in "house car dinner music movie weekend garden city river coffee".split()}
+    assert len(kinds) >= 3  # content words do not all share one gesture
+
+
+def test_motion_follows_from_the_speech(long_clip: tuple[Speech, Motion]) -> None:
+    """Two motions drawn for the same speech are much closer to each other than to the mean pose.
+
+    A model trained on the corpus can only beat the mean pose by as much as the speech decides the motion:
+    if half the motion were chance (which hand, which gesture), no model could come near the truth.
+    """
+    speech, _ = long_clip
+    draws = [gesture_motion(speech, 60.0, np.random.default_rng(seed)) for seed in (1, 2)]
+    first, second = (feature_positions(motion_features(m), m) for m in draws)
+    spread = rmse(first, np.broadcast_to(first.mean(axis=0), first.shape))
+    # Expected error of the best possible predictor (the mean of the two draws' distribution) vs the mean pose.
+    assert rmse(first, second) / np.sqrt(2) < 0.6 * spread
+    assert rmse(first, second) > 0.1 * spread  # and still not the same motion twice

@@ -133,7 +133,7 @@ def torch_eager(store: Path, model_name: str, seconds: float, repeat: int) -> di
     dims = model.manifest["features"]
     speech = SpeechFeatures(rng.standard_normal((frames, dims["text_dim"]), dtype=np.float32),
                             rng.standard_normal((frames, dims["audio_dim"]), dtype=np.float32), seconds)
-    noise = torch.from_numpy(noise_for(1, frames, model.noise_dim))[None]
+    noise = torch.from_numpy(noise_for(1, frames, model.noise_dim, model.noise_correlation))[None]
     text, audio = torch.from_numpy(speech.text)[None], torch.from_numpy(speech.audio)[None]
 
     def timed(step: Callable[[], object]) -> float:

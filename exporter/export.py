@@ -82,7 +82,7 @@ def read_run(folder: Path) -> TrainedRun:
         raise ExporterError(f"{checkpoint_path} not found: is {folder} a run folder written by `exporter train`?")
     checkpoint = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
     state = _required(checkpoint, "generator", checkpoint_path)
-    config = ModelConfig.from_dict(dict(_required(checkpoint, "model_config", checkpoint_path)))
+    config = ModelConfig.from_saved(_required(checkpoint, "model_config", checkpoint_path))
     stats_path = folder / "stats.json"
     if not stats_path.is_file():
         raise ExporterError(f"{stats_path} not found (normalisation statistics); re-run `exporter train`.")
@@ -219,6 +219,7 @@ def build_manifest(
         "window": {"past": c.past, "future": c.future, "edges": GRAPH_EDGES},
         "previous_poses": c.previous_poses,
         "noise_dim": c.noise_dim,
+        "noise_correlation": c.noise_correlation,
         "speech_dim": SPEECH_DIM,
         "features": {
             "audio_kind": c.audio_kind, "audio_dim": c.audio_dim, "sample_rate": SAMPLE_RATE, "n_mfcc": N_MFCC,
@@ -298,7 +299,7 @@ def parity_inputs(config: ModelConfig, frames: int, seed: int) -> SpeechFeatures
 
 def torch_rollout(generator: GestureGenerator, speech: SpeechFeatures, seed: int, scale: np.ndarray, mean: np.ndarray) -> np.ndarray:
     """Reference: GestureGenerator.generate from the mean pose, denormalised: (frames, 45) float64 radians."""
-    noise = noise_for(seed, speech.frames, generator.config.noise_dim)
+    noise = noise_for(seed, speech.frames, generator.config.noise_dim, generator.config.noise_correlation)
     with torch.no_grad():
         poses = generator.eval().generate(
             torch.from_numpy(speech.text)[None], torch.from_numpy(speech.audio)[None], torch.from_numpy(noise)[None]

@@ -61,6 +61,8 @@ class ModelConfig:
     audio_kind: str = "mfcc"  # mfcc | mel | prosody | mfcc+prosody | mel+prosody
     audio_dim: int = 26  # must match audio_kind (use ModelConfig.for_audio(kind) to set both)
     noise_dim: int = 20
+    # AR(1) correlation of the noise from frame to frame (app.inference.generator.correlated); 0 = white.
+    noise_correlation: float = 0.9
     past: int = 10  # speech frames before the current one in each window
     future: int = 20  # the current frame and the 19 after it
     previous_poses: int = 3  # poses fed back to FiLM
@@ -98,6 +100,11 @@ class ModelConfig:
         if "audio_kind" in data and "audio_dim" not in data:
             data = {**data, "audio_dim": audio_dims()[data["audio_kind"]]}
         return cls(**data)
+
+    @classmethod
+    def from_saved(cls, data: dict[str, Any]) -> ModelConfig:
+        """From a checkpoint or a bundle: those written before ``noise_correlation`` existed had white noise."""
+        return cls.from_dict({"noise_correlation": 0.0} | dict(data))
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -21,7 +21,7 @@ import torch
 from onnx import numpy_helper
 
 from app.inference.bundle import BUNDLE_FILES, MANIFEST, POSE_DECODER, SPEECH_ENCODER, hash_files, verify_bundle
-from app.inference.generator import GestureModel
+from app.inference.generator import GestureModel, noise_for
 from exporter.errors import ExporterError
 from exporter.export import (
     GRAPH_EDGES, GRAPH_FILES, PARITY_FRAMES, PARITY_TOLERANCE, write_manifest, check_parity, export_graphs, parity_inputs,
@@ -45,7 +45,8 @@ def generator_from_bundle(folder: Path) -> GestureGenerator:
     manifest = verify_bundle(folder)
     if "model" not in manifest:
         raise ExporterError(f"{folder / MANIFEST} has no 'model' configuration; it cannot be rebuilt in torch.")
-    generator = GestureGenerator(ModelConfig.from_dict(dict(manifest["model"]))).eval()
+    saved = dict(manifest["model"]) | {"noise_correlation": manifest.get("noise_correlation", 0.0)}
+    generator = GestureGenerator(ModelConfig.from_saved(saved)).eval()
     expected = generator.state_dict()
     state: dict[str, np.ndarray] = {}
     for graph in (SPEECH_ENCODER, POSE_DECODER):
@@ -64,8 +65,8 @@ def _check_encoder(generator: GestureGenerator, model: GestureModel, folder: Pat
     """The weights read back must give the bundle's own speech code (catches a wrong weight order)."""
     speech = parity_inputs(generator.config, CHECK_FRAMES, seed=0)
     onnx_code = model.encode(speech, seed=0)
-    noise = torch.from_numpy(np.random.default_rng(0).standard_normal((1, CHECK_FRAMES, generator.config.noise_dim),
-                                                                        dtype=np.float32))
+    c = generator.config
+    noise = torch.from_numpy(noise_for(0, CHECK_FRAMES, c.noise_dim, c.noise_correlation))[None]
     with torch.no_grad():
         torch_code = generator.encode_speech(torch.from_numpy(speech.text)[None], torch.from_numpy(speech.audio)[None],
                                              noise)[0].numpy()

@@ -30,6 +30,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
+from app.inference.generator import correlated, noise_for
 from exporter.errors import ExporterError
 from exporter.model import (
     GestureDiscriminator,
@@ -166,7 +167,8 @@ def train_step(
     mc = gen.config
     real = batch.motion  # (B, L, 45) normalised
     # Padding outside the clip carries no noise, as encode_speech pads text, audio and noise with zeros.
-    noise = torch.randn(batch.text.shape[:2] + (mc.noise_dim,), device=real.device) * batch.inside
+    white = torch.randn(batch.text.shape[:2] + (mc.noise_dim,))
+    noise = torch.from_numpy(correlated(white.numpy(), mc.noise_correlation)).to(real.device) * batch.inside
     context = gen.speech_input(batch.text, batch.audio, noise)  # (B, L + 29, input_dim)
     fake = gen(context, batch.previous, real, feedback, naive=config.encoder == "naive")  # (B, L, 45)
     text, audio = segment_speech(batch, mc)
@@ -211,7 +213,7 @@ def validate(gen: GestureGenerator, clips: list[Clip], seed: int, fps: int, devi
     frames = 0
     for i, clip in enumerate(clips):
         n = len(clip.motion)
-        noise = np.random.default_rng([seed, i]).standard_normal((n, gen.config.noise_dim), dtype=np.float32)
+        noise = noise_for([seed, i], n, gen.config.noise_dim, gen.config.noise_correlation)
         inputs = (torch.from_numpy(a)[None].to(device) for a in (clip.text, clip.audio, noise))
         pred = gen.generate(*inputs)[0]  # (T, 45)
         true = torch.from_numpy(clip.motion).to(device)
@@ -283,7 +285,9 @@ def train(
         if not (checkpoints / "last.pt").is_file():
             raise ExporterError(f"--resume: no checkpoint at {checkpoints / 'last.pt'}")
         state = load_checkpoint(checkpoints / "last.pt")
-        config = TrainConfig.from_dict(state["train_config"])
+        saved = dict(state["train_config"])
+        saved["model"] = ModelConfig.from_saved(saved["model"]).to_dict()  # runs from before the noise setting
+        config = TrainConfig.from_dict(saved)
     if epochs is not None:
         config = replace(config, epochs=epochs)
     dataset = read_dataset_json(features)

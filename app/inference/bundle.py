@@ -110,6 +110,9 @@ def check_manifest(manifest: Mapping[str, Any], *, where: str = MANIFEST) -> Non
     for name in BUNDLE_FILES:
         if name not in manifest["files"]:
             raise InvalidBundle(f"{where}: files.{name!r} (its sha256) is missing; re-export the bundle.")
+    correlation = manifest.get("noise_correlation", 0.0)  # optional: bundles before it have white noise
+    if isinstance(correlation, bool) or not isinstance(correlation, (int, float)) or not 0.0 <= correlation < 1.0:
+        raise InvalidBundle(f"{where}: noise_correlation must be a number in [0, 1), not {correlation!r}.")
     dims = {"joints": len(manifest["joints"]) * 3, "mean_pose": len(manifest["mean_pose"])}
     for key, dim in dims.items():
         if dim != manifest["pose_dim"]:

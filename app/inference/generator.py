@@ -59,9 +59,31 @@ def encoder_blocks(frames: int, first: int = FIRST_BLOCK, size: int = ENCODER_BL
         start, step = start + step, size
 
 
-def noise_for(seed: int, frames: int, dim: int) -> np.ndarray:
-    """The generator's noise for a seed (contract: one standard-normal draw of shape (frames, dim))."""
-    return np.random.default_rng(seed).standard_normal((frames, dim), dtype=np.float32)
+def noise_for(seed: int | list[int], frames: int, dim: int, correlation: float = 0.0) -> np.ndarray:
+    """The generator's noise for a seed (contract: one standard-normal draw of shape (frames, dim), then
+    ``correlated`` along the frames with the bundle's ``noise_correlation``)."""
+    return correlated(np.random.default_rng(seed).standard_normal((frames, dim), dtype=np.float32), correlation)
+
+
+def correlated(white: np.ndarray, correlation: float, last: np.ndarray | None = None) -> np.ndarray:
+    """Unit-variance AR(1) noise from white rows (axis -2 is time): n_t = ρ n_{t-1} + √(1 - ρ²) w_t.
+
+    Why: white noise in every frame makes the generator's output tremble from frame to frame; noise that
+    drifts (ρ = 0.9: about half a second at 20 FPS) varies the gestures instead. It is causal, so live input
+    continues it from ``last`` (the row before ``white``); without ``last`` the first row is w_0 itself, the
+    stationary start. ρ = 0 returns ``white`` unchanged (bundles from before the setting).
+    """
+    if correlation == 0.0 or white.shape[-2] == 0:
+        return white
+    out = np.empty_like(white)
+    gain = np.float32(np.sqrt(1.0 - correlation * correlation))
+    rho = np.float32(correlation)
+    previous = white[..., 0, :] if last is None else rho * last + gain * white[..., 0, :]
+    out[..., 0, :] = previous
+    for t in range(1, white.shape[-2]):
+        previous = rho * previous + gain * white[..., t, :]
+        out[..., t, :] = previous
+    return out
 
 
 class GestureModel:
@@ -87,6 +109,7 @@ class GestureModel:
         self.template = template
         self.text_encoder = text_encoder
         self.noise_dim: int = int(manifest["noise_dim"])
+        self.noise_correlation: float = float(manifest.get("noise_correlation", 0.0))
         self.pose_dim: int = int(manifest["pose_dim"])
         self.previous_poses: int = int(manifest["previous_poses"])
         self.past: int = int(manifest["window"]["past"])
@@ -178,7 +201,7 @@ class GestureModel:
         A consumer that stops early leaves at most ``lanes`` blocks computed for nothing.
         """
         frames = speech.frames
-        noise = noise_for(seed, frames, self.noise_dim)  # one draw for the utterance: seeds do not depend on blocks
+        noise = noise_for(seed, frames, self.noise_dim, self.noise_correlation)  # one draw for the utterance: seeds do not depend on blocks
         todo = deque(encoder_blocks(frames, first, size))
         ahead: deque[Future[np.ndarray]] = deque()
         try:

@@ -18,7 +18,7 @@ import numpy as np
 import soxr
 
 from app.errors import InvalidAudio, InvalidTranscript, OverLimit
-from app.inference.generator import GestureModel, PoseLoop
+from app.inference.generator import GestureModel, PoseLoop, correlated
 from app.speech.acoustic import audio_frames_at
 from app.speech.audio import (
     HOP, MAX_CHANNELS, MAX_FLOAT_PEAK, MAX_SAMPLE_RATE, MIN_SAMPLE_RATE, SAMPLE_RATE, downmix, frame_count,
@@ -145,8 +145,9 @@ class LiveGenerator:
 
     def _grow_noise(self, rows: int) -> None:
         if rows > len(self._noise):
-            self._noise.extend(self._noise_rng.standard_normal((rows - len(self._noise), self.model.noise_dim),
-                                                                dtype=np.float32))
+            white = self._noise_rng.standard_normal((rows - len(self._noise), self.model.noise_dim), dtype=np.float32)
+            last = self._noise.view[len(self._noise) - 1] if len(self._noise) else None
+            self._noise.extend(correlated(white, self.model.noise_correlation, last))
 
     def _text_rows(self, first: int, stop: int, frames: int) -> np.ndarray:
         """Normalised text rows [first, stop) from the words known now (offline: TextFrames)."""

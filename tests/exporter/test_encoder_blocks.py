@@ -26,7 +26,8 @@ from tests.fixtures.tiny_bundle import build_tiny_text_encoder
 
 def torch_code(generator: GestureGenerator, speech: export.SpeechFeatures, seed: int) -> np.ndarray:
     """The reference: the whole utterance through torch, the graph's edges padded by encode_speech."""
-    noise = torch.from_numpy(noise_for(seed, speech.frames, generator.config.noise_dim))[None]
+    c = generator.config
+    noise = torch.from_numpy(noise_for(seed, speech.frames, c.noise_dim, c.noise_correlation))[None]
     with torch.no_grad():
         return generator.encode_speech(torch.from_numpy(np.asarray(speech.text))[None],
                                        torch.from_numpy(speech.audio)[None], noise)[0].numpy()

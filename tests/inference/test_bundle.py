@@ -86,6 +86,13 @@ def test_verify_bundle_wrong_type_is_refused(tiny_bundle: Path) -> None:
         verify_bundle(tiny_bundle)
 
 
+@pytest.mark.parametrize("correlation", [1.0, -0.1, "0.9", True, None])
+def test_verify_bundle_noise_correlation_outside_0_to_1_is_refused(tiny_bundle: Path, correlation: object) -> None:
+    _edit_manifest(tiny_bundle, lambda m: m.update(noise_correlation=correlation))
+    with pytest.raises(InvalidBundle, match="noise_correlation must be a number in \\[0, 1\\)"):
+        verify_bundle(tiny_bundle)
+
+
 def test_verify_bundle_broken_json(tiny_bundle: Path) -> None:
     (tiny_bundle / MANIFEST).write_text("{not json")
     with pytest.raises(InvalidBundle, match="not readable JSON"):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from app.inference import GestureModel, SpeechFeatures
-from app.inference.generator import noise_for
+from app.inference.generator import correlated, noise_for
 
 
 @pytest.fixture
@@ -120,3 +120,26 @@ def test_generate_empty_speech_yields_nothing(model: GestureModel) -> None:
 def test_noise_for_is_the_contract_draw() -> None:
     expected = np.random.default_rng(5).standard_normal((10, 4), dtype=np.float32)
     np.testing.assert_array_equal(noise_for(5, 10, 4), expected)
+
+
+def test_correlated_noise_drifts_with_unit_variance() -> None:
+    white = np.random.default_rng(0).standard_normal((20_000, 3), dtype=np.float32)
+    noise = correlated(white, 0.9)
+    assert noise.std(axis=0) == pytest.approx([1.0] * 3, abs=0.05)  # each frame still a standard normal
+    lag1 = (noise[1:] * noise[:-1]).mean(axis=0) / noise.var(axis=0)
+    assert lag1 == pytest.approx([0.9] * 3, abs=0.02)
+    assert np.abs(np.diff(noise, axis=0)).mean() < 0.5 * np.abs(np.diff(white, axis=0)).mean()  # it drifts
+    np.testing.assert_array_equal(noise[0], white[0])  # the stationary start
+    np.testing.assert_array_equal(correlated(white, 0.0), white)  # bundles from before the setting
+    np.testing.assert_array_equal(noise_for(5, 10, 4, 0.9), correlated(noise_for(5, 10, 4), 0.9))
+
+
+def test_correlated_noise_continues_from_the_last_row() -> None:
+    """Live input makes the noise in pieces; the pieces must be the one offline draw."""
+    white = np.random.default_rng(1).standard_normal((50, 4), dtype=np.float32)
+    whole = correlated(white, 0.8)
+    first = correlated(white[:17], 0.8)
+    rest = correlated(white[17:], 0.8, last=first[-1])
+    np.testing.assert_allclose(np.concatenate([first, rest]), whole, rtol=0, atol=1e-6)
+    batched = correlated(np.stack([white, white[::-1]]), 0.8)  # time is axis -2, whatever comes before it
+    np.testing.assert_allclose(batched[0], whole, atol=1e-6)

@@ -42,6 +42,7 @@ from app.inference.bundle import (
 )
 from app.inference.features import SpeechFeatures
 from app.inference.generator import GestureModel, noise_for
+from app.inference.smoothing import Smoother
 from app.speech.audio import FPS, HOP, SAMPLE_RATE
 from exporter.dataset import audio_statistics
 from exporter.errors import ExporterError
@@ -312,6 +313,8 @@ def check_parity(generator: GestureGenerator, bundle: Path, frames: int = PARITY
     model = GestureModel.load(bundle, threads=1)
     speech = parity_inputs(generator.config, frames, seed)
     expected = torch_rollout(generator, speech, seed, model._scale, model._mean)
+    smoother = Smoother(model.smoothing, model.pose_dim)  # what the runtime sends is smoothed; the network is not
+    expected = np.concatenate([smoother.push(expected), smoother.finish()])
     actual = model.generate_all(speech, seed)
     return float(np.max(np.abs(actual - expected)))
 
@@ -319,8 +322,12 @@ def check_parity(generator: GestureGenerator, bundle: Path, frames: int = PARITY
 # -- command ----------------------------------------------------------------------------------------
 
 
-def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, version: str = "1.0.0", force: bool = False) -> float:
-    """Export RUN to the bundle `out`; returns the parity figure. Raises ExporterError on any failure (nothing written)."""
+def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, version: str = "1.0.0", force: bool = False,
+                  smoothing: float = 0.0) -> float:
+    """Export RUN to the bundle `out`; returns the parity figure. Raises ExporterError on any failure (nothing written).
+
+    ``smoothing``: σ in frames of the Gaussian the runtime applies to the poses it sends (0: none).
+    """
     out = Path(out)
     if out.exists() and not force:
         raise ExporterError(f"{out} exists; pass --force to replace it or choose another --out.")
@@ -340,6 +347,7 @@ def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, versi
         export_graphs(generator, staging)
         shutil.copyfile(run.skeleton, staging / SKELETON)
         manifest = build_manifest(run, name or out.name, version, text_encoder, hash_files(staging, GRAPH_FILES))
+        manifest["smoothing_sigma"] = smoothing
         write_manifest(staging, manifest)
         parity = check_parity(generator, staging)
         print(f"parity: max |torch - onnxruntime| = {parity:.3e} rad over {PARITY_FRAMES} frames (tolerance {PARITY_TOLERANCE:g})")
@@ -366,11 +374,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--name", help="model name in the manifest (default: the --out folder's name)")
     parser.add_argument("--version", default="1.0.0", help="model version in the manifest")
     parser.add_argument("--force", action="store_true", help="replace an existing bundle at --out")
+    parser.add_argument("--smoothing-sigma", type=float, default=0.0,
+                        help="σ in frames of a Gaussian over the poses the service sends (default 0: none)")
 
 
 def run(args: argparse.Namespace) -> int:
     try:
-        export_bundle(args.run, args.out, name=args.name, version=args.version, force=args.force)
+        export_bundle(args.run, args.out, name=args.name, version=args.version, force=args.force,
+                      smoothing=args.smoothing_sigma)
     except (ExporterError, GestureError) as exc:  # a bundle the runtime refuses is a failed export, not a crash
         print(f"export failed: {exc}", file=sys.stderr)
         return 1

@@ -31,6 +31,8 @@ OPTIONAL_FILES = (POSE_ROLLOUT,)
 # Files of a text-encoder folder (written by `exporter text-encoder`), hashed in the manifest.
 TEXT_ENCODER_FILES = ("model.onnx", "tokenizer.json", "encoder.json")
 
+# Output smoothing longer than this (3 σ = 0.75 s of look-ahead at 20 FPS) would delay live frames noticeably.
+MAX_SMOOTHING_SIGMA = 5.0
 # Required keys and the JSON type each must have; nested dicts are checked one level down.
 REQUIRED: dict[str, type | tuple[type, ...]] = {
     "schema_version": int,
@@ -113,6 +115,10 @@ def check_manifest(manifest: Mapping[str, Any], *, where: str = MANIFEST) -> Non
     correlation = manifest.get("noise_correlation", 0.0)  # optional: bundles before it have white noise
     if isinstance(correlation, bool) or not isinstance(correlation, (int, float)) or not 0.0 <= correlation < 1.0:
         raise InvalidBundle(f"{where}: noise_correlation must be a number in [0, 1), not {correlation!r}.")
+    sigma = manifest.get("smoothing_sigma", 0.0)  # optional: frames of Gaussian smoothing of the output
+    if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not 0.0 <= sigma <= MAX_SMOOTHING_SIGMA:
+        raise InvalidBundle(f"{where}: smoothing_sigma must be a number of frames in [0, {MAX_SMOOTHING_SIGMA:g}], "
+                            f"not {sigma!r}.")
     dims = {"joints": len(manifest["joints"]) * 3, "mean_pose": len(manifest["mean_pose"])}
     for key, dim in dims.items():
         if dim != manifest["pose_dim"]:

@@ -35,6 +35,7 @@ from app.inference.bundle import (
     verify_bundle,
 )
 from app.inference.features import FeatureExtractor, SpeechFeatures
+from app.inference.smoothing import Smoother
 from app.motion.joints import select_joints
 from app.motion.bvh import Motion, read_bvh
 from app.speech.audio import Audio
@@ -110,6 +111,7 @@ class GestureModel:
         self.text_encoder = text_encoder
         self.noise_dim: int = int(manifest["noise_dim"])
         self.noise_correlation: float = float(manifest.get("noise_correlation", 0.0))
+        self.smoothing: float = float(manifest.get("smoothing_sigma", 0.0))  # frames; 0 = the raw rollout
         self.pose_dim: int = int(manifest["pose_dim"])
         self.previous_poses: int = int(manifest["previous_poses"])
         self.past: int = int(manifest["window"]["past"])
@@ -255,10 +257,15 @@ class GestureModel:
         when the consumer asks, so a streaming response sends one block while the next is not yet made.
         ``alone``: see :meth:`encode_blocks` (a server passes whether other requests are in progress).
         """
-        loop = PoseLoop(self)
+        loop, smoother = PoseLoop(self), Smoother(self.smoothing, self.pose_dim)
         for encoded in self.encode_blocks(speech, seed, alone=alone):
             for start in range(0, len(encoded), block):
-                yield loop.run(encoded[start : start + block])
+                poses = smoother.push(loop.run(encoded[start : start + block]))
+                if len(poses):
+                    yield poses
+        rest = smoother.finish()
+        if len(rest):
+            yield rest
 
     def generate_all(self, speech: SpeechFeatures, seed: int) -> np.ndarray:
         """The whole rollout as one (frames, pose_dim) float64 array."""

@@ -3,7 +3,8 @@
 A :class:`LiveGenerator` takes raw PCM chunks of any length and word lists at any time, and gives back
 every pose whose inputs are complete. Frame t's speech code reads input frames t - past .. t + future - 1,
 and audio frame i reads samples up to (i + 1) × HOP, so pose t leaves as soon as the samples up to
-(t + future) × HOP have arrived: the model's look-ahead (1 s at 20 FPS) is the floor of the delay.
+(t + future) × HOP have arrived: the model's look-ahead (1 s at 20 FPS), plus the frames a smoothing bundle
+holds back (app.inference.smoothing), is the floor of the delay.
 Every step is the offline one (soxr's stream is bit-identical to its one-shot resampling, audio rows use
 the offline framing, noise is the same single draw, text vectors use the same word windows), so when the
 words arrive before their frames are due the poses equal the offline rollout.
@@ -19,6 +20,7 @@ import soxr
 
 from app.errors import InvalidAudio, InvalidTranscript, OverLimit
 from app.inference.generator import GestureModel, PoseLoop, correlated
+from app.inference.smoothing import Smoother
 from app.speech.acoustic import audio_frames_at
 from app.speech.audio import (
     HOP, MAX_CHANNELS, MAX_FLOAT_PEAK, MAX_SAMPLE_RATE, MIN_SAMPLE_RATE, SAMPLE_RATE, downmix, frame_count,
@@ -62,6 +64,7 @@ class LiveGenerator:
         self.words: list[Word] = []
         self._vectors: WordVectors | None = None
         self._loop = PoseLoop(model)
+        self._smoother = Smoother(model.smoothing, model.pose_dim)  # holds back its radius of frames
         self.made = 0  # poses made so far
         self.finished = False
 
@@ -111,7 +114,7 @@ class LiveGenerator:
         self.finished = True
         if self._resampler is not None:
             self._samples.extend(self._resampler.resample_chunk(np.zeros(0, dtype=np.float32), last=True)[:, None])
-        return self._advance(final=True)
+        return np.concatenate([self._advance(final=True), self._smoother.finish()])
 
     @property
     def total_frames(self) -> int | None:
@@ -128,14 +131,14 @@ class LiveGenerator:
         # Poses whose window of input frames is complete.
         stop = rows if final else max(0, rows - (self.model.future - 1))
         if stop <= self.made:
-            return np.empty((0, self.model.pose_dim))
+            return np.empty((0, self.model.pose_dim))  # nothing new for the smoother either
         need = min(rows, stop + self.model.future - 1)
         self._grow_noise(need)
         lo = max(0, self.made - self.model.past)
         text = _FromRow(lo, self._text_rows(lo, need, rows))
         encoded = self.model.encode_range(text, self._audio.view, self._noise.view, self.made, stop, rows)
         self.made = stop
-        return self._loop.run(encoded)
+        return self._smoother.push(self._loop.run(encoded))
 
     def _audio_rows(self, samples: np.ndarray, first: int, stop: int) -> np.ndarray:
         f = self._features

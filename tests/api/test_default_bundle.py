@@ -37,7 +37,8 @@ def test_default_bundle_records_its_evaluation() -> None:
     for bundle in BUNDLES:
         table = json.loads((bundle / "manifest.json").read_text())["metrics"]["evaluation"]
         for row in ("ground_truth", "model", "mean_pose"):
-            assert set(table[row]) == {"acceleration", "jerk", "rmse"}
+            assert set(table[row]) >= {"speed", "acceleration", "jerk", "rmse", "fgd"}
+        assert table["model"]["seeds_apart"]["mean"] > 0
 
 
 @pytest.fixture(scope="module")

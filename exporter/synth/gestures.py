@@ -2,9 +2,9 @@
 
 So that a model (and its no-text / no-audio ablations) has something to learn from each modality:
 - text: trigger words start gestures keyed to their times ("I" hand to chest, "you" arm forward, "all"
-  both arms spread, "no" head shake, "this" point down, "that" point away, "up" raise the hand); other
-  stressed content words now and then get a smaller gesture of any kind, with either hand, as people
-  gesture on more than keywords (each with preparation, stroke, hold and retraction);
+  both arms spread, "no" head shake, "this" point down, "that" point away, "up" raise the hand); most
+  stressed content words get a gesture too, as people gesture on more than keywords: each word its own
+  habitual kind and hand (see ``habit``), each gesture with preparation, stroke, hold and retraction;
 - audio: beats (a quick down-up stroke of forearm and hand, a head nod) on stressed syllables, their size
   measured from the waveform's loudness there; the arms rise into gesture space while someone speaks;
 - neither: breathing, slow sway and small variability of the arms, as in motion capture.
@@ -92,15 +92,21 @@ def loudness(samples: np.ndarray, n_frames: int, fps: float = BVH_FPS) -> np.nda
     return np.clip((db - reference + 24.0) / 24.0, 0.0, 1.0)
 
 
-def habit(word: str) -> tuple[str, str]:
-    """The gesture kind and hand this speaker habitually uses with ``word`` (a stable hash of the word).
+def habit(word: str) -> tuple[str, str] | None:
+    """The gesture kind and hand this speaker habitually uses with ``word``, or None for a content word they
+    do not gesture on (a stable hash of the word decides).
 
     People have gesture habits: the same word tends to bring the same gesture with the same hand. That
     makes the corpus's gestures follow from its words (a model can learn them) and still vary: timing,
-    size and now and then another hand change between repetitions.
+    size and now and then the hand, or the gesture itself, change between repetitions.
     """
-    digest = zlib.crc32(word.lower().encode("utf-8"))
-    kind = TRIGGERS.get(word.lower()) or CONTENT_KINDS[digest % len(CONTENT_KINDS)]
+    key = word.lower()
+    digest = zlib.crc32(key.encode("utf-8"))
+    kind = TRIGGERS.get(key)
+    if kind is None:
+        if (digest >> 16) % 100 >= 100 * CONTENT_GESTURE_P:
+            return None
+        kind = CONTENT_KINDS[digest % len(CONTENT_KINDS)]
     side = "head" if kind == "shake" else "both" if kind == "spread" else ("right", "left")[(digest >> 8) % 3 == 0]
     return kind, side
 
@@ -108,15 +114,16 @@ def habit(word: str) -> tuple[str, str]:
 def _word_gestures(words: tuple[SpokenWord, ...], loud: np.ndarray, rng: np.random.Generator) -> list[Gesture]:
     out: list[Gesture] = []
     for word in words:
-        trigger = word.text.lower() in TRIGGERS
-        frames = slice(int(word.start * BVH_FPS), int(word.end * BVH_FPS) + 1)
-        if not trigger and (word.stress is None or word.filler or (zlib.crc32(word.text.lower().encode()) >> 16) % 100 >= 100 * CONTENT_GESTURE_P):
+        plan = habit(word.text)
+        trigger = word.text.lower() in TRIGGERS  # trigger words gesture even unstressed
+        if plan is None or (not trigger and (word.stress is None or word.filler)):
             continue
         if rng.random() < SKIP_P:  # people do not gesture on every word they habitually gesture on
             continue
-        kind, side = habit(word.text)
+        kind, side = plan
         if side in ("right", "left") and rng.random() < OTHER_HAND_P:
             side = "left" if side == "right" else "right"
+        frames = slice(int(word.start * BVH_FPS), int(word.end * BVH_FPS) + 1)
         amplitude = float(rng.uniform(0.95, 1.15)) * (1.05 + 0.35 * float(loud[frames].max(initial=0.0)))
         onset = word.start - rng.uniform(0.1, 0.2)
         peak = onset + rng.uniform(0.35, 0.5)

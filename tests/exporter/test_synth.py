@@ -255,11 +255,12 @@ def test_synth_corpus_with_espeak_is_consistent(tmp_path: Path) -> None:
 
 
 def test_the_same_word_brings_the_same_gesture_with_the_same_hand() -> None:
-    assert habit("house") == habit("House")  # a habit of the word, not of its spelling in the sentence
-    assert habit("you") == ("you", "right") or habit("you") == ("you", "left")
-    assert habit("all") == ("spread", "both") and habit("no")[0] == "shake"
-    kinds = {habit(w)[0] for w in "house car dinner music movie weekend garden city river coffee".split()}
-    assert len(kinds) >= 3  # content words do not all share one gesture
+    assert habit("House") == habit("house")  # a habit of the word, not of its spelling in the sentence
+    assert habit("you") in {("you", "right"), ("you", "left")}
+    assert habit("all") == ("spread", "both") and habit("no") == ("shake", "head")
+    plans = [habit(w) for w in "house car dinner music movie weekend garden city river coffee computer".split()]
+    assert len({p[0] for p in plans if p}) >= 3  # content words do not all share one gesture
+    assert 0 < plans.count(None) < len(plans)  # and some get none
 
 
 def test_motion_follows_from_the_speech(long_clip: tuple[Speech, Motion]) -> None:

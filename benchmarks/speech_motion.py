@@ -20,14 +20,14 @@ from app.inference import GestureModel
 from app.motion.kinematics import feature_positions
 from app.speech.audio import decode_wav
 from app.speech.transcripts import parse_transcript
-from exporter.metrics import acceleration, jerk, speed
+from exporter.metrics import acceleration, hands_apart, jerk, speed
 
 TRINITY = {"acceleration": 144.7, "jerk": 2322.0}  # the paper's Table II, ground truth
 FROZEN_DEG_PER_S = 0.2  # a joint that turns less than a degree in five seconds of speech is not moving
 
 
 def speech_motion(model: GestureModel, wav: Path, transcript: Path, seeds: int) -> dict:
-    """Mean figures over ``seeds`` runs, the slowest joint's travel and the distance between seeds 1 and 2."""
+    """Mean figures over ``seeds`` runs, the slowest joint's turning and how far apart seeds 1 and 2 move the hands."""
     audio = decode_wav(wav.read_bytes())
     words = parse_transcript(transcript.read_bytes(), duration=audio.duration)
     features = model.speech_features(audio, words)
@@ -44,7 +44,7 @@ def speech_motion(model: GestureModel, wav: Path, transcript: Path, seeds: int) 
         "jerk_vs_trinity": figures["jerk"] / TRINITY["jerk"],
         "slowest_joint": model.joints[slowest], "slowest_joint_deg_per_s": float(turning[slowest]),
         "frozen_joints": [model.joints[i] for i in np.flatnonzero(turning < FROZEN_DEG_PER_S)],
-        "seeds_apart_cm": float(np.linalg.norm(runs[0] - runs[1], axis=-1).mean()) if seeds > 1 else 0.0,
+        "seeds_apart_cm": hands_apart(runs[0], runs[1], model.joints) if seeds > 1 else 0.0,
         "seconds": audio.duration, "words": len(words.words), "seeds": seeds,
     }
 
@@ -68,7 +68,7 @@ def main() -> None:
               f"({r['acceleration_vs_trinity']:.2f}× Trinity), jerk {r['jerk']:.0f} cm/s³ "
               f"({r['jerk_vs_trinity']:.2f}×), slowest joint {r['slowest_joint']} "
               f"{r['slowest_joint_deg_per_s']:.2f} °/s, frozen {r['frozen_joints'] or 'none'}, "
-              f"seeds 1 and 2 apart {r['seeds_apart_cm']:.1f} cm")
+              f"seeds 1 and 2: hands {r['seeds_apart_cm']:.1f} cm apart")
     if args.json:
         args.json.write_text(json.dumps(table, indent=1))
 

@@ -29,7 +29,7 @@ from app.speech.audio import decode_wav
 from app.speech.transcripts import parse_transcript
 from exporter.dataset import audio_stream, find_clips
 from exporter.errors import ExporterError
-from exporter.metrics import acceleration, jerk, rmse, speed, summarise
+from exporter.metrics import acceleration, hands_apart, jerk, rmse, speed, summarise
 
 Clip = tuple[str, list[SpeechFeatures], np.ndarray]  # name, speech features per model, true motion (frames, 45)
 
@@ -108,8 +108,8 @@ def evaluate(models: list[GestureModel], data: Path, samples: int, segment_secon
              fgd_epochs: int = 30) -> dict:
     """The table as a dict: ground_truth, model, mean_pose, then any further bundles by name.
 
-    Model rows also get ``seeds_apart``: the mean joint distance (cm) between two seeds' motion for the same
-    speech. ``fgd_epochs`` = 0 leaves FGD out.
+    Model rows also get ``seeds_apart``: how far apart (cm, the farther hand, mean over frames) two seeds'
+    motions for the same speech are. ``fgd_epochs`` = 0 leaves FGD out.
     """
     reference = models[0]
     source = features_folder_clips if (data / "dataset.json").is_file() else genea_folder_clips
@@ -139,7 +139,7 @@ def evaluate(models: list[GestureModel], data: Path, samples: int, segment_secon
             add(row, positions, truth)
             # Another seed for the same speech: how far apart two draws are (0 for a model that ignores its noise).
             other = feature_positions(model.generate_all(model_speech, seed + len(chosen) + i), template)
-            rows[row].setdefault("seeds_apart", []).append(float(np.linalg.norm(positions - other, axis=-1).mean()))
+            rows[row].setdefault("seeds_apart", []).append(hands_apart(positions, other, model.joints))
         add("mean_pose", feature_positions(np.tile(mean_pose, (len(motion), 1)), template), truth)
     table: dict = {row: {metric: summarise(v) for metric, v in values.items()} for row, values in rows.items()}
     if fgd_epochs > 0:
@@ -157,14 +157,14 @@ def evaluate(models: list[GestureModel], data: Path, samples: int, segment_secon
 def format_table(table: dict) -> str:
     """The paper's layout: one row per model, mean ± std of each metric."""
     lines = [f"{'':<16}{'Speed (cm/s)':>18}{'Acc. (cm/s²)':>20}{'Jerk (cm/s³)':>22}{'RMSE (cm)':>18}{'FGD':>10}"
-             f"{'Seeds apart (cm)':>20}"]
+             f"{'Seeds: hands apart (cm)':>26}"]
     for row, values in table.items():
         if not isinstance(values, dict):
             continue
         cells = [f"{values[m]['mean']:.2f} ± {values[m]['std']:.2f}" if m in values else "-"
                  for m in ("speed", "acceleration", "jerk", "rmse", "seeds_apart")]
         fgd = f"{values['fgd']:.2f}" if "fgd" in values else "-"
-        lines.append(f"{row:<16}{cells[0]:>18}{cells[1]:>20}{cells[2]:>22}{cells[3]:>18}{fgd:>10}{cells[4]:>20}")
+        lines.append(f"{row:<16}{cells[0]:>18}{cells[1]:>20}{cells[2]:>22}{cells[3]:>18}{fgd:>10}{cells[4]:>26}")
     lines.append(f"({table['samples']} samples of {table['segment_seconds']:g} s)")
     return "\n".join(lines)
 

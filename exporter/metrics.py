@@ -40,6 +40,16 @@ def rmse(positions: np.ndarray, reference: np.ndarray) -> float:
     return float(np.sqrt(np.sum((positions - reference) ** 2, axis=-1).mean()))
 
 
+def hands_apart(positions: np.ndarray, other: np.ndarray, joints: tuple[str, ...] | list[str]) -> float:
+    """Mean over frames of the farther hand's distance (cm) between two motions: how different two seeds look.
+
+    The hands, because that is where two motions for the same speech are seen to differ; the spine barely moves.
+    Every joint counts when a skeleton names no hands.
+    """
+    picked = [joints.index(name) for name in ("LeftHand", "RightHand") if name in joints] or list(range(len(joints)))
+    return float(np.linalg.norm(positions[:, picked] - other[:, picked], axis=-1).max(axis=1).mean())
+
+
 def summarise(values: list[float]) -> dict[str, float]:
     """Mean and standard deviation over samples, as the paper's tables report them."""
     array = np.asarray(values, dtype=np.float64)

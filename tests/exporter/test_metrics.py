@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from exporter.metrics import acceleration, jerk, rmse, summarise
+from exporter.metrics import acceleration, hands_apart, jerk, rmse, summarise
 
 
 def _trajectory(coefficients: tuple[float, ...], fps: float, frames: int = 50) -> np.ndarray:
@@ -50,3 +50,16 @@ def test_derivatives_need_enough_frames() -> None:
 
 def test_summarise_gives_mean_and_std() -> None:
     assert summarise([1.0, 3.0]) == {"mean": 2.0, "std": 1.0}
+
+
+def test_hands_apart_is_the_farther_hand_per_frame() -> None:
+    joints = ("Spine", "LeftHand", "RightHand")
+    a = np.zeros((4, 3, 3))
+    b = a.copy()
+    b[:, 0, 0] = 50.0  # the spine moves: not what shows two seeds apart
+    b[:2, 1, 1] = 3.0  # left hand 3 cm off in the first two frames
+    b[:, 2, 2] = 4.0  # right hand 4 cm off throughout
+    assert hands_apart(a, b, joints) == pytest.approx(4.0)
+    b[0, 1, 1] = 10.0
+    assert hands_apart(a, b, joints) == pytest.approx((10 + 4 + 4 + 4) / 4)
+    assert hands_apart(a, b, ("A", "B", "C")) == pytest.approx(50.0)  # no hands named: every joint counts

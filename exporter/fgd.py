@@ -91,4 +91,5 @@ def frechet_distance(a: np.ndarray, b: np.ndarray) -> float:
     # covariance matrices): no matrix square root, and no failure when one set does not move at all.
     eigenvalues = np.linalg.eigvals(cov_a @ cov_b).real
     trace_root = float(np.sum(np.sqrt(np.clip(eigenvalues, 0.0, None))))
-    return float(np.sum((mu_a - mu_b) ** 2) + np.trace(cov_a) + np.trace(cov_b) - 2.0 * trace_root)
+    distance = float(np.sum((mu_a - mu_b) ** 2) + np.trace(cov_a) + np.trace(cov_b) - 2.0 * trace_root)
+    return max(0.0, distance)  # identical sets can round to a hair below zero

@@ -41,6 +41,19 @@ def test_default_bundle_records_its_evaluation() -> None:
         assert table["model"]["seeds_apart"]["mean"] > 0
 
 
+def test_default_bundle_meets_the_quality_bar_on_held_out_speech() -> None:
+    """What the committed default recorded (`exporter evaluate --record` on a held-out corpus of another seed,
+    model card): nearer the truth than the mean pose by a quarter, moving like the truth, seeds that differ."""
+    table = json.loads((BUNDLES[0] / "manifest.json").read_text())["metrics"]["evaluation"]
+    model, truth, mean_pose = (table[row] for row in ("model", "ground_truth", "mean_pose"))
+    assert table["samples"] >= 30
+    assert model["rmse"]["mean"] <= 0.75 * mean_pose["rmse"]["mean"]
+    for metric in ("acceleration", "jerk"):
+        assert 0.8 <= model[metric]["mean"] / truth[metric]["mean"] <= 1.25, metric
+    assert model["seeds_apart"]["mean"] >= 3.0  # cm between the hands of two seeds: visibly different
+    assert model["fgd"] < 0.2 * mean_pose["fgd"]
+
+
 @pytest.fixture(scope="module")
 def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     """`python -m app` as the README runs it: the committed store, default settings (job files in a tmp dir)."""

@@ -88,7 +88,7 @@ def test_export_command_broken_parity_exits_nonzero_and_writes_nothing(
     real = export.torch_rollout
     monkeypatch.setattr(export, "torch_rollout", lambda *a, **k: real(*a, **k) + 1e-3)
     out = tmp_path / "store" / "broken"
-    args = argparse.Namespace(run=tmp_path / "run", out=out, name=None, version="1", force=False)
+    args = argparse.Namespace(run=tmp_path / "run", out=out, name=None, version="1", force=False, smoothing_sigma=0.0)
     assert export.run(args) != 0
     assert "parity check failed" in capsys.readouterr().err
     assert sorted(p.name for p in (tmp_path / "store").iterdir()) == ["text-encoders"]
@@ -96,7 +96,7 @@ def test_export_command_broken_parity_exits_nonzero_and_writes_nothing(
 
 def test_export_command_missing_text_encoder_fails(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     make_run(tmp_path / "run", ModelConfig(**TINY))
-    args = argparse.Namespace(run=tmp_path / "run", out=tmp_path / "store" / "m", name=None, version="1", force=False)
+    args = argparse.Namespace(run=tmp_path / "run", out=tmp_path / "store" / "m", name=None, version="1", force=False, smoothing_sigma=0.0)
     assert export.run(args) == 1
     assert "exporter text-encoder" in capsys.readouterr().err
     assert not (tmp_path / "store" / "m").exists()
@@ -152,3 +152,13 @@ def test_export_into_a_fresh_store_copies_the_runs_text_encoder(tmp_path: Path) 
     (used / "encoder.json").write_text((used / "encoder.json").read_text() + " ")  # the source changed since
     with pytest.raises(export.ExporterError, match="changed since"):
         export.export_bundle(tmp_path / "run", tmp_path / "other-store" / "mine")
+
+
+def test_export_with_smoothing_records_it_and_checks_parity_on_what_is_sent(tmp_path: Path) -> None:
+    make_run(tmp_path / "run", ModelConfig(**TINY))
+    build_tiny_text_encoder(tmp_path / "store" / "text-encoders" / "tiny-text", dim=8)
+    parity = export.export_bundle(tmp_path / "run", tmp_path / "store" / "smooth", smoothing=0.75)
+    manifest = json.loads((tmp_path / "store" / "smooth" / "manifest.json").read_text())
+    assert manifest["smoothing_sigma"] == 0.75 and manifest["noise_correlation"] == 0.9
+    assert parity <= export.PARITY_TOLERANCE
+    assert GestureModel.load(tmp_path / "store" / "smooth").smoothing == 0.75

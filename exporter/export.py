@@ -204,7 +204,8 @@ def training_summary(run: TrainedRun) -> dict[str, Any]:
 
 
 def build_manifest(
-    run: TrainedRun, name: str, version: str, text_encoder: dict[str, Any] | None, files: dict[str, str]
+    run: TrainedRun, name: str, version: str, text_encoder: dict[str, Any] | None, files: dict[str, str],
+    smoothing: float = 0.0,
 ) -> dict[str, Any]:
     """The manifest of DESIGN §5 (schema_version 1); metrics start empty for `exporter evaluate` to fill."""
     c, stats = run.config, run.dataset["stats"]
@@ -221,6 +222,7 @@ def build_manifest(
         "previous_poses": c.previous_poses,
         "noise_dim": c.noise_dim,
         "noise_correlation": c.noise_correlation,
+        "smoothing_sigma": smoothing,
         "speech_dim": SPEECH_DIM,
         "features": {
             "audio_kind": c.audio_kind, "audio_dim": c.audio_dim, "sample_rate": SAMPLE_RATE, "n_mfcc": N_MFCC,
@@ -346,8 +348,8 @@ def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, versi
     try:
         export_graphs(generator, staging)
         shutil.copyfile(run.skeleton, staging / SKELETON)
-        manifest = build_manifest(run, name or out.name, version, text_encoder, hash_files(staging, GRAPH_FILES))
-        manifest["smoothing_sigma"] = smoothing
+        manifest = build_manifest(run, name or out.name, version, text_encoder, hash_files(staging, GRAPH_FILES),
+                                  smoothing)
         write_manifest(staging, manifest)
         parity = check_parity(generator, staging)
         print(f"parity: max |torch - onnxruntime| = {parity:.3e} rad over {PARITY_FRAMES} frames (tolerance {PARITY_TOLERANCE:g})")

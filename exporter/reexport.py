@@ -45,8 +45,8 @@ def generator_from_bundle(folder: Path) -> GestureGenerator:
     manifest = verify_bundle(folder)
     if "model" not in manifest:
         raise ExporterError(f"{folder / MANIFEST} has no 'model' configuration; it cannot be rebuilt in torch.")
-    saved = dict(manifest["model"]) | {"noise_correlation": manifest.get("noise_correlation", 0.0)}
-    generator = GestureGenerator(ModelConfig.from_saved(saved)).eval()
+    config = dict(manifest["model"]) | {"noise_correlation": manifest.get("noise_correlation", 0.0)}
+    generator = GestureGenerator(ModelConfig.from_dict(config)).eval()
     expected = generator.state_dict()
     state: dict[str, np.ndarray] = {}
     for graph in (SPEECH_ENCODER, POSE_DECODER):

@@ -112,13 +112,15 @@ def check_manifest(manifest: Mapping[str, Any], *, where: str = MANIFEST) -> Non
     for name in BUNDLE_FILES:
         if name not in manifest["files"]:
             raise InvalidBundle(f"{where}: files.{name!r} (its sha256) is missing; re-export the bundle.")
-    correlation = manifest.get("noise_correlation", 0.0)  # optional: bundles before it have white noise
-    if isinstance(correlation, bool) or not isinstance(correlation, (int, float)) or not 0.0 <= correlation < 1.0:
-        raise InvalidBundle(f"{where}: noise_correlation must be a number in [0, 1), not {correlation!r}.")
-    sigma = manifest.get("smoothing_sigma", 0.0)  # optional: frames of Gaussian smoothing of the output
-    if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not 0.0 <= sigma <= MAX_SMOOTHING_SIGMA:
-        raise InvalidBundle(f"{where}: smoothing_sigma must be a number of frames in [0, {MAX_SMOOTHING_SIGMA:g}], "
-                            f"not {sigma!r}.")
+    # Optional settings: bundles from before them have white noise (0) and send their poses unsmoothed (0).
+    for key, inside, wanted in (
+        ("noise_correlation", lambda v: 0.0 <= v < 1.0, "a number in [0, 1)"),
+        ("smoothing_sigma", lambda v: 0.0 <= v <= MAX_SMOOTHING_SIGMA,
+         f"a number of frames in [0, {MAX_SMOOTHING_SIGMA:g}]"),
+    ):
+        value = manifest.get(key, 0.0)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not inside(value):
+            raise InvalidBundle(f"{where}: {key} must be {wanted}, not {value!r}.")
     dims = {"joints": len(manifest["joints"]) * 3, "mean_pose": len(manifest["mean_pose"])}
     for key, dim in dims.items():
         if dim != manifest["pose_dim"]:

@@ -96,7 +96,7 @@ def test_live_input_gives_the_smoothed_offline_frames(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("sigma", [-0.5, 6.0, "1", True])
-def test_a_bad_smoothing_setting_is_refused(smoothing_bundle: Path, tmp_path: Path, sigma: object) -> None:
+def test_a_bad_smoothing_setting_is_refused(tmp_path: Path, sigma: object) -> None:
     bundle = build_tiny_bundle(tmp_path, "bad")
     manifest = json.loads((bundle / MANIFEST).read_text())
     (bundle / MANIFEST).write_text(json.dumps(manifest | {"smoothing_sigma": sigma}))

@@ -13,12 +13,14 @@ Gestures start 0.1–0.2 s before their word and move with minimum-jerk profiles
 
 from __future__ import annotations
 
-import zlib
+import functools
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from app.motion.bvh import Motion
+from app.speech.text import TextEncoder
 from exporter.synth.envelopes import keyframe_track, slow_noise, stroke
 from exporter.synth.skeleton import (
     HIP_HEIGHT,
@@ -28,7 +30,9 @@ from exporter.synth.skeleton import (
     rest_angles,
 )
 from exporter.synth.speech import SAMPLE_RATE, Speech, SpokenWord
-from exporter.synth.text import TRIGGERS
+from exporter.synth.text import TRIGGERS, VOCABULARY
+
+TEXT_ENCODER = Path(__file__).resolve().parents[2] / "model_store" / "text-encoders" / "all-minilm-l6-v2"
 
 BVH_FPS = 60
 ARM = ("RightArm", "RightForeArm", "RightHand")
@@ -47,7 +51,9 @@ KINDS = tuple(HAND_GESTURES)
 # A beat stroke of amplitude 1 (right side): forearm and hand drop, then come back.
 BEAT = ((0.0, 0.0, -8.0), (0.0, 0.0, -40.0), (20.0, 0.0, 0.0))
 BEAT_DOWN, BEAT_UP = 0.2, 0.28  # seconds to the beat's apex and back
-CONTENT_GESTURE_P = 0.6  # share of stressed non-trigger words that habitually get a gesture of their own
+# A stressed non-trigger word habitually gets a gesture of its own where its fourth axis of meaning is above
+# this (about 70 % of the grammar's words), and the left hand where its fifth is below the other (about a third).
+GESTURE_AXIS_CUT, LEFT_AXIS_CUT = -0.52, -0.43
 SKIP_P = 0.05  # chance that a habitual gesture is left out this time
 OTHER_HAND_P = 0.05  # chance that a one-handed gesture is made with the other hand this time
 CONTENT_KINDS = ("you", "spread", "point_away", "raise", "self", "point_down")
@@ -92,22 +98,53 @@ def loudness(samples: np.ndarray, n_frames: int, fps: float = BVH_FPS) -> np.nda
     return np.clip((db - reference + 24.0) / 24.0, 0.0, 1.0)
 
 
+@functools.cache
+def _encoder() -> TextEncoder:
+    if not (TEXT_ENCODER / "model.onnx").is_file():
+        raise RuntimeError(f"the demo corpus needs the text encoder in {TEXT_ENCODER}; "
+                           "write it with `python -m exporter text-encoder`")
+    return TextEncoder.load(TEXT_ENCODER)
+
+
+@functools.cache
+def _meaning_axes() -> tuple[np.ndarray, np.ndarray]:
+    """(mean, (5, dim) axes): the grammar's words' vectors (each word encoded alone by the shipped text
+    encoder), centred, and their first five principal axes, scaled so each coordinate has unit variance and
+    turned so that each axis's largest component is positive (the same axes on any machine)."""
+    vectors = np.stack([_encoder().word_vectors([word])[0] for word in VOCABULARY]).astype(np.float64)
+    mean = vectors.mean(axis=0)
+    _, scale, axes = np.linalg.svd(vectors - mean, full_matrices=False)
+    axes = axes[:5] * np.sign(axes[:5, np.abs(axes[:5]).argmax(axis=1)].diagonal())[:, None]  # LAPACK's signs are arbitrary
+    return mean, axes * (np.sqrt(len(VOCABULARY)) / scale[:5, None])
+
+
+@functools.cache
+def meaning(word: str) -> np.ndarray:
+    """(5,) where ``word`` (encoded alone) lies on the main axes of meaning of the grammar's words."""
+    mean, axes = _meaning_axes()
+    return axes @ (_encoder().word_vectors([word.lower()])[0].astype(np.float64) - mean)
+
+
 def habit(word: str) -> tuple[str, str] | None:
     """The gesture kind and hand this speaker habitually uses with ``word``, or None for a content word they
-    do not gesture on (a stable hash of the word decides).
+    do not gesture on.
 
-    People have gesture habits: the same word tends to bring the same gesture with the same hand. That
-    makes the corpus's gestures follow from its words (a model can learn them) and still vary: timing,
+    People have gesture habits: the same word tends to bring the same gesture with the same hand, and words
+    alike in meaning bring alike gestures. Here a word's place on the main axes of meaning (``meaning``)
+    decides: the farthest of the first three axes, and its direction, pick the kind; the fourth whether
+    the word gets a gesture at all; the fifth the hand. So the corpus's gestures follow from its words, a
+    model can learn them from the word vectors, and a word the corpus never says still has a habit. Timing,
     size and now and then the hand, or the gesture itself, change between repetitions.
     """
     key = word.lower()
-    digest = zlib.crc32(key.encode("utf-8"))
     kind = TRIGGERS.get(key)
+    place = meaning(key)
     if kind is None:
-        if (digest >> 16) % 100 >= 100 * CONTENT_GESTURE_P:
+        if place[3] < GESTURE_AXIS_CUT:
             return None
-        kind = CONTENT_KINDS[digest % len(CONTENT_KINDS)]
-    side = "head" if kind == "shake" else "both" if kind == "spread" else ("right", "left")[(digest >> 8) % 3 == 0]
+        axis = int(np.argmax(np.abs(place[:3])))
+        kind = CONTENT_KINDS[2 * axis + int(place[axis] > 0)]
+    side = "head" if kind == "shake" else "both" if kind == "spread" else ("right", "left")[int(place[4] < LEFT_AXIS_CUT)]
     return kind, side
 
 

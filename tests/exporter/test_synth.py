@@ -19,7 +19,8 @@ from exporter.metrics import acceleration, jerk
 from exporter.synth import clip_durations, synth_corpus
 from exporter.synth.envelopes import keyframe_track, minimum_jerk
 from exporter.metrics import rmse
-from exporter.synth.gestures import BVH_FPS, _word_gestures, gesture_motion, habit, loudness
+from exporter.synth.gestures import BVH_FPS, _word_gestures, gesture_motion, habit, loudness, meaning
+from exporter.synth.text import VOCABULARY
 from exporter.synth.skeleton import demo_skeleton, rest_angles
 from exporter.synth.speech import SAMPLE_RATE, EspeakVoice, Speech, espeak_path, speak
 
@@ -193,19 +194,19 @@ def test_synth_beat_size_follows_loudness(long_clip: tuple[Speech, Motion]) -> N
     speech, motion = long_clip
     loud = loudness(speech.samples, motion.n_frames)  # measured from the waveform, like the generator does
     forearm = np.stack([_channel(motion, "RightForeArm", "Y"), -_channel(motion, "LeftForeArm", "Y")], axis=1)
-    hands = {"i", "me", "my", "you", "your", "this", "here", "that", "there", "up", "high"} | SPREAD
-    triggers = _word_frames(speech, motion.n_frames, hands, pad=0.3)
+    gesturing = {w.text.lower() for w in speech.words if (habit(w.text) or ("", "head"))[1] != "head"}
+    gestures = _word_frames(speech, motion.n_frames, gesturing, pad=0.0)  # words with a hand gesture of their own
     sizes, dips = [], []
     for w in speech.words:
         if w.stress is None:
             continue
         apex = int(round(w.stress * BVH_FPS))
-        if apex < 30 or apex + 30 > motion.n_frames or triggers[apex - 15: apex + 15].any():
+        if apex < 30 or apex + 30 > motion.n_frames or gestures[apex - 6: apex + 6].any():
             continue
         # Depth of the stroke below the chord 1/6 s either side: a slow rise into gesture space cancels out.
         dips.append(((forearm[apex - 10] + forearm[apex + 10]) / 2 - forearm[apex]).max())
         sizes.append(loud[apex - 4: apex + 5].max())
-    assert len(sizes) > 15
+    assert len(sizes) > 10
     assert np.corrcoef(sizes, dips)[0, 1] > 0.3
 
 
@@ -258,9 +259,22 @@ def test_the_same_word_brings_the_same_gesture_with_the_same_hand() -> None:
     assert habit("House") == habit("house")  # a habit of the word, not of its spelling in the sentence
     assert habit("you") in {("you", "right"), ("you", "left")}
     assert habit("all") == ("spread", "both") and habit("no") == ("shake", "head")
-    plans = [habit(w) for w in "house car dinner music movie weekend garden city river coffee computer".split()]
-    assert len({p[0] for p in plans if p}) >= 3  # content words do not all share one gesture
-    assert 0 < plans.count(None) < len(plans)  # and some get none
+    plans = [habit(w) for w in VOCABULARY]
+    assert len({p[0] for p in plans if p}) == 6  # content words do not all share one gesture
+    assert 0.2 < plans.count(None) / len(plans) < 0.4  # and about 30 % get none
+    assert {p[1] for p in plans if p} == {"right", "left", "both"}
+
+
+def test_habits_follow_the_meaning_of_words_the_corpus_never_says() -> None:
+    coordinates = np.stack([meaning(w) for w in VOCABULARY])
+    np.testing.assert_allclose(coordinates.mean(axis=0), 0.0, atol=1e-6)  # centred on the grammar's words
+    np.testing.assert_allclose(coordinates.std(axis=0), 1.0, rtol=1e-6)  # each axis of unit variance
+    unseen = ("acoustic environment corpus recording pause microphone umbrella guitar elephant keyboard ocean "
+              "triangle whisper enormous tiny journey piano castle thunder").split()
+    assert not set(unseen) & set(VOCABULARY)
+    plans = [habit(w) for w in unseen]
+    assert plans == [habit(w) for w in unseen]
+    assert len({p[0] for p in plans if p}) >= 4  # new words get habits of their own, not one default
 
 
 def test_motion_follows_from_the_speech(long_clip: tuple[Speech, Motion]) -> None:

@@ -110,7 +110,12 @@ class FrameRate(IntEnum):
     FPS_60 = 60
 
 
+# The query options of /v1/gestures (and jobs, and live input); each may be given once.
+OPTION_NAMES = ("format", "seed", "model", "fps", "rotation", "positions", "robot")
+
+
 async def gesture_options(
+    request: Request,
     format: Annotated[Format, Query(description="bvh (text/plain), json, jsonl (NDJSON stream) or sse.")] = "bvh",
     seed: Annotated[
         int | None, Query(ge=0, lt=SEED_LIMIT, description="Same seed, same motion; unset = the service picks one.")
@@ -124,8 +129,16 @@ async def gesture_options(
         description="nao or pepper: each frame holds the robot's joint angles (radians) inside its joint and "
                     "speed limits, instead of the skeleton's rotations; json, jsonl and sse only.")] = None,
 ) -> GestureOptions:
+    repeated = [key for key in OPTION_NAMES if len(request.query_params.getlist(key)) > 1]
+    if repeated:
+        # Query parsing keeps the last of repeated keys; a client that sent two seeds meant something else.
+        raise RequestValidationError([
+            {"loc": ("query", key), "type": "value_error", "input": request.query_params.getlist(key),
+             "msg": f"Give '{key}' once; this request has it {len(request.query_params.getlist(key))} times."}
+            for key in repeated])
     return GestureOptions(format=format, seed=seed, model=model, fps=int(fps), rotation=rotation or "euler",
                           positions=positions, robot=robot).check(rotation_given=rotation is not None)
+
 
 
 OptionsDep = Annotated[GestureOptions, Depends(gesture_options)]

@@ -46,6 +46,14 @@ def test_errors_bad_query_is_422_problem(http: httpx.Client, wav_2s: bytes, para
     assert body["errors"][0]["loc"][0] == "query"
 
 
+def test_errors_repeated_query_option_is_422_not_last_wins(http: httpx.Client, wav_2s: bytes) -> None:
+    response = http.post("/v1/gestures", files={"audio": ("s.wav", wav_2s, "audio/wav")},
+                         params=[("seed", "1"), ("format", "json"), ("seed", "2")])
+    body = assert_problem(response, 422, "invalid-request")
+    assert [e["loc"] for e in body["errors"]] == [["query", "seed"]]
+    assert "once" in body["errors"][0]["msg"]
+
+
 def test_errors_invalid_transcript_is_422(http: httpx.Client, wav_2s: bytes) -> None:
     response = http.post("/v1/gestures", files={"audio": ("s.wav", wav_2s, "audio/wav"),
                                                 "transcript": ("t.json", b"[{\"word\": 3", "application/json")})

@@ -140,7 +140,7 @@ def test_bad_messages_mid_session_and_limits(make_client) -> None:  # noqa: ANN0
 def test_bad_query_and_unknown_model(make_client) -> None:  # noqa: ANN001
     client: TestClient = make_client()
     for query, code, status in (("fps=25", 1003, 400), ("seed=-1", 1003, 400), ("rotation=axis", 1003, 400),
-                                ("model=nope", 1008, 404)):
+                                ("seed=1&seed=2", 1003, 400), ("model=nope", 1008, 404)):
         with client.websocket_connect(f"/v1/live?{query}") as ws:
             ws.send_text(json.dumps(START))
             assert ended(ws, code)["status"] == status

@@ -1,6 +1,6 @@
 """How a bundle moves on speech it was never trained on: speed, acceleration, jerk, frozen joints, seeds.
 
-Run: python -m benchmarks.speech_motion WAV TRANSCRIPT [--model model_store/demo ...] [--seeds 3] [--json F]
+Run: python -m benchmarks.speech_motion WAV TRANSCRIPT [--model model_store/demo ...] [--seeds 3] [--json F] [--record]
 
 There is no true motion for such speech, so the figures are set beside the paper's Trinity ground truth
 (acceleration 144.7 cm/s², jerk 2,322 cm/s³: 15 upper-body joints at 20 FPS, exporter.metrics). A joint is
@@ -57,6 +57,8 @@ def main() -> None:
                         help="bundle folder (repeatable; default model_store/demo)")
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--json", type=Path, help="also write the figures here")
+    parser.add_argument("--record", action="store_true",
+                        help="store each bundle's figures in its manifest.json under metrics.real_speech")
     args = parser.parse_args()
     bundles = args.model or [Path(__file__).resolve().parents[1] / "model_store" / "demo"]
     table = {}
@@ -69,6 +71,11 @@ def main() -> None:
               f"({r['jerk_vs_trinity']:.2f}×), slowest joint {r['slowest_joint']} "
               f"{r['slowest_joint_deg_per_s']:.2f} °/s, frozen {r['frozen_joints'] or 'none'}, "
               f"seeds 1 and 2: hands {r['seeds_apart_cm']:.1f} cm apart")
+        if args.record:  # manifest.json is not among the hashed files: the bundle stays valid
+            manifest = json.loads((folder / "manifest.json").read_text())
+            manifest["metrics"] = manifest.get("metrics", {}) | {
+                "real_speech": r | {"audio": args.wav.name, "transcript": args.transcript.name}}
+            (folder / "manifest.json").write_text(json.dumps(manifest, indent=1))
     if args.json:
         args.json.write_text(json.dumps(table, indent=1))
 

@@ -193,6 +193,6 @@ def run(args: argparse.Namespace) -> int:
         # manifest.json is not among the hashed files, so recording metrics keeps the bundle valid.
         manifest_path = args.model[0] / "manifest.json"
         manifest = json.loads(manifest_path.read_text())
-        manifest["metrics"] = {"evaluation": table, "data": str(args.data)}
+        manifest["metrics"] = manifest.get("metrics", {}) | {"evaluation": table, "data": str(args.data)}
         manifest_path.write_text(json.dumps(manifest, indent=1))
     return 0

@@ -10,7 +10,7 @@ import pytest
 import soundfile as sf
 
 from app.inference import GestureModel
-from benchmarks.speech_motion import speech_motion
+from benchmarks.speech_motion import main, speech_motion
 from exporter.synth.speech import SAMPLE_RATE, speak
 from tests.fixtures.tiny_bundle import build_tiny_bundle
 
@@ -53,3 +53,20 @@ def test_a_joint_that_never_turns_is_frozen(model: GestureModel, clip: tuple[Pat
     figures = speech_motion(model, *clip, seeds=1)
     assert figures["frozen_joints"] == ["Head"] and figures["slowest_joint"] == "Head"
     assert figures["seeds_apart_cm"] == 0.0  # one seed: nothing to compare
+
+
+def test_record_stores_the_figures_in_the_manifest(tmp_path: Path, clip: tuple[Path, Path],
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    bundle = build_tiny_bundle(tmp_path, "tiny")
+    manifest = json.loads((bundle / "manifest.json").read_text())
+    manifest["metrics"] = {"evaluation": {"samples": 1}}
+    (bundle / "manifest.json").write_text(json.dumps(manifest))
+    monkeypatch.setattr("sys.argv", ["speech_motion", str(clip[0]), str(clip[1]), "--model", str(bundle),
+                                     "--seeds", "2", "--record"])
+    main()
+    metrics = json.loads((bundle / "manifest.json").read_text())["metrics"]
+    assert metrics["evaluation"] == {"samples": 1}  # the held-out evaluation is kept beside it
+    real = metrics["real_speech"]
+    assert real["audio"] == "clip.wav" and real["transcript"] == "clip.json" and real["seeds"] == 2
+    assert real["acceleration_vs_trinity"] == pytest.approx(real["acceleration"] / 144.7)
+    GestureModel.load(bundle)  # recording keeps the bundle valid

@@ -70,8 +70,11 @@ class TrainedRun:
     summary: dict[str, Any] = field(default_factory=dict)  # epochs run, losses, ... as the run recorded them
 
 
-def read_run(folder: Path) -> TrainedRun:
+def read_run(folder: Path, average: tuple[int, int] | None = None) -> TrainedRun:
     """Read RUN/ as `exporter train` writes it: checkpoints/last.pt, stats.json, skeleton.bvh.
+
+    ``average`` (first, last): the generator's weights are the mean of those epochs' checkpoints
+    (checkpoints/epoch_NNN.pt), which calms the epoch-to-epoch swings of adversarial training.
 
     last.pt holds "generator" (state dict), "model_config", "train_config", "epoch" and "log" (one row per
     epoch); stats.json holds fps, joints, text_encoder, stats, mean_pose, split counts and seconds. This is
@@ -96,9 +99,28 @@ def read_run(folder: Path) -> TrainedRun:
         raise ExporterError(f"{skeleton} not found; `exporter train` copies it from the features folder.")
     log = checkpoint.get("log") or []
     summary = {"epochs_trained": checkpoint.get("epoch"), "last_epoch": log[-1] if log else None}
+    if average is not None:
+        state = averaged_weights(folder / "checkpoints", *average)
+        summary["averaged_epochs"] = list(average)
     train_config = dict(checkpoint.get("train_config", {}))
     train_config.pop("model", None)  # already in the manifest's "model"
     return TrainedRun(folder, config, state, dataset, skeleton, _jsonable(train_config), _jsonable(summary))
+
+
+def averaged_weights(checkpoints: Path, first: int, last: int) -> dict[str, torch.Tensor]:
+    """The mean generator state of epochs first..last (each checkpoints/epoch_NNN.pt), in float64, cast back."""
+    if not 1 <= first <= last:
+        raise ExporterError(f"--average {first}-{last}: give two epochs, the first no later than the last.")
+    paths = [checkpoints / f"epoch_{epoch:03d}.pt" for epoch in range(first, last + 1)]
+    missing = [p.name for p in paths if not p.is_file()]
+    if missing:
+        raise ExporterError(f"--average {first}-{last}: {', '.join(missing)} not in {checkpoints} "
+                            "(training keeps the last `keep_checkpoints` epochs).")
+    states = [_required(torch.load(p, map_location="cpu", weights_only=False), "generator", p) for p in paths]
+    if any(state.keys() != states[0].keys() for state in states):
+        raise ExporterError(f"--average {first}-{last}: the checkpoints hold different models.")
+    return {key: (sum(state[key].double() for state in states) / len(states)).to(states[0][key].dtype)
+            for key in states[0]}
 
 
 def _required(mapping: dict[str, Any], key: str, where: Path) -> Any:
@@ -325,15 +347,16 @@ def check_parity(generator: GestureGenerator, bundle: Path, frames: int = PARITY
 
 
 def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, version: str = "1.0.0", force: bool = False,
-                  smoothing: float = 0.0) -> float:
+                  smoothing: float = 0.0, average: tuple[int, int] | None = None) -> float:
     """Export RUN to the bundle `out`; returns the parity figure. Raises ExporterError on any failure (nothing written).
 
     ``smoothing``: σ in frames of the Gaussian the runtime applies to the poses it sends (0: none).
+    ``average``: (first, last) epochs whose weights are averaged (see read_run); None: the last checkpoint.
     """
     out = Path(out)
     if out.exists() and not force:
         raise ExporterError(f"{out} exists; pass --force to replace it or choose another --out.")
-    run = read_run(run_folder)
+    run = read_run(run_folder, average)
     generator = GestureGenerator(run.config)
     generator.load_state_dict(run.state_dict)
     generator.eval()
@@ -378,12 +401,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true", help="replace an existing bundle at --out")
     parser.add_argument("--smoothing-sigma", type=float, default=0.0,
                         help="σ in frames of a Gaussian over the poses the service sends (default 0: none)")
+    parser.add_argument("--average", type=epoch_range, metavar="FIRST-LAST",
+                        help="export the mean of these epochs' weights (e.g. 18-22) instead of the last checkpoint")
+
+
+def epoch_range(text: str) -> tuple[int, int]:
+    first, _, last = text.partition("-")
+    try:
+        return int(first), int(last or first)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not FIRST-LAST, e.g. 18-22") from None
 
 
 def run(args: argparse.Namespace) -> int:
     try:
         export_bundle(args.run, args.out, name=args.name, version=args.version, force=args.force,
-                      smoothing=args.smoothing_sigma)
+                      smoothing=args.smoothing_sigma, average=args.average)
     except (ExporterError, GestureError) as exc:  # a bundle the runtime refuses is a failed export, not a crash
         print(f"export failed: {exc}", file=sys.stderr)
         return 1

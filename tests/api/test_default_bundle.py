@@ -54,6 +54,15 @@ def test_default_bundle_meets_the_quality_bar_on_held_out_speech() -> None:
     assert model["fgd"] < 0.2 * mean_pose["fgd"]
 
 
+def test_default_bundle_moves_like_a_person_on_real_speech() -> None:
+    """What the committed default recorded on real spontaneous speech (`benchmarks.speech_motion --record`,
+    model card): acceleration and jerk near the paper's Trinity ground truth, no joint left still."""
+    real = json.loads((BUNDLES[0] / "manifest.json").read_text())["metrics"]["real_speech"]
+    assert real["seconds"] > 20 and real["seeds"] >= 3
+    assert 0.7 <= real["acceleration_vs_trinity"] <= 1.3 and 0.7 <= real["jerk_vs_trinity"] <= 1.3
+    assert real["frozen_joints"] == [] and real["seeds_apart_cm"] >= 3.0
+
+
 @pytest.fixture(scope="module")
 def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     """`python -m app` as the README runs it: the committed store, default settings (job files in a tmp dir)."""

@@ -50,6 +50,13 @@ def make_run(folder: Path, config: ModelConfig, seed: int = 0) -> GestureGenerat
     return generator
 
 
+def _export_args(run: Path, out: Path) -> argparse.Namespace:
+    """`exporter export RUN --out OUT --version 1` as its own parser reads it."""
+    parser = argparse.ArgumentParser()
+    export.add_arguments(parser)
+    return parser.parse_args([str(run), "--out", str(out), "--version", "1"])
+
+
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, GestureGenerator, float]:
     root = tmp_path_factory.mktemp("export")
@@ -88,16 +95,14 @@ def test_export_command_broken_parity_exits_nonzero_and_writes_nothing(
     real = export.torch_rollout
     monkeypatch.setattr(export, "torch_rollout", lambda *a, **k: real(*a, **k) + 1e-3)
     out = tmp_path / "store" / "broken"
-    args = argparse.Namespace(run=tmp_path / "run", out=out, name=None, version="1", force=False, smoothing_sigma=0.0)
-    assert export.run(args) != 0
+    assert export.run(_export_args(tmp_path / "run", out)) != 0
     assert "parity check failed" in capsys.readouterr().err
     assert sorted(p.name for p in (tmp_path / "store").iterdir()) == ["text-encoders"]
 
 
 def test_export_command_missing_text_encoder_fails(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     make_run(tmp_path / "run", ModelConfig(**TINY))
-    args = argparse.Namespace(run=tmp_path / "run", out=tmp_path / "store" / "m", name=None, version="1", force=False, smoothing_sigma=0.0)
-    assert export.run(args) == 1
+    assert export.run(_export_args(tmp_path / "run", tmp_path / "store" / "m")) == 1
     assert "exporter text-encoder" in capsys.readouterr().err
     assert not (tmp_path / "store" / "m").exists()
 
@@ -162,3 +167,30 @@ def test_export_with_smoothing_records_it_and_checks_parity_on_what_is_sent(tmp_
     assert manifest["smoothing_sigma"] == 0.75 and manifest["noise_correlation"] == 0.9
     assert parity <= export.PARITY_TOLERANCE
     assert GestureModel.load(tmp_path / "store" / "smooth").smoothing == 0.75
+
+
+def test_export_can_average_the_weights_of_several_epochs(tmp_path: Path) -> None:
+    config = ModelConfig(**TINY)
+    make_run(tmp_path / "run", config)
+    checkpoints = tmp_path / "run" / "checkpoints"
+    generators = []
+    for epoch, seed in ((1, 11), (2, 12)):
+        torch.manual_seed(seed)
+        generators.append(GestureGenerator(config).eval())
+        torch.save({"epoch": epoch, "generator": generators[-1].state_dict()}, checkpoints / f"epoch_{epoch:03d}.pt")
+    build_tiny_text_encoder(tmp_path / "store" / "text-encoders" / "tiny-text", dim=8)
+    parity = export.export_bundle(tmp_path / "run", tmp_path / "store" / "mean", average=(1, 2))
+    assert parity <= export.PARITY_TOLERANCE  # checked against the averaged generator
+    from exporter.reexport import generator_from_bundle
+
+    weights = generator_from_bundle(tmp_path / "store" / "mean").state_dict()
+    for name in ("project.weight", "gru.weight_hh_l1", "out.bias"):
+        expected = (generators[0].state_dict()[name] + generators[1].state_dict()[name]) / 2
+        torch.testing.assert_close(weights[name], expected)
+    manifest = json.loads((tmp_path / "store" / "mean" / "manifest.json").read_text())
+    assert manifest["training"]["averaged_epochs"] == [1, 2]
+    with pytest.raises(export.ExporterError, match="epoch_003.pt not in"):
+        export.export_bundle(tmp_path / "run", tmp_path / "store" / "more", average=(1, 3))
+    assert export.epoch_range("18-22") == (18, 22) and export.epoch_range("7") == (7, 7)
+    with pytest.raises(argparse.ArgumentTypeError):
+        export.epoch_range("last")

@@ -100,6 +100,7 @@ def loudness(samples: np.ndarray, n_frames: int, fps: float = BVH_FPS) -> np.nda
 
 @functools.cache
 def _encoder() -> TextEncoder:
+    """The text encoder the committed store ships: the word vectors the habits are read from."""
     if not (TEXT_ENCODER / "model.onnx").is_file():
         raise RuntimeError(f"the demo corpus needs the text encoder in {TEXT_ENCODER}; "
                            "write it with `python -m exporter text-encoder`")

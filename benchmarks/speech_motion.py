@@ -20,6 +20,7 @@ from app.inference import GestureModel
 from app.motion.kinematics import feature_positions
 from app.speech.audio import decode_wav
 from app.speech.transcripts import parse_transcript
+from exporter.evaluate import record_metrics
 from exporter.metrics import acceleration, hands_apart, jerk, speed
 
 TRINITY = {"acceleration": 144.7, "jerk": 2322.0}  # the paper's Table II, ground truth
@@ -71,11 +72,8 @@ def main() -> None:
               f"({r['jerk_vs_trinity']:.2f}×), slowest joint {r['slowest_joint']} "
               f"{r['slowest_joint_deg_per_s']:.2f} °/s, frozen {r['frozen_joints'] or 'none'}, "
               f"seeds 1 and 2: hands {r['seeds_apart_cm']:.1f} cm apart")
-        if args.record:  # manifest.json is not among the hashed files: the bundle stays valid
-            manifest = json.loads((folder / "manifest.json").read_text())
-            manifest["metrics"] = manifest.get("metrics", {}) | {
-                "real_speech": r | {"audio": args.wav.name, "transcript": args.transcript.name}}
-            (folder / "manifest.json").write_text(json.dumps(manifest, indent=1))
+        if args.record:
+            record_metrics(folder, {"real_speech": r | {"audio": args.wav.name, "transcript": args.transcript.name}})
     if args.json:
         args.json.write_text(json.dumps(table, indent=1))
 

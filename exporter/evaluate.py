@@ -190,9 +190,14 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         args.json.write_text(json.dumps(table, indent=1))
     if args.record:
-        # manifest.json is not among the hashed files, so recording metrics keeps the bundle valid.
-        manifest_path = args.model[0] / "manifest.json"
-        manifest = json.loads(manifest_path.read_text())
-        manifest["metrics"] = manifest.get("metrics", {}) | {"evaluation": table, "data": str(args.data)}
-        manifest_path.write_text(json.dumps(manifest, indent=1))
+        record_metrics(args.model[0], {"evaluation": table, "data": str(args.data)})
     return 0
+
+
+def record_metrics(bundle: Path, entries: dict[str, Any]) -> None:
+    """Store ``entries`` under the bundle's manifest ``metrics``, keeping the others there. manifest.json is
+    not among the hashed files, so recording keeps the bundle valid."""
+    path = bundle / "manifest.json"
+    manifest = json.loads(path.read_text())
+    manifest["metrics"] = manifest.get("metrics", {}) | entries
+    path.write_text(json.dumps(manifest, indent=1))

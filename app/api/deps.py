@@ -12,6 +12,7 @@ from fastapi import Depends, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import QueryParams
 from starlette.exceptions import HTTPException
 
 from app.api.multipart import FieldTooLarge, MultipartError, Part, parse_multipart, text_of
@@ -114,6 +115,13 @@ class FrameRate(IntEnum):
 OPTION_NAMES = ("format", "seed", "model", "fps", "rotation", "positions", "robot")
 
 
+def repeated_options(query: QueryParams) -> dict[str, list[str]]:
+    """The options the query gives more than once, with their values. Query parsing keeps the last of
+    repeated keys; a client that sent two seeds meant something else, so they are refused, not picked from."""
+    given = {key: query.getlist(key) for key in OPTION_NAMES}
+    return {key: values for key, values in given.items() if len(values) > 1}
+
+
 async def gesture_options(
     request: Request,
     format: Annotated[Format, Query(description="bvh (text/plain), json, jsonl (NDJSON stream) or sse.")] = "bvh",
@@ -129,16 +137,14 @@ async def gesture_options(
         description="nao or pepper: each frame holds the robot's joint angles (radians) inside its joint and "
                     "speed limits, instead of the skeleton's rotations; json, jsonl and sse only.")] = None,
 ) -> GestureOptions:
-    repeated = [key for key in OPTION_NAMES if len(request.query_params.getlist(key)) > 1]
+    repeated = repeated_options(request.query_params)
     if repeated:
-        # Query parsing keeps the last of repeated keys; a client that sent two seeds meant something else.
         raise RequestValidationError([
-            {"loc": ("query", key), "type": "value_error", "input": request.query_params.getlist(key),
-             "msg": f"Give '{key}' once; this request has it {len(request.query_params.getlist(key))} times."}
-            for key in repeated])
+            {"loc": ("query", key), "type": "value_error", "input": values,
+             "msg": f"Give '{key}' once; this request has it {len(values)} times."}
+            for key, values in repeated.items()])
     return GestureOptions(format=format, seed=seed, model=model, fps=int(fps), rotation=rotation or "euler",
                           positions=positions, robot=robot).check(rotation_given=rotation is not None)
-
 
 
 OptionsDep = Annotated[GestureOptions, Depends(gesture_options)]

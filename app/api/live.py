@@ -18,7 +18,7 @@ import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import OPTION_NAMES, FrameRate, Runtime
+from app.api.deps import FrameRate, Runtime, repeated_options
 from app.encoding import FrameEncoder, event_json, output_fields
 from app.errors import GestureError, InvalidTranscript, OverLimit, ServiceBusy, Unauthorized
 from app.inference.live import LiveGenerator
@@ -73,9 +73,10 @@ def options_from_query(query: Any) -> GestureOptions:
             raise BadMessage(f"query {name}={query[name][:20]!r} is not valid; use one of {_describe(allowed)}.")
         return value
 
-    repeated = [key for key in OPTION_NAMES if len(query.getlist(key)) > 1]
+    repeated = repeated_options(query)
     if repeated:
-        raise BadMessage(f"query {repeated[0]} is given {len(query.getlist(repeated[0]))} times; give it once.")
+        key = next(iter(repeated))
+        raise BadMessage(f"query {key} is given {len(repeated[key])} times; give it once.")
     rotation = query.get("rotation", "euler")
     robot = query.get("robot")
     if robot is not None and robot not in ROBOTS:

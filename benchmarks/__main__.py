@@ -6,7 +6,8 @@
 Starts `python -m app` on the default bundle (loopback HTTP, the same machine), and prints each figure of
 the README's Performance table: warm medians of repeated runs, with the cold first request beside them.
 Peak memory is read from a fresh server that served one 299-s request (Linux VmHWM). The torch-eager
-figure runs the same bundle's weights in torch, in this process, on the same features. Everything is
+figure runs the same bundle's weights in torch, in this process, on the same features; the floor is
+the speech encoder's work at this core's float32 MatMul rate (benchmarks.encoder_floor). Everything is
 also written as JSON with the machine it ran on.
 """
 
@@ -29,6 +30,7 @@ import httpx
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+from benchmarks.encoder_floor import floor  # noqa: E402
 from tests.api.conftest import Server, speech_wav, words_json  # noqa: E402
 
 WORDS_PER_SECOND = 2.5  # about 150 words a minute
@@ -196,6 +198,8 @@ def main() -> int:
             finally:
                 server.stop()
     results["torch_eager_30s"] = torch_eager(args.model_store, results["model"], 30.0, repeat)
+    results["encoder_floor"] = {k: v for k, v in floor(args.model_store / results["model"], repeat=repeat).items()
+                                if k != "model"}
     args.json.write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
     print_table(results)
     print(f"\nwritten to {args.json}")
@@ -223,12 +227,14 @@ def print_table(r: dict[str, Any]) -> None:
     if "peak_rss_299s_mb" in r:
         rows.append(("peak resident memory, one 299-s request", f"{r['peak_rss_299s_mb']:.0f} MB "
                                                                 f"(ready: {r['rss_ready_mb']:.0f} MB)"))
-    eager = r["torch_eager_30s"]
+    eager, floor_ = r["torch_eager_30s"], r["encoder_floor"]
     rows += [
         ("start to ready", f"{r['start_to_ready_ms']:.0f} ms"),
         ("ONNX path vs torch eager (generator, 30 s)",
          f"{eager['ratio']:.1f}× ({eager['onnx_ms']:.0f} ms vs {eager['torch_ms']:.0f} ms, {eager['threads']} threads)"),
         ("ONNX path vs torch, per-window nn.GRU", f"{eager['naive_ratio']:.1f}× ({eager['torch_naive_ms']:.0f} ms)"),
+        ("speech encoder's float32 floor, 30 s", f"{floor_['floor_30s_ms']:.0f} ms ({floor_['gflop_30s']:.1f} GFLOP at "
+                                                 f"{floor_['matmul_gflops']:.0f} GFLOP/s × {floor_['cores']} cores)"),
     ]
     width = max(len(name) for name, _ in rows) + 2
     for name, value in rows:

@@ -30,7 +30,6 @@ from torch import nn
 from app.errors import GestureError
 from app.inference.bundle import (
     BUNDLE_FILES,
-    MANIFEST,
     OPTIONAL_FILES,
     POSE_DECODER,
     POSE_ROLLOUT,
@@ -39,6 +38,7 @@ from app.inference.bundle import (
     SPEECH_ENCODER,
     TEXT_ENCODER_FILES,
     hash_files,
+    write_manifest,
 )
 from app.inference.features import SpeechFeatures
 from app.inference.generator import GestureModel, noise_for
@@ -387,10 +387,6 @@ def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, versi
         if staging.exists():
             shutil.rmtree(staging, ignore_errors=True)
     return parity
-
-
-def write_manifest(folder: Path, manifest: dict[str, Any]) -> None:
-    (folder / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -131,31 +131,57 @@ class ModelConfig:
 #   n = tanh(W_in x + b_in + r ⊙ (W_hn h + b_hn))   h' = (1 - z) ⊙ n + z ⊙ h
 # Both directions run in one batched step: direction 0 walks window positions 0 → S-1, direction 1
 # walks S-1 → 0, so step s of the pair reads position s and S-1-s. Half the steps and few, large ONNX
-# nodes; the runtime's cost is per node, not per multiply-add, for tensors this size.
+# nodes. The r, z gates and the n gate are kept in separate tensors from the input projection on, so no
+# step slices a gate tensor apart (ONNX Runtime copies every slice), and every bias that can be is added
+# once with the input projection.
 # ---------------------------------------------------------------------------------------------------
 
 
-def gru_steps(gates: torch.Tensor, w_hh: torch.Tensor, b_ih: torch.Tensor, b_hh: torch.Tensor) -> torch.Tensor:
+@dataclass
+class LayerWeights:
+    """One GRU layer's parameters for both directions (leading axis 2), laid out for gru_steps."""
+
+    w_rz: torch.Tensor  # (2, D, 2H) transposed input weights of r and z
+    w_n: torch.Tensor  # (2, D, H) of n
+    b_rz: torch.Tensor  # (2, 1, 2H): b_i + b_h of r and z, added with the input projection
+    b_in: torch.Tensor  # (2, 1, H): only b_in joins the input projection; b_hn sits inside r ⊙ (.)
+    u_rz: torch.Tensor  # (2, H, 2H) transposed recurrent weights of r and z
+    u_n: torch.Tensor  # (2, H, H) of n
+    b_hn: torch.Tensor  # (2, 1, H)
+
+    @classmethod
+    def of(cls, gru: nn.GRU, layer: int) -> LayerWeights:
+        """nn.GRU's layer `layer` of both directions, split by gate and transposed for x @ W."""
+        w_ih, w_hh = (direction_params(gru, name, layer).transpose(1, 2) for name in ("weight_ih", "weight_hh"))
+        b_ih, b_hh = (direction_params(gru, name, layer).unsqueeze(1) for name in ("bias_ih", "bias_hh"))
+        rz = 2 * gru.hidden_size
+        return cls(w_ih[..., :rz], w_ih[..., rz:], b_ih[..., :rz] + b_hh[..., :rz], b_ih[..., rz:],
+                   w_hh[..., :rz], w_hh[..., rz:], b_hh[..., rz:])
+
+
+def gru_steps(gates_rz: torch.Tensor, gates_n: torch.Tensor, weights: LayerWeights) -> torch.Tensor:
     """Both directions of one GRU layer over every window.
 
-    gates: (S, 2, N, 3H) input gates W_ih x of step s (order r, z, n; biases not yet added) for N windows;
-    w_hh: (2, H, 3H) transposed recurrent weights; b_ih, b_hh: (2, 1, 3H). Returns (S, 2, N, H) in step order.
-    The biases join the small per-step tensors, not the large gate tensor (one pass less over memory).
+    gates_rz: (S, 2, N, 2H) and gates_n: (S, 2, N, H), the input gates of step s with their biases
+    (LayerWeights.b_rz, b_in) for N windows. Returns the states (S, 2, N, H) in step order.
     """
-    size = w_hh.shape[1]
-    b_rz = b_ih[..., : 2 * size] + b_hh[..., : 2 * size]
-    b_gh = torch.cat((b_rz, b_hh[..., 2 * size :]), dim=-1)  # r, z: both biases; n: b_hn stays inside r ⊙ (.)
-    b_in = b_ih[..., 2 * size :]
-    h = gates.new_zeros(gates.shape[1:-1] + (size,))  # (2, N, H): every window starts at 0
+    size = weights.u_n.shape[1]
+    h = gates_n.new_zeros(gates_n.shape[1:])  # (2, N, H): every window starts at 0
     states = []
-    for gi in gates.unbind(0):
-        gh = torch.matmul(h, w_hh) + b_gh  # (2, N, 3H)
-        rz = torch.sigmoid(gi[..., : 2 * size] + gh[..., : 2 * size])  # r and z in one op
-        r, z = rz[..., :size], rz[..., size:]
-        n = torch.tanh(gi[..., 2 * size :] + b_in + r * gh[..., 2 * size :])
+    for step in range(gates_rz.shape[0]):
+        rz = torch.sigmoid(gates_rz[step] + torch.matmul(h, weights.u_rz))  # r and z in one op
+        r, z = rz.split(size, dim=-1)
+        n = torch.tanh(gates_n[step] + r * (torch.matmul(h, weights.u_n) + weights.b_hn))
         h = n + z * (h - n)  # = (1 - z) n + z h; torch.lerp exports as a slow Where
         states.append(h)
     return torch.stack(states)
+
+
+def own_first(w: torch.Tensor) -> torch.Tensor:
+    """Input weights (2, 2H, G) of a deeper layer, whose input is [forward ⊕ reverse], reordered so each
+    direction reads [own ⊕ other] (the reverse direction's rows swapped in halves)."""
+    other = w[1].reshape(2, -1, w.shape[-1]).flip(0).reshape(-1, w.shape[-1])
+    return torch.stack((w[0], other))
 
 
 def direction_params(gru: nn.GRU, name: str, layer: int) -> torch.Tensor:
@@ -223,15 +249,13 @@ class GestureGenerator(nn.Module):
         """Bi-GRU over every window of x (B, T + S - 1, D): the layer output per position, (S, B*T, 2H).
 
         Step s pairs the forward direction at window position s with the reverse one at S-1-s, and the
-        gates of all windows of a step are one (2, B*T, 3H) tensor.
+        gates of all windows of a step are two tensors, (2, B*T, 2H) for r and z and (2, B*T, H) for n.
         """
         gru, c = self.gru, self.config
         steps, batch, length = c.window, x.shape[0], x.shape[1]
         device = x.device
         # Layer 0: W_ih x of a frame is the same in all 30 windows that contain it: project every frame once,
         # then one gather lays the windows out by step: window t at step s reads frame t + s (reverse: t + S-1-s).
-        w_ih = direction_params(gru, "weight_ih", 0).transpose(1, 2)  # (2, D, 3H)
-        projected = torch.matmul(x.unsqueeze(1), w_ih)  # (B, 2, L, 3H)
         step = torch.arange(steps, device=device)
         start = torch.stack((step, steps - 1 - step), dim=1)  # (S, 2): first frame read at each step
         frame = (
@@ -239,24 +263,22 @@ class GestureGenerator(nn.Module):
             + torch.arange(frames, device=device)[None]  # (1, T)
         )
         index = start[:, :, None, None] + torch.arange(2, device=device)[:, None, None] * length + frame  # (S, 2, B, T)
-        gates = projected.reshape(batch * 2 * length, -1)[index].reshape(steps, 2, batch * frames, -1)
-        states = torch.zeros(0)
-        for layer in range(c.gru_layers):
-            if layer:
-                # Deeper layers see window-specific states. Step s of direction d needs the previous layer's
-                # output at its position: forward states of step s with reverse states of step S-1-s, and
-                # the mirror for the reverse direction, i.e. [states ⊕ states flipped in step and direction].
-                inputs = torch.cat((states, states.flip((0, 1))), dim=-1)  # (S, 2, N, 2H)
-                inputs = F.dropout(inputs, gru.dropout, self.training)
-                w_ih = direction_params(gru, "weight_ih", layer).transpose(1, 2)  # (2, 2H, 3H), input [own ⊕ other]
-                other = w_ih[1].reshape(2, -1, w_ih.shape[-1]).flip(0).reshape(-1, w_ih.shape[-1])
-                gates = torch.matmul(inputs, torch.stack((w_ih[0], other)))  # reverse reads [reverse ⊕ forward]
-            states = gru_steps(
-                gates,
-                direction_params(gru, "weight_hh", layer).transpose(1, 2),
-                direction_params(gru, "bias_ih", layer).unsqueeze(1),
-                direction_params(gru, "bias_hh", layer).unsqueeze(1),
-            )  # (S, 2, N, H)
+
+        def by_step(projected: torch.Tensor) -> torch.Tensor:  # (B, 2, L, G) per frame -> (S, 2, B*T, G)
+            return projected.reshape(batch * 2 * length, -1)[index].reshape(steps, 2, batch * frames, -1)
+
+        weights = LayerWeights.of(gru, 0)
+        states = gru_steps(by_step(torch.matmul(x.unsqueeze(1), weights.w_rz) + weights.b_rz.unsqueeze(0)),
+                           by_step(torch.matmul(x.unsqueeze(1), weights.w_n) + weights.b_in.unsqueeze(0)), weights)
+        for layer in range(1, c.gru_layers):
+            # Deeper layers see window-specific states. Step s of direction d needs the previous layer's
+            # output at its position: forward states of step s with reverse states of step S-1-s, and
+            # the mirror for the reverse direction, i.e. [states ⊕ states flipped in step and direction].
+            inputs = torch.cat((states, states.flip((0, 1))), dim=-1)  # (S, 2, N, 2H)
+            inputs = F.dropout(inputs, gru.dropout, self.training)
+            weights = LayerWeights.of(gru, layer)  # input [own ⊕ other]: the reverse reads [reverse ⊕ forward]
+            states = gru_steps(torch.matmul(inputs, own_first(weights.w_rz)) + weights.b_rz,
+                               torch.matmul(inputs, own_first(weights.w_n)) + weights.b_in, weights)  # (S, 2, N, H)
         # Window position k: forward state of step k ⊕ reverse state of step S-1-k.
         return torch.cat((states[:, 0], states[:, 1].flip(0)), dim=-1)
 

@@ -20,11 +20,13 @@ import onnx
 import torch
 from onnx import numpy_helper
 
-from app.inference.bundle import BUNDLE_FILES, MANIFEST, POSE_DECODER, SPEECH_ENCODER, hash_files, verify_bundle
+from app.inference.bundle import (
+    BUNDLE_FILES, MANIFEST, POSE_DECODER, SPEECH_ENCODER, hash_files, verify_bundle, write_manifest,
+)
 from app.inference.generator import GestureModel, noise_for
 from exporter.errors import ExporterError
 from exporter.export import (
-    GRAPH_EDGES, GRAPH_FILES, PARITY_FRAMES, PARITY_TOLERANCE, write_manifest, check_parity, export_graphs, parity_inputs,
+    GRAPH_EDGES, GRAPH_FILES, PARITY_FRAMES, PARITY_TOLERANCE, check_parity, export_graphs, parity_inputs,
 )
 from exporter.model import GestureGenerator, ModelConfig
 

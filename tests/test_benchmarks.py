@@ -24,4 +24,24 @@ def test_benchmark_quick_run_writes_every_figure(tmp_path: Path) -> None:
     assert figures["jsonl_30s"]["first_frame_median_ms"] < figures["jsonl_30s"]["median_ms"]
     assert figures["throughput_c4_10s"] > 0 and figures["start_to_ready_ms"] > 0
     assert figures["torch_eager_30s"]["ratio"] > 0 and figures["machine"]["cores"] >= 1
+    floor = figures["encoder_floor"]
+    assert floor["gflop_30s"] > 0 and 0 < floor["floor_30s_ms"] < figures["torch_eager_30s"]["onnx_ms"]
+    assert 0.99 < sum(op["share"] for op in floor["ops"].values()) < 1.01 and "MatMul" in floor["ops"]
     assert "30-s utterance → BVH" in run.stdout and "start to ready" in run.stdout
+
+
+def test_encoder_flop_count_matches_torchs_own_count_of_the_model() -> None:
+    """The floor's work figure is the model's real work: torch's FLOP counter over encode_speech agrees."""
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from benchmarks.encoder_floor import encoder_flops
+    from exporter.model import GestureGenerator, ModelConfig
+
+    for config in (ModelConfig(), ModelConfig(text_dim=768, gru_layers=3, gru_hidden=32)):
+        generator = GestureGenerator(config).eval()
+        frames = 57
+        inputs = [torch.zeros(1, frames, width) for width in (config.text_dim, config.audio_dim, config.noise_dim)]
+        with torch.no_grad(), FlopCounterMode(display=False) as counter:
+            generator.encode_speech(*inputs)
+        assert encoder_flops(config.to_dict(), frames) == counter.get_total_flops()

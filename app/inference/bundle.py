@@ -90,6 +90,11 @@ def read_manifest(folder: Path) -> dict[str, Any]:
     return manifest
 
 
+def write_manifest(folder: Path, manifest: Mapping[str, Any]) -> None:
+    """Write ``folder/manifest.json`` the one way every tool writes it (so a re-export diffs only what changed)."""
+    (folder / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+
+
 def check_manifest(manifest: Mapping[str, Any], *, where: str = MANIFEST) -> None:
     """Raise ``InvalidBundle`` naming the first key that is missing, mistyped or unsupported."""
     version = manifest.get("schema_version")

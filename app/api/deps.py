@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import hmac
 from dataclasses import dataclass
@@ -122,6 +123,11 @@ def repeated_options(query: QueryParams) -> dict[str, list[str]]:
     return {key: values for key, values in given.items() if len(values) > 1}
 
 
+def _did_you_mean(key: str) -> str:
+    close = difflib.get_close_matches(key.lower(), OPTION_NAMES, n=1, cutoff=0.6)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
 async def gesture_options(
     request: Request,
     format: Annotated[Format, Query(description="bvh (text/plain), json, jsonl (NDJSON stream) or sse.")] = "bvh",
@@ -138,11 +144,16 @@ async def gesture_options(
                     "speed limits, instead of the skeleton's rotations; json, jsonl and sse only.")] = None,
 ) -> GestureOptions:
     repeated = repeated_options(request.query_params)
-    if repeated:
+    unknown = [key for key in request.query_params if key not in OPTION_NAMES]
+    if repeated or unknown:
+        # A misspelt option ("Format=json") would otherwise be ignored and the request answered in the default.
         raise RequestValidationError([
             {"loc": ("query", key), "type": "value_error", "input": values,
-             "msg": f"Give '{key}' once; this request has it {len(values)} times."}
-            for key, values in repeated.items()])
+             "msg": f"Give '{key}' once; this request has it {len(values)} times"}
+            for key, values in repeated.items()] + [
+            {"loc": ("query", key), "type": "extra_forbidden", "input": request.query_params[key],
+             "msg": f"Unknown option '{key}'{_did_you_mean(key)}; the options are {', '.join(OPTION_NAMES)}"}
+            for key in dict.fromkeys(unknown)])
     return GestureOptions(format=format, seed=seed, model=model, fps=int(fps), rotation=rotation or "euler",
                           positions=positions, robot=robot).check(rotation_given=rotation is not None)
 
@@ -221,8 +232,8 @@ def form_parts(body: bytes, content_type: str, max_parts: int, max_transcript: i
 
 def transcript_of(part: Part, content_type: str, max_transcript: int) -> bytes | str:
     """A transcript part's content: a file's bytes (its format is detected), or a text field's text."""
-    if part.filename is None:
-        return text_of(part, content_type)
+    if part.filename is None and not bytes(part.data[:3]).startswith((b"\xff\xfe", b"\xfe\xff", b"\xef\xbb\xbf")):
+        return text_of(part, content_type)  # a field with a byte-order mark (curl -F 'transcript=<f') stays bytes
     if len(part.data) > max_transcript:
         raise OverLimit(f"The transcript is {len(part.data)} bytes; the limit is {max_transcript} "
                         "(GESTURE_MAX_TRANSCRIPT_BYTES). Send a shorter one.", limit=max_transcript)

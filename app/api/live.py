@@ -23,7 +23,7 @@ from app.encoding import FrameEncoder, event_json, output_fields
 from app.errors import GestureError, InvalidTranscript, OverLimit, ServiceBusy, Unauthorized
 from app.inference.live import LiveGenerator
 from app.service import SEED_LIMIT, GestureOptions, RobotName, Rotation
-from app.speech.transcripts import Word
+from app.speech.transcripts import Word, seconds
 
 log = logging.getLogger("app.live")
 router = APIRouter(prefix="/v1", tags=["live"])
@@ -110,7 +110,7 @@ def parse_words(message: dict[str, Any]) -> list[Word]:
             raise InvalidTranscript('each word is {"word": text, "start": seconds, "end": seconds}.')
         if len(item["word"]) > MAX_WORD_LENGTH:
             raise InvalidTranscript(f"a word is over {MAX_WORD_LENGTH} characters.")
-        out.append(Word(item["word"], float(item["start"]), float(item["end"])))
+        out.append(Word(item["word"], seconds(item["start"], "a word's start"), seconds(item["end"], "a word's end")))
     return out
 
 
@@ -202,7 +202,7 @@ class LiveSession:
                             limit=self.settings.max_transcript_bytes)
         try:
             parsed = json.loads(text)
-        except ValueError:
+        except (ValueError, RecursionError):  # bad syntax, a 5000-digit number, nesting too deep
             raise BadMessage("text messages are JSON objects.") from None
         if not isinstance(parsed, dict):
             raise BadMessage("text messages are JSON objects.")

@@ -123,7 +123,7 @@ async def _validation_error(request: Request, exc: Exception) -> ProblemResponse
     errors = [
         {"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type", "")} for e in exc.errors()
     ]
-    where = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in errors)
+    where = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg'].rstrip('.')}" for e in errors)
     return problem_response(request, 422, "invalid-request", "The request is not valid",
                             f"Fix these request fields: {where}.", errors=errors)
 

@@ -33,11 +33,12 @@ CHANNEL_NAMES = tuple(f"{axis}{kind}" for kind in ("position", "rotation") for a
 _CANONICAL = {name.lower(): name for name in CHANNEL_NAMES}
 _FRAMES = re.compile(r"^[ \t]*Frames[ \t]*:[ \t]*(\S*)[ \t]*\r?$", re.IGNORECASE | re.MULTILINE)
 _FRAME_TIME = re.compile(r"^[ \t]*Frame[ \t]+Time[ \t]*:[ \t]*(\S*)[ \t]*\r?$", re.IGNORECASE | re.MULTILINE)
-_MOTION = re.compile(r"^[ \t]*MOTION[ \t]*\r?$", re.MULTILINE)
-_MOTION_BYTES = re.compile(rb"^[ \t]*MOTION[ \t]*\r?$", re.MULTILINE)
+_MOTION = re.compile(r"^[ \t]*MOTION[ \t]*\r?$", re.MULTILINE | re.IGNORECASE)
+_MOTION_BYTES = re.compile(rb"^[ \t]*MOTION[ \t]*\r?$", re.MULTILINE | re.IGNORECASE)
 _NON_SPACE = re.compile(rb"\S")
 _BLANKS = re.compile(r"\s+")
 _FRAME_TIME_BYTES = re.compile(rb"^[ \t]*Frame[ \t]+Time[ \t]*:[^\n]*", re.IGNORECASE | re.MULTILINE)
+MAX_DEPTH = 256  # joints from the root to the deepest one; real rigs (fingers, tails) stay well under 100
 
 
 @dataclass
@@ -160,7 +161,10 @@ def read_bvh(source: str | Path | bytes) -> Motion:
         data = Path(source).read_bytes()
     except OSError as exc:
         raise InvalidMotion(f"cannot read BVH file {source}: {exc.strerror or exc}") from exc
-    return _parse(data)
+    try:
+        return _parse(data)
+    except InvalidMotion as exc:  # a corpus has many files: say which one
+        raise InvalidMotion(f"{source}: {exc.detail}", **exc.extra) from exc
 
 
 def parse_bvh(text: str) -> Motion:
@@ -175,8 +179,26 @@ def _decode(data: bytes) -> str:
         return data.decode("latin-1")  # some exporters write joint names in a legacy code page
 
 
+def _normalised(raw: bytes) -> bytes:
+    """UTF-8 bytes with LF or CRLF line ends, whatever the writing tool used.
+
+    UTF-16 with a byte-order mark (Windows tools' "Unicode"), old Mac CR-only line ends, and the DOS end-of-file
+    mark (Ctrl-Z) or NUL padding after the last line are all seen in the wild.
+    """
+    if raw[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        try:
+            raw = raw.decode("utf-16").encode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise InvalidMotion(f"the file starts with a UTF-16 byte-order mark but is not UTF-16 text: {exc}") from None
+    raw = raw.rstrip(b"\x00\x1a")
+    if b"\r" in raw and b"\n" not in raw:
+        raw = raw.replace(b"\r", b"\n")
+    return raw
+
+
 def _parse(raw: bytes) -> Motion:
     """Header by a small Python parser on decoded text; the data block straight from the bytes by numpy."""
+    raw = _normalised(raw)
     motion = _MOTION_BYTES.search(raw)
     if motion is None:
         raise InvalidMotion("the file has no MOTION line: is it a BVH file?")
@@ -284,6 +306,11 @@ def _data_line_numbers(raw: bytes, start: int, first_line: int) -> list[int]:
 _MSVC_SPECIAL = re.compile(r"^[+-]?(?:\d*\.?\d*#(?P<kind>[A-Za-z]+)\d*|(?P<word>nan|inf)\(\w*\))$", re.IGNORECASE)
 
 
+def _comma_hint(text: str) -> str:
+    """A hint for numbers written with a decimal comma (tools running under a European locale)."""
+    return " (decimal commas? BVH numbers use a point: 1.5, not 1,5)" if re.search(r"\d,\d", text) else ""
+
+
 def _raise_bad_line(raw: bytes, start: int, skeleton: Skeleton, first_line: int, exc: Exception | None) -> None:
     """Slow path, errors only: walk the lines to say which one is wrong and how."""
     n_channels = skeleton.channel_count
@@ -303,8 +330,8 @@ def _raise_bad_line(raw: bytes, start: int, skeleton: Skeleton, first_line: int,
                     kind = "an infinity" if (special["kind"] or special["word"]).upper().startswith("INF") else "a NaN"
                     what = f" ({kind} as the Windows C runtime prints it: the exporter wrote an undefined value)"
                 raise InvalidMotion(
-                    f"line {number}: {token!r} is not a number{what}; it is {_channel_label(skeleton, column)}, "
-                    f"value {column + 1} of the line"
+                    f"line {number}: {token!r} is not a number{what or _comma_hint(token)}; it is "
+                    f"{_channel_label(skeleton, column)}, value {column + 1} of the line"
                 ) from exc
     raise InvalidMotion(f"the motion data starting at line {first_line} could not be parsed: {exc}") from exc
 
@@ -338,7 +365,10 @@ def _parse_hierarchy(header: str) -> Skeleton:
             out = np.array([float(t) for t, _ in chunk])
         except ValueError:
             number = chunk[0][1] if chunk else tokens[-1][1]
-            raise InvalidMotion(f"line {number}: {what} needs {count} numbers") from None
+            hint = _comma_hint(" ".join(t for t, _ in chunk))
+            raise InvalidMotion(f"line {number}: {what} needs {count} numbers{hint}") from None
+        if not np.isfinite(out).all():
+            raise InvalidMotion(f"line {chunk[0][1]}: {what} is {' '.join(t for t, _ in chunk)}; it needs finite numbers")
         pos += count
         return out
 
@@ -354,8 +384,10 @@ def _parse_hierarchy(header: str) -> Skeleton:
             raise InvalidMotion(f"line {number}: joint without a name")
         return " ".join(parts)
 
-    def joint(parent: int) -> None:
+    def joint(parent: int, depth: int) -> None:
         nonlocal pos
+        if depth > MAX_DEPTH:
+            raise InvalidMotion(f"line {tokens[pos - 1][1]}: the hierarchy is more than {MAX_DEPTH} joints deep")
         name = name_on_line()
         expect("{")
         expect("OFFSET")
@@ -387,7 +419,7 @@ def _parse_hierarchy(header: str) -> Skeleton:
             tok, number = tokens[pos]
             pos += 1
             if tok.upper() == "JOINT":
-                joint(index)
+                joint(index, depth + 1)
             elif tok.upper() == "END":
                 if pos < len(tokens) and tokens[pos][0].upper() == "SITE":
                     pos += 1
@@ -400,7 +432,7 @@ def _parse_hierarchy(header: str) -> Skeleton:
         expect("}")
 
     expect("ROOT")
-    joint(-1)
+    joint(-1, 0)
     if pos < len(tokens):
         tok, number = tokens[pos]
         detail = "only one ROOT per file is supported" if tok.upper() == "ROOT" else f"unexpected {tok!r}"
@@ -446,8 +478,11 @@ def _bvh_names(skeleton: Skeleton) -> list[str]:
     names = [_BLANKS.sub("_", j.name.strip()) for j in skeleton.joints]
     seen: dict[str, str] = {}
     for original, name in zip(skeleton.names, names):
-        if not name or name.upper() in ("{", "}", "END", "SITE") or "{" in name or "}" in name:
+        if not name or "{" in name or "}" in name:
             raise InvalidMotion(f"cannot write a BVH joint named {original!r}: give the joint a name without braces")
+        if name.upper() in ("END", "SITE"):
+            raise InvalidMotion(f"cannot write a BVH joint named {original!r}: other BVH readers take it for an "
+                                "End Site; rename the joint")
         if name in seen:
             raise InvalidMotion(
                 f"cannot write joints {seen[name]!r} and {original!r}: both are written as {name!r} "

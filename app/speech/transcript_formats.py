@@ -20,7 +20,8 @@ Read = tuple[str, list[RawWord], list[str]]
 SUPPORTED = (
     'the service JSON [{"word", "start", "end"}], Google ASR / GENEA 2020 JSON (alternatives[].words[]), '
     "GENEA 2022/23 TSV (start<TAB>end<TAB>word), Gentle JSON, Whisper / WhisperX / faster-whisper JSON, AWS "
-    "Transcribe, Azure Speech, Rev.ai, Deepgram or AssemblyAI JSON, a Praat TextGrid (text format) or Montreal "
+    "Transcribe, Azure Speech, Rev.ai, Deepgram, AssemblyAI, ElevenLabs, Speechmatics, IBM Watson, Vosk or "
+    "whisper.cpp JSON, a Praat TextGrid (text format) or Montreal "
     "Forced Aligner JSON, a CTM file (Kaldi, NeMo), or SRT/WebVTT with one word per cue"
 )
 # Google writes durations as "1.500s"; protobuf JSON may also give {"seconds": "1", "nanos": 500000000}.
@@ -57,14 +58,21 @@ def read_json(document: object) -> Read:
             return _read_whisper({"segments": items})
         if all("NBest" in item for item in items):  # Azure Speech SDK: one detailed result per utterance
             return services.read_azure({"recognizedPhrases": items})
+        if all(isinstance(item.get("result"), list) for item in items):  # Vosk: one result per utterance
+            return _read_vosk([word for item in items for word in item["result"]])
     elif isinstance(document, dict):
         if isinstance(document.get("response"), dict):  # a long-running recognize operation
             document = document["response"]
         for test, read in ((services.is_aws, services.read_aws), (services.is_deepgram, services.read_deepgram),
                            (services.is_revai, services.read_revai), (services.is_assemblyai, services.read_assemblyai),
-                           (services.is_azure, services.read_azure)):
+                           (services.is_elevenlabs, services.read_elevenlabs), (services.is_azure, services.read_azure),
+                           (services.is_speechmatics, services.read_speechmatics),
+                           (services.is_watson, services.read_watson), (services.is_azure_fast, services.read_azure_fast),
+                           (services.is_whisper_cpp, services.read_whisper_cpp)):
             if test(document):
                 return read(document)
+        if isinstance(document.get("result"), list):  # Vosk / Kaldi recognizer with SetWords(True)
+            return _read_vosk(document["result"])
         if isinstance(document.get("tiers"), dict):
             return _read_mfa_json(document["tiers"])
         if isinstance(document.get("results"), dict):  # Google v2 batchRecognize: results by audio URI
@@ -98,6 +106,12 @@ def _read_service(items: list[dict[str, Any]]) -> Read:
     return "service-json", words, notes
 
 
+def _read_vosk(items: object) -> Read:
+    """Vosk: result[] of {"word", "start", "end", "conf"}, the service's own word layout."""
+    _, words, notes = _read_service(_dicts(items, '"result"'))
+    return "vosk-json", words, notes
+
+
 def _read_google(results: list[dict[str, Any]]) -> Read:
     notes: list[str] = []
     if not results:
@@ -126,6 +140,10 @@ def _read_google(results: list[dict[str, Any]]) -> Read:
                 notes.append(f"{where} is empty and was skipped")
                 continue
             words.append(RawWord(word, start, end, where))
+    if not words and any(isinstance(a, dict) and str(a.get("transcript", "")).strip()
+                         for result in chosen for a in result.get("alternatives", []) or []):
+        raise InvalidTranscript("The Google Speech-to-Text result has the text but no word times; ask for them "
+                                '(v1: "enableWordTimeOffsets": true in the config; v2: features.enableWordTimeOffsets).')
     return "google-asr-json", words, notes
 
 
@@ -217,12 +235,19 @@ def _word_tier(tiers: list[tuple[str, Any]]) -> tuple[str, Any]:
     lowered = [name.strip().lower() for name, _ in tiers]
     # In order of trust: named for words; an orthographic tier (which may hold phrases, so only when no tier
     # is named for words); any tier not named for phones.
-    for fits in (lambda n: n.endswith(("words", "word", "wrd")), lambda n: n.startswith(("ortho", "ort", "transcri")),
+    word_names = ("words", "word", "wrd", "mot", "mots", "wort", "wörter", "woerter", "palabras", "parole", "tokens")
+    for fits in (lambda n: n.endswith(word_names), lambda n: n.startswith(("ortho", "ort", "transcri")),
                  lambda n: "phon" not in n and "segment" not in n):
         for index, name in enumerate(lowered):
             if fits(name):
                 return tiers[index]
     return tiers[0]
+
+
+def _holds_phrases(intervals: list[tuple[float, float, str]]) -> bool:
+    """Most labelled intervals hold several words (a word tier may have the odd "New York")."""
+    labels = [label for _, _, label in intervals if label.strip().lower() not in _SILENCE_LABELS]
+    return bool(labels) and sum(len(label.split()) > 1 for label in labels) * 2 > len(labels)
 
 
 def read_tsv(text: str) -> Read:
@@ -284,8 +309,9 @@ def read_tsv(text: str) -> Read:
     return "genea-tsv", words, notes
 
 
-# A plain decimal time: no underscores, hex, "inf" or "nan", which float() would also take.
-_DECIMAL = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+# A plain decimal time: no underscores, hex, "inf" or "nan", which float() would also take. Each digit can be
+# matched one way only (no "\d+\.?\d*"), so a long run of digits costs linear time, not quadratic.
+_DECIMAL = re.compile(r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?")
 
 
 def _is_float(text: str) -> bool:
@@ -309,8 +335,9 @@ def _is_whisper_tsv(lines: list[str]) -> bool:
 def _is_ctm(line: str) -> bool:
     """``recording channel start duration word ...``: the third and fourth fields are times, the fifth a word."""
     fields = line.split()
+    # The recording id is a name (a TSV or label track starts with a time), so the word may be a numeral: "2024".
     return ("\t" not in line and len(fields) >= 5 and bool(_DECIMAL.fullmatch(fields[2]))
-            and bool(_DECIMAL.fullmatch(fields[3])) and not _DECIMAL.fullmatch(fields[4]))
+            and bool(_DECIMAL.fullmatch(fields[3])) and not (_DECIMAL.fullmatch(fields[0]) and _DECIMAL.fullmatch(fields[4])))
 
 
 def _read_ctm(lines: list[tuple[int, str]]) -> Read:
@@ -351,11 +378,14 @@ _COMMA_DECIMAL = re.compile(r"\d+,\d+")
 
 def is_textgrid(text: str) -> bool:
     head = text[:200]
-    return 'Object class = "TextGrid"' in head or ('"ooTextFile"' in head and '"TextGrid"' in head)
+    # Praat's short format once began "ooTextFile short" (File type = "ooTextFile short" / "TextGrid").
+    return 'Object class = "TextGrid"' in head or (('"ooTextFile"' in head or '"ooTextFile short"' in head)
+                                                   and '"TextGrid"' in head)
 
 
 # Long and short TextGrids hold the same sequence of values; labels ("xmin =") and indices ("[3]") are noise.
-_TOKEN = re.compile(r'"((?:[^"]|"")*)"|(<exists>|<absent>)|\[\s*\d*\s*\]|([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)')
+# Every alternative matches a given text one way only, so hostile input cannot make the scan quadratic.
+_TOKEN = re.compile(r'"((?:[^"]|"")*)"|(<exists>|<absent>)|\[\s*(?:\d+\s*)?\]|(' + _DECIMAL.pattern + ")")
 
 
 def read_textgrid(text: str) -> Read:
@@ -399,6 +429,15 @@ def read_textgrid(text: str) -> Read:
     if not tiers:
         raise InvalidTranscript("The TextGrid has no interval tier; it needs a word tier such as Montreal Forced Aligner's \"words\".")
     name, intervals = _word_tier(tiers)
+    if _holds_phrases(intervals):  # an utterance or sentence tier: its words' own times are unknown
+        single = [(n, i) for n, i in tiers if not _holds_phrases(i) and "phon" not in n.lower() and
+                  any(label.strip().lower() not in _SILENCE_LABELS for _, _, label in i)]
+        if not single:
+            example = next(label.strip() for _, _, label in intervals if len(label.split()) > 1)
+            raise InvalidTranscript(
+                f'Tier "{name}" of the TextGrid times whole phrases ("{example[:40]}"), not single words, so the words\' '
+                "times are unknown. Align the audio for a word tier (Montreal Forced Aligner, WebMAUS, Gentle).")
+        name, intervals = single[0]
     notes = [f'tier "{n}" was ignored; words were read from tier "{name}"' for n, _ in tiers if n != name]
     if "phon" in name.lower():
         notes.append(f'no tier is named for words; tier "{name}" was read as words')

@@ -1,5 +1,5 @@
 """Readers of the JSON that hosted speech-to-text services return: AWS Transcribe, Rev.ai, Deepgram, AssemblyAI,
-Azure Speech.
+ElevenLabs, Azure Speech (batch, SDK and fast transcription), Speechmatics, IBM Watson and whisper.cpp.
 
 Each keeps only words with their own times; punctuation and words the service did not time are noted and
 skipped, so a user sees what was left out. Shapes follow each service's documented response.
@@ -28,10 +28,29 @@ def is_aws(document: dict[str, Any]) -> bool:
 
 
 def read_aws(document: dict[str, Any]) -> Read:
-    """AWS Transcribe: results.items[], "pronunciation" items carry start_time/end_time strings."""
+    """AWS Transcribe: results.items[], "pronunciation" items carry start_time/end_time strings.
+
+    With channel identification results.items holds every channel's words interleaved (overlapping, as two
+    people talk at once); the channel with the most words is read from channel_labels, and a note says so.
+    """
+    results = document["results"]
+    labels = results.get("channel_labels")
+    channels = labels.get("channels") if isinstance(labels, dict) else None
+    if isinstance(channels, list) and len(channels) > 1:
+        channels = _list(channels, '"results.channel_labels.channels"')
+        reads = [_aws_items(c.get("items", []), f'items of {str(c.get("channel_label", k))[:20]}') for k, c in enumerate(channels)]
+        best = max(range(len(reads)), key=lambda k: len(reads[k][0]))
+        label = str(channels[best].get("channel_label", best))[:20]
+        return "aws-transcribe-json", reads[best][0], [
+            f"{len(channels)} channels found: words were read from {label}, the one with the most words", *reads[best][1]]
+    words, notes = _aws_items(results["items"], '"results.items"')
+    return "aws-transcribe-json", words, notes
+
+
+def _aws_items(items: object, what: str) -> tuple[list[RawWord], list[str]]:
     words: list[RawWord] = []
     notes: list[str] = []
-    for i, item in enumerate(_list(document["results"]["items"], '"results.items"')):
+    for i, item in enumerate(_list(items, what)):
         alternatives = _list(item.get("alternatives") or [{}], f'"alternatives" of item {i}')
         content = str(alternatives[0].get("content", "")).strip() if isinstance(alternatives[0], dict) else ""
         if item.get("type") == "punctuation" or not content:
@@ -42,7 +61,7 @@ def read_aws(document: dict[str, Any]) -> Read:
         where = f"item {i}"
         words.append(RawWord(content, _number(item["start_time"], f"start_time of {where}"),
                              _number(item["end_time"], f"end_time of {where}"), where))
-    return "aws-transcribe-json", words, notes
+    return words, notes
 
 
 def is_revai(document: dict[str, Any]) -> bool:
@@ -87,11 +106,25 @@ def read_deepgram(document: dict[str, Any]) -> Read:
     return "deepgram-json", words, notes
 
 
-def is_assemblyai(document: dict[str, Any]) -> bool:
-    """AssemblyAI words have "text" (Whisper's have "word") and integer millisecond times."""
+def _text_words(document: dict[str, Any]) -> list[dict[str, Any]] | None:
+    """words[] of objects with "text" (Whisper's have "word"): AssemblyAI's and ElevenLabs' layout."""
     words = document.get("words")
-    return (isinstance(words, list) and bool(words) and all(isinstance(w, dict) for w in words)
-            and all("text" in w and "word" not in w for w in words))
+    if (isinstance(words, list) and bool(words) and all(isinstance(w, dict) for w in words)
+            and all("text" in w and "word" not in w for w in words)):
+        return words
+    return None
+
+
+def is_assemblyai(document: dict[str, Any]) -> bool:
+    """AssemblyAI: text words with integer millisecond times (ElevenLabs' are seconds with a fraction)."""
+    words = _text_words(document)
+    return words is not None and all(type(w.get(k)) is int for w in words for k in ("start", "end") if k in w)
+
+
+def is_elevenlabs(document: dict[str, Any]) -> bool:
+    """ElevenLabs Speech-to-Text: text words, typed "word", "spacing" or "audio_event", times in seconds."""
+    words = _text_words(document)
+    return words is not None and all("type" in w for w in words)
 
 
 def read_assemblyai(document: dict[str, Any]) -> Read:
@@ -104,6 +137,121 @@ def read_assemblyai(document: dict[str, Any]) -> Read:
             words.append(RawWord(text, _number(item.get("start"), f"start of {where}", 1e-3),
                                  _number(item.get("end"), f"end of {where}", 1e-3), where))
     return "assemblyai-json", words, []
+
+
+def read_elevenlabs(document: dict[str, Any]) -> Read:
+    """ElevenLabs: words[] of type "word" with start and end in seconds; spacing and audio events are not words."""
+    words: list[RawWord] = []
+    events = 0
+    for w, item in enumerate(_list(document["words"], '"words"')):
+        text = str(item.get("text", "")).strip()
+        events += item.get("type") == "audio_event"
+        if item.get("type") != "word" or not text:
+            continue
+        where = f"word {w}"
+        words.append(RawWord(text, _number(item.get("start"), f"start of {where}"),
+                             _number(item.get("end"), f"end of {where}"), where))
+    return "elevenlabs-json", words, [f"{events} audio events (laughter, applause...) were skipped"] if events else []
+
+
+def is_speechmatics(document: dict[str, Any]) -> bool:
+    """Speechmatics json-v2: results[] of typed items with start_time / end_time and alternatives[].content."""
+    results = document.get("results")
+    return (isinstance(results, list) and bool(results) and all(isinstance(r, dict) for r in results)
+            and all("type" in r and "start_time" in r for r in results))
+
+
+def read_speechmatics(document: dict[str, Any]) -> Read:
+    """Speechmatics: "word" items of results[]; punctuation and entities are not words of their own."""
+    words: list[RawWord] = []
+    for i, item in enumerate(_list(document["results"], '"results"')):
+        alternatives = _list(item.get("alternatives") or [{}], f'"alternatives" of result {i}')
+        content = str(alternatives[0].get("content", "")).strip()
+        if item.get("type") != "word" or not content:
+            continue
+        where = f"result {i}"
+        words.append(RawWord(content, _number(item.get("start_time"), f"start_time of {where}"),
+                             _number(item.get("end_time"), f"end_time of {where}"), where))
+    return "speechmatics-json", words, []
+
+
+def is_watson(document: dict[str, Any]) -> bool:
+    """IBM Watson Speech to Text: results[].alternatives[].timestamps, [word, start, end] triples."""
+    results = document.get("results")
+    return (isinstance(results, list) and bool(results)
+            and any(isinstance(r, dict) and isinstance(r.get("alternatives"), list) and r["alternatives"]
+                    and isinstance(r["alternatives"][0], dict) and "timestamps" in r["alternatives"][0]
+                    for r in results))
+
+
+def read_watson(document: dict[str, Any]) -> Read:
+    """Watson: the best alternative's timestamps of each final result (interim results repeat the words)."""
+    results = _list(document["results"], '"results"')
+    interim = sum(r.get("final") is False for r in results)
+    words: list[RawWord] = []
+    for r, result in enumerate(results):
+        if result.get("final") is False:
+            continue
+        alternatives = _list(result.get("alternatives", []), f'"alternatives" of result {r}')
+        stamps = alternatives[0].get("timestamps", []) if alternatives else []
+        if not isinstance(stamps, list):
+            raise InvalidTranscript(f'"timestamps" of result {r} must be a list of [word, start, end]; send the file unchanged.')
+        for w, stamp in enumerate(stamps):
+            where = f"result {r} word {w}"
+            if not (isinstance(stamp, list) and len(stamp) == 3):
+                raise InvalidTranscript(f"{where} is {str(stamp)[:60]}; Watson's timestamps are [word, start, end].")
+            text = str(stamp[0]).strip()
+            if text and text != "%HESITATION":
+                words.append(RawWord(text, _number(stamp[1], f"start of {where}"), _number(stamp[2], f"end of {where}"), where))
+    return "watson-json", words, [f"{interim} interim results were skipped"] if interim else []
+
+
+def is_azure_fast(document: dict[str, Any]) -> bool:
+    """Azure's fast transcription API: phrases[] with words[] timed in milliseconds beside combinedPhrases."""
+    return isinstance(document.get("phrases"), list) and "combinedPhrases" in document
+
+
+def read_azure_fast(document: dict[str, Any]) -> Read:
+    """Azure fast transcription: phrases[].words[] (text, offsetMilliseconds, durationMilliseconds), channel 0."""
+    phrases = _list(document["phrases"], '"phrases"')
+    channels = sorted({str(p.get("channel", 0)) for p in phrases})
+    words: list[RawWord] = []
+    for p, phrase in enumerate(phrases):
+        if str(phrase.get("channel", 0)) != channels[0]:
+            continue
+        for w, item in enumerate(_list(phrase.get("words", []), f'"words" of phrase {p}')):
+            text, where = str(item.get("text", "")).strip(), f"phrase {p} word {w}"
+            if text:
+                start = _number(item.get("offsetMilliseconds"), f"offsetMilliseconds of {where}", 1e-3)
+                words.append(RawWord(text, start, start + _number(item.get("durationMilliseconds"),
+                                                                  f"durationMilliseconds of {where}", 1e-3), where))
+    if not words and any(str(p.get("text", "")).strip() for p in phrases):
+        raise InvalidTranscript('The Azure fast transcription has no word times; ask for them ("wordLevelTimestampsEnabled").')
+    notes = [f"{len(channels)} channels found: words were read from channel {channels[0][:20]}"] if len(channels) > 1 else []
+    return "azure-speech-json", words, notes
+
+
+def is_whisper_cpp(document: dict[str, Any]) -> bool:
+    """whisper.cpp's --output-json: transcription[] segments with offsets {from, to} in milliseconds."""
+    segments = document.get("transcription")
+    return isinstance(segments, list) and bool(segments) and all(isinstance(s, dict) and "offsets" in s for s in segments)
+
+
+def read_whisper_cpp(document: dict[str, Any]) -> Read:
+    """whisper.cpp: one word per segment (``--max-len 1``); segments of several words time phrases and are refused."""
+    words: list[RawWord] = []
+    for s, segment in enumerate(_list(document["transcription"], '"transcription"')):
+        text, offsets, where = str(segment.get("text", "")).strip(), segment.get("offsets"), f"segment {s}"
+        if not text:
+            continue
+        if len(text.split()) > 1:
+            raise InvalidTranscript(f'whisper.cpp segment {s} ("{text[:40]}") times a phrase, not a word; run whisper.cpp '
+                                    "with --max-len 1 --split-on-word (-ml 1 -sow) so each segment is one word.")
+        if not isinstance(offsets, dict):
+            raise InvalidTranscript(f'"offsets" of {where} must be {{"from": ms, "to": ms}}; send the file unchanged.')
+        words.append(RawWord(text, _number(offsets.get("from"), f"offsets.from of {where}", 1e-3),
+                             _number(offsets.get("to"), f"offsets.to of {where}", 1e-3), where))
+    return "whisper-cpp-json", words, []
 
 
 TICK = 1e-7  # Azure times are in ticks of 100 ns

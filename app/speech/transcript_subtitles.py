@@ -8,6 +8,7 @@ give word times.
 
 from __future__ import annotations
 
+import html
 import re
 
 from app.errors import InvalidTranscript
@@ -17,7 +18,15 @@ Read = tuple[str, list[RawWord], list[str]]
 
 _TIME = r"(?:(\d+):)?(\d{1,2}):(\d{2})[,.](\d{1,3})"
 _CUE = re.compile(rf"^\s*{_TIME}\s*-->\s*{_TIME}")
-_TAG = re.compile(r"<[^>]*>|\{\\[^}]*\}")  # <i>, <c.colour>, <00:00:01.000>, {\an8}
+# <i>, <c.colour>, <00:00:01.000>, {\an8}. A tag stops at the next "<" or "{": a line of many "<" and no ">" is
+# then scanned in linear time, not once per "<".
+_TAG = re.compile(r"<[^<>]*>|\{\\[^{}]*\}")
+MAX_HOUR_DIGITS = 3  # a cue at hour 999 is far past any recording; more digits are a broken or hostile file
+
+
+def _plain(cue: str) -> str:
+    """A cue's text without tags, its character references decoded (WebVTT writes "&amp;", "&lt;", "&nbsp;")."""
+    return " ".join(html.unescape(_TAG.sub(" ", cue)).split())
 
 
 def is_subtitles(text: str) -> bool:
@@ -29,6 +38,9 @@ def is_subtitles(text: str) -> bool:
 
 def _seconds(groups: tuple[str | None, ...]) -> float:
     hours, minutes, seconds, fraction = groups
+    if hours and len(hours.lstrip("0")) > MAX_HOUR_DIGITS:
+        raise InvalidTranscript(f"A cue time has the hour {hours[:12]}{'…' if len(hours) > 12 else ''}, far past any "
+                                "recording; write cue times as HH:MM:SS,mmm.")
     return int(hours or 0) * 3600 + int(minutes or 0) * 60 + int(seconds or 0) + int((fraction or "0").ljust(3, "0")) / 1000
 
 
@@ -67,12 +79,12 @@ def read_subtitles(text: str) -> Read:
             timed = [part for part in body if _INLINE_TIME.search(part)]
             if timed:
                 words += _karaoke_words(" ".join(timed), start, end, number)
-            elif " ".join(_TAG.sub(" ", " ".join(body)).split()):
+            elif _plain(" ".join(body)):
                 repeats += 1
             continue
         raw = " ".join(body)
         underlined = _UNDERLINED.search(raw) if highlight else None
-        cue_text = " ".join(_TAG.sub(" ", underlined.group(1) if underlined else raw).split())
+        cue_text = _plain(underlined.group(1) if underlined else raw)
         if not cue_text:
             continue
         if len(cue_text.split()) > 1:
@@ -94,7 +106,7 @@ def read_subtitles(text: str) -> Read:
     return kind, words, notes
 
 
-_UNDERLINED = re.compile(r"<u>(.*?)</u>")
+_UNDERLINED = re.compile(r"<u>((?:(?!</?u>).)*)</u>")  # stops at the next <u>: linear on a line of many <u>
 _INLINE_TIME = re.compile(rf"<{_TIME}>")
 
 
@@ -109,7 +121,7 @@ def _karaoke_words(raw: str, start: float, end: float, number: int) -> list[RawW
     times.append(end)
     words = []
     for k, piece in enumerate(pieces):
-        word = " ".join(_TAG.sub(" ", piece).split())
+        word = _plain(piece)
         if word:
             words.append(RawWord(word, times[k], max(times[k], times[k + 1]), f"cue at line {number} word {k + 1}"))
     return words

@@ -80,6 +80,8 @@ def seconds(value: object, what: str, scale: float = 1.0) -> float:
             number = float(value)
         elif isinstance(value, str):
             text = value.strip()
+            if "_" in text:  # float() reads "1_0" as 10: a typo must not become a time
+                raise ValueError(text)
             number = float(text[:-1] if text.endswith("s") else text)
         else:
             raise InvalidTranscript(f"{what} is {value!r}; give the time in seconds as a number.")
@@ -114,6 +116,12 @@ def decode_text(data: bytes | str) -> tuple[str, list[str]]:
             return data.decode("utf-16"), []
         except UnicodeDecodeError as exc:
             raise InvalidTranscript(f"The transcript has a UTF-16 mark but is not valid UTF-16 ({exc}); save it as UTF-8.") from exc
+    utf16 = _utf16_without_mark(data)
+    if utf16:
+        try:
+            return data.decode(utf16), [f"the transcript has no byte-order mark but is {utf16.upper()}; it was read so"]
+        except UnicodeDecodeError:
+            pass
     try:
         return data.decode("utf-8"), []
     except UnicodeDecodeError as exc:
@@ -123,6 +131,19 @@ def decode_text(data: bytes | str) -> tuple[str, list[str]]:
             return data.decode("cp1252"), [note]
         except UnicodeDecodeError:
             return data.decode("latin-1"), [note.replace("Windows-1252", "Latin-1")]
+
+
+def _utf16_without_mark(data: bytes) -> str | None:
+    """ "utf-16-le" or "-be" when the text's first characters are ASCII with a zero byte beside each."""
+    head = data[:200] if len(data) % 2 == 0 else b""
+    if len(head) < 4:
+        return None
+    low, high = head[0::2], head[1::2]
+    if not high.strip(b"\x00") and low.strip(b"\x00"):
+        return "utf-16-le"
+    if not low.strip(b"\x00") and high.strip(b"\x00"):
+        return "utf-16-be"
+    return None
 
 
 def parse_transcript(data: bytes | str, *, duration: float | None = None, max_words: int | None = None) -> Transcript:

@@ -54,6 +54,24 @@ def test_errors_repeated_query_option_is_422_not_last_wins(http: httpx.Client, w
     assert "once" in body["errors"][0]["msg"]
 
 
+def test_errors_misspelt_query_option_is_422_not_ignored(http: httpx.Client, wav_2s: bytes) -> None:
+    response = http.post("/v1/gestures", files={"audio": ("s.wav", wav_2s, "audio/wav")},
+                         params=[("Format", "json"), ("sede", "1")])
+    body = assert_problem(response, 422, "invalid-request")
+    assert [e["loc"] for e in body["errors"]] == [["query", "Format"], ["query", "sede"]]
+    assert "did you mean 'format'?" in body["errors"][0]["msg"] and "did you mean 'seed'?" in body["errors"][1]["msg"]
+    assert ".." not in body["detail"]
+
+
+def test_errors_utf16_transcript_in_a_text_field_is_read(http: httpx.Client, wav_2s: bytes) -> None:
+    """curl -F 'transcript=<words.TextGrid' sends a UTF-16 TextGrid (Praat's choice for non-ASCII) as a field."""
+    words = '[{"word": "héllo", "start": 0.2, "end": 0.6}]'.encode("utf-16")
+    response = http.post("/v1/gestures", params={"format": "json"},
+                         files={"audio": ("s.wav", wav_2s, "audio/wav"), "transcript": (None, words)})
+    assert response.status_code == 200, response.text
+    assert response.headers["X-Gesture-Transcript"] == "service-json"
+
+
 def test_errors_invalid_transcript_is_422(http: httpx.Client, wav_2s: bytes) -> None:
     response = http.post("/v1/gestures", files={"audio": ("s.wav", wav_2s, "audio/wav"),
                                                 "transcript": ("t.json", b"[{\"word\": 3", "application/json")})

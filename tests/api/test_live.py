@@ -128,6 +128,9 @@ def test_bad_messages_mid_session_and_limits(make_client) -> None:  # noqa: ANN0
         (lambda ws: ws.send_bytes(np.zeros(17000, "<i2").tobytes()), 1008, 413),  # over 1 s of audio
         (lambda ws: [ws.send_bytes(np.zeros(4000, "<f4").tobytes()) for _ in range(2)], 1008, 413),  # over the bytes
         (lambda ws: ws.send_text(json.dumps({"type": "pause"})), 1003, 400),
+        (lambda ws: ws.send_text('{"type": "words", "words": [{"word": "a", "start": 0, "end": 1%s}]}' % ("0" * 400)),
+         1003, 422),  # a time of 400 digits: not an OverflowError
+        (lambda ws: ws.send_text('{"type": "words", "words": ' + "[" * 50_000 + "]" * 50_000 + "}"), 1003, 400),
     ):
         with client.websocket_connect("/v1/live?seed=1") as ws:
             ws.send_text(json.dumps(START))

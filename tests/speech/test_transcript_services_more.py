@@ -1,0 +1,192 @@
+"""More hosted ASR and aligner layouts, and the text quirks of real files, each as its tool writes it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from app.errors import InvalidTranscript
+from app.speech.transcripts import Transcript, parse_transcript
+
+REPO = Path(__file__).resolve().parents[2]
+EXPECTED = [("Hello", 0.1, 0.45), ("world", 0.5, 0.9), ("again", 1.2, 1.6)]
+
+
+def spans(transcript: Transcript) -> list[tuple[str, float, float]]:
+    return [(w.word, round(w.start, 6), round(w.end, 6)) for w in transcript.words]
+
+
+def test_google_result_without_word_times_says_how_to_ask_for_them() -> None:
+    doc = {"results": [{"alternatives": [{"transcript": "hello world again", "confidence": 0.95}],
+                        "resultEndTime": "2.600s", "languageCode": "en-us"}], "totalBilledTime": "3s"}
+    with pytest.raises(InvalidTranscript, match="enableWordTimeOffsets"):
+        parse_transcript(json.dumps(doc))
+
+
+def test_elevenlabs_times_are_seconds_and_spacing_is_not_a_word() -> None:
+    words = []
+    for w, a, b in EXPECTED:
+        words += [{"text": w, "start": a, "end": b, "type": "word", "speaker_id": "speaker_0", "logprob": -0.01},
+                  {"text": " ", "start": b, "end": b + 0.05, "type": "spacing", "speaker_id": "speaker_0"}]
+    words.append({"text": "(laughs)", "start": 1.7, "end": 1.9, "type": "audio_event"})
+    doc = {"language_code": "eng", "language_probability": 0.99, "text": "Hello world again", "words": words}
+    transcript = parse_transcript(json.dumps(doc), duration=2.0)
+    assert transcript.format == "elevenlabs-json" and spans(transcript) == EXPECTED
+    assert "1 audio events" in transcript.skipped[0]
+
+
+def test_assemblyai_with_integer_milliseconds_is_still_assemblyai() -> None:
+    doc = {"words": [{"text": w, "start": round(a * 1000), "end": round(b * 1000)} for w, a, b in EXPECTED]}
+    assert parse_transcript(json.dumps(doc), duration=2.0).format == "assemblyai-json"
+
+
+def test_speechmatics_json_v2_reads_word_items() -> None:
+    results = [{"type": "word", "start_time": a, "end_time": b,
+                "alternatives": [{"content": w, "confidence": 0.99, "language": "en", "speaker": "S1"}]}
+               for w, a, b in EXPECTED]
+    results.insert(2, {"type": "punctuation", "start_time": 0.9, "end_time": 0.9, "is_eos": True,
+                       "alternatives": [{"content": ",", "confidence": 1.0}]})
+    doc = {"format": "2.9", "job": {"id": "x", "duration": 2}, "metadata": {"type": "transcription"}, "results": results}
+    transcript = parse_transcript(json.dumps(doc), duration=2.0)
+    assert transcript.format == "speechmatics-json" and spans(transcript) == EXPECTED
+
+
+def test_watson_reads_final_results_timestamps() -> None:
+    stamps = [[w, a, b] for w, a, b in EXPECTED]
+    doc = {"result_index": 0, "results": [
+        {"final": False, "alternatives": [{"transcript": "hello", "timestamps": stamps[:1]}]},
+        {"final": True, "alternatives": [{"transcript": "Hello world again ", "confidence": 0.94, "timestamps": stamps}]}]}
+    transcript = parse_transcript(json.dumps(doc), duration=2.0)
+    assert transcript.format == "watson-json" and spans(transcript) == EXPECTED
+    assert transcript.skipped == ("1 interim results were skipped",)
+
+
+def test_vosk_one_result_or_a_list_of_them() -> None:
+    result = [{"conf": 1.0, "start": a, "end": b, "word": w} for w, a, b in EXPECTED]
+    single = parse_transcript(json.dumps({"result": result, "text": "Hello world again"}), duration=2.0)
+    assert single.format == "vosk-json" and spans(single) == EXPECTED
+    several = [{"result": result[:2], "text": "Hello world"}, {"result": result[2:], "text": "again"}]
+    assert spans(parse_transcript(json.dumps(several), duration=2.0)) == EXPECTED
+
+
+def test_whisper_cpp_one_word_segments_and_phrases_refused() -> None:
+    def segment(text: str, a: float, b: float) -> dict[str, object]:
+        return {"timestamps": {"from": "00:00:00,000", "to": "00:00:00,000"},
+                "offsets": {"from": round(a * 1000), "to": round(b * 1000)}, "text": " " + text}
+
+    doc = {"systeminfo": "AVX = 1", "model": {"type": "base"}, "result": {"language": "en"},
+           "transcription": [segment(w, a, b) for w, a, b in EXPECTED]}
+    transcript = parse_transcript(json.dumps(doc), duration=2.0)
+    assert transcript.format == "whisper-cpp-json" and spans(transcript) == EXPECTED
+    doc["transcription"] = [segment("Hello world again", 0.1, 1.6)]
+    with pytest.raises(InvalidTranscript, match="--max-len 1"):
+        parse_transcript(json.dumps(doc))
+
+
+def test_azure_fast_transcription_reads_words_in_milliseconds() -> None:
+    words = [{"text": w, "offsetMilliseconds": round(a * 1000), "durationMilliseconds": round((b - a) * 1000)}
+             for w, a, b in EXPECTED]
+    doc = {"durationMilliseconds": 2000, "combinedPhrases": [{"text": "Hello world again."}],
+           "phrases": [{"offsetMilliseconds": 100, "durationMilliseconds": 1500, "text": "Hello world again.",
+                        "words": words, "locale": "en-US", "confidence": 0.9}]}
+    transcript = parse_transcript(json.dumps(doc), duration=2.0)
+    assert transcript.format == "azure-speech-json" and spans(transcript) == EXPECTED
+
+
+def test_aws_channel_identification_reads_one_channel() -> None:
+    def items(words: list[tuple[str, float, float]]) -> list[dict[str, object]]:
+        return [{"type": "pronunciation", "start_time": str(a), "end_time": str(b),
+                 "alternatives": [{"confidence": "0.99", "content": w}]} for w, a, b in words]
+
+    other = [("yeah", 0.3, 0.6)]
+    doc = {"results": {"transcripts": [{"transcript": "..."}], "items": items(sorted(EXPECTED + other, key=lambda w: w[1])),
+                       "channel_labels": {"number_of_channels": 2, "channels": [
+                           {"channel_label": "ch_0", "items": items(EXPECTED)},
+                           {"channel_label": "ch_1", "items": items(other)}]}}}
+    transcript = parse_transcript(json.dumps(doc), duration=2.0)
+    assert spans(transcript) == EXPECTED and "ch_0" in transcript.skipped[0]
+
+
+TEXTGRID = '''File type = "ooTextFile"
+Object class = "TextGrid"
+
+xmin = 0
+xmax = 2
+tiers? <exists>
+size = {size}
+item []:
+{tiers}'''
+
+
+def tier(name: str, intervals: list[tuple[float, float, str]]) -> str:
+    body = "".join(f'        intervals [{i + 1}]:\n            xmin = {a}\n            xmax = {b}\n            text = "{t}"\n'
+                   for i, (a, b, t) in enumerate(intervals))
+    return (f'    item [1]:\n        class = "IntervalTier"\n        name = "{name}"\n        xmin = 0\n        xmax = 2\n'
+            f"        intervals: size = {len(intervals)}\n{body}")
+
+
+def test_textgrid_phrase_tier_is_refused_and_a_word_tier_beside_it_is_read() -> None:
+    sentence = [(0.1, 1.6, "Hello world again")]
+    with pytest.raises(InvalidTranscript, match="times whole phrases"):
+        parse_transcript(TEXTGRID.format(size=1, tiers=tier("utterance", sentence)))
+    words = [(a, b, w) for w, a, b in EXPECTED]
+    both = TEXTGRID.format(size=2, tiers=tier("sentence", sentence) + tier("Mot", words))
+    transcript = parse_transcript(both, duration=2.0)
+    assert spans(transcript) == EXPECTED and 'tier "sentence" was ignored' in transcript.skipped[0]
+
+
+def test_textgrid_with_the_old_short_header() -> None:
+    text = 'File type = "ooTextFile short"\n"TextGrid"\n\n0\n2\n<exists>\n1\n"IntervalTier"\n"words"\n0\n2\n3\n' + "".join(
+        f'{a}\n{b}\n"{w}"\n' for w, a, b in EXPECTED)
+    assert spans(parse_transcript(text, duration=2.0)) == EXPECTED
+
+
+def test_ctm_whose_first_word_is_a_numeral() -> None:
+    text = "utt1 1 0.10 0.35 2024 1.00\nutt1 1 0.50 0.40 world 0.98\n"
+    transcript = parse_transcript(text, duration=2.0)
+    assert transcript.format == "ctm" and spans(transcript) == [("2024", 0.1, 0.45), ("world", 0.5, 0.9)]
+
+
+def test_webvtt_character_references_are_decoded() -> None:
+    text = "WEBVTT\n\n00:00:00.100 --> 00:00:00.450\nrock&amp;roll\n\n00:00:00.500 --> 00:00:00.900\n&lt;laugh&gt;\n"
+    assert [w.word for w in parse_transcript(text).words] == ["rock&roll", "<laugh>"]
+
+
+def test_utf16_without_byte_order_mark_is_read_with_a_note() -> None:
+    doc = json.dumps([{"word": w, "start": a, "end": b} for w, a, b in EXPECTED])
+    transcript = parse_transcript(doc.encode("utf-16-le"), duration=2.0)
+    assert spans(transcript) == EXPECTED and "UTF-16-LE" in transcript.skipped[0]
+
+
+def test_a_time_with_an_underscore_is_refused_not_read_as_digits() -> None:
+    with pytest.raises(InvalidTranscript, match="1_0"):
+        parse_transcript(json.dumps([{"word": "a", "start": 0, "end": "1_0"}]))
+
+
+@pytest.mark.parametrize("time", ["9" * 400 + ":00:00,000", "9" * 5000 + ":00:00,000"])
+def test_subtitle_cue_hours_far_past_any_recording_are_refused(time: str) -> None:
+    for text in (f"1\n{time} --> 00:00:02,000\nhello\n", f"WEBVTT\n\n00:00:01.000 --> 00:00:02.000\nhi<{time.replace(',', '.')}><c> x</c>\n"):
+        with pytest.raises(InvalidTranscript, match="far past any recording"):
+            parse_transcript(text)
+
+
+HOSTILE = {  # each once made a regular expression scan quadratic: a 2 MiB upload held the GIL for hours
+    "tsv digits then a letter": "1" * 2_000_000 + "x\t1\tword\n",
+    "subtitle line of '<'": "1\n00:00:01,000 --> 00:00:02,000\n" + "<" * 2_000_000 + "\n",
+    "subtitle line of '<u>'": "1\n00:00:01,000 --> 00:00:02,000\n<u>a</u>\n\n2\n00:00:02,000 --> 00:00:03,000\n" + "<u>" * 600_000 + "\n",
+    "TextGrid '[' and spaces": 'File type = "ooTextFile"\nObject class = "TextGrid"\n[' + " " * 2_000_000,
+}
+
+
+@pytest.mark.parametrize("name", HOSTILE)
+def test_hostile_transcripts_are_answered_promptly(name: str, tmp_path: Path) -> None:
+    """Not a speed test: a linear scan takes well under a second, the old quadratic one hours. It runs in a
+    child process so that a regression fails at the timeout instead of holding the suite."""
+    (tmp_path / "hostile").write_text(HOSTILE[name])
+    code = ("import sys; from app.errors import InvalidTranscript; from app.speech.transcripts import parse_transcript\n"
+            "try: parse_transcript(open(sys.argv[1], 'rb').read())\nexcept InvalidTranscript: pass")
+    subprocess.run([sys.executable, "-c", code, str(tmp_path / "hostile")], cwd=REPO, check=True, timeout=30)

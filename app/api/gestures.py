@@ -33,8 +33,8 @@ _TRANSCRIPT_HELP = (
     "Words with their times, as a file part or a text field, detected automatically: the service's JSON "
     "[{\"word\",\"start\",\"end\"}], GENEA 2020 / Google Speech JSON (v1, v2), GENEA 2022/23 TSV "
     "(start<TAB>end<TAB>word) and Audacity labels, Gentle JSON, Whisper / WhisperX / faster-whisper JSON, Praat "
-    "TextGrid and Montreal Forced Aligner JSON, CTM (Kaldi, NeMo), AWS Transcribe, Azure Speech, Rev.ai, Deepgram "
-    "or AssemblyAI JSON, or SRT / WebVTT with word times (one word per cue, Whisper's highlighted words, YouTube's "
+    "TextGrid and Montreal Forced Aligner JSON, CTM (Kaldi, NeMo), whisper.cpp, AWS Transcribe, Azure Speech, Rev.ai, "
+    "Deepgram, AssemblyAI, ElevenLabs, Speechmatics, IBM Watson or Vosk JSON, or SRT / WebVTT with word times (one word per cue, Whisper's highlighted words, YouTube's "
     "karaoke captions). Without it the model runs on the silence vector (X-Gesture-Transcript: none)."
 )
 _STREAM_HELP = (

@@ -32,11 +32,12 @@ def main(argv: list[str] | None = None) -> int:
             module.add_arguments(command_parser)
             command_parser.set_defaults(module=module)
     args = parser.parse_args(argv)
+    from app.errors import GestureError
     from exporter.errors import ExporterError
 
     try:
         return int(args.module.run(args))
-    except ExporterError as exc:  # the one place errors become exit codes
+    except (ExporterError, GestureError) as exc:  # the one place errors become exit codes; bad input is no traceback
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import random
+import re
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -23,9 +24,9 @@ import numpy as np
 
 from app.errors import GestureError
 from app.inference.bundle import TEXT_ENCODER_FILES, hash_files
-from app.motion.bvh import Motion, read_bvh, write_bvh
+from app.motion.bvh import Motion, Skeleton, read_bvh, write_bvh
 from app.motion.features import motion_features, skeleton_template
-from app.motion.joints import UPPER_BODY_JOINTS
+from app.motion.joints import UPPER_BODY_JOINTS, driven_joints
 from app.speech.acoustic import all_audio_frames
 from app.speech.audio import FPS, decode_wav, frame_count
 from app.speech.text import TextEncoder, text_frames
@@ -84,6 +85,7 @@ def clip_features(clip: ClipFiles, encoder: TextEncoder) -> tuple[dict[str, np.n
     """All streams of one clip at 20 FPS, cut to a common length; raises ValueError when lengths disagree."""
     audio = decode_wav(clip.audio)
     motion = read_bvh(clip.motion)
+    driven_joints(motion.skeleton, UPPER_BODY_JOINTS)  # a bundle must be able to write every joint it drives
     motion_duration = motion.values.shape[0] * motion.frame_time
     mismatch = abs(audio.duration - motion_duration)
     if mismatch > MAX_LENGTH_MISMATCH_S:
@@ -148,7 +150,8 @@ def build_dataset(root: Path, out: Path, encoder_dir: Path, seed: int = 0, progr
     (out / "clips").mkdir(parents=True, exist_ok=True)
     features: dict[str, dict[str, np.ndarray]] = {}
     durations: dict[str, float] = {}
-    motions: list[Motion] = []
+    motions: list[Motion] = []  # a sample of the frames of each clip on the first clip's skeleton, for the template
+    template_source = ""
     for i, clip in enumerate(files, 1):
         try:
             streams, motion, duration = clip_features(clip, encoder)
@@ -159,15 +162,26 @@ def build_dataset(root: Path, out: Path, encoder_dir: Path, seed: int = 0, progr
         np.savez(out / "clips" / f"{clip.stem}.npz", **streams)
         features[clip.stem] = streams
         durations[clip.stem] = duration
-        # The template needs channel means only: a sixth of the frames is plenty and keeps hours of data small.
-        motions.append(Motion(motion.skeleton, motion.frame_time * 6, motion.values[::6]))
+        # The template needs channel means only: a sixth of the frames is plenty and keeps hours of data small
+        # (a copy, so the clip's full-rate values are freed). The features use the driven joints' rotations only,
+        # so a clip on another skeleton (more joints, another rotation order) still trains; it is noted.
+        if not motions or motions[0].skeleton.same_layout(motion.skeleton):
+            motions.append(Motion(motion.skeleton, motion.frame_time * 6, motion.values[::6].copy()))
+            template_source = template_source or clip.stem
+        else:
+            notes.append({"stem": clip.stem, "note": f"its skeleton differs from {template_source}'s ("
+                          f"{skeleton_difference(motions[0].skeleton, motion.skeleton)}); its motion is used, "
+                          f"the bundle's skeleton template comes from the clips shaped like {template_source}"})
         if progress:
             print(f"[{i}/{len(files)}] {clip.stem}: {duration:.1f} s, {len(streams['motion'])} frames", file=sys.stderr)
     if not features:
-        raise ExporterError(f"no usable clips in {root}: " + "; ".join(f"{s['stem']}: {s['reason']}" for s in skipped))
+        raise ExporterError(f"no usable clips in {root}: {grouped_reasons(skipped)}")
     splits = split_by_duration(durations, seed)
     stats = stream_statistics(features, splits["train"] or sorted(features))
-    (out / "skeleton.bvh").write_text(write_bvh(skeleton_template(motions)))
+    try:
+        (out / "skeleton.bvh").write_text(write_bvh(skeleton_template(motions)))
+    except GestureError as exc:
+        raise ExporterError(f"the skeleton of {template_source} cannot be the bundle's template: {exc}") from exc
     document = {
         "fps": FPS,
         "source": str(root),
@@ -192,6 +206,32 @@ def build_dataset(root: Path, out: Path, encoder_dir: Path, seed: int = 0, progr
     return document
 
 
+def skeleton_difference(a: Skeleton, b: Skeleton) -> str:
+    """What first differs between two skeletons, in words."""
+    extra, missing = [n for n in b.names if n not in a.names], [n for n in a.names if n not in b.names]
+    if extra or missing:
+        return "; ".join(f"{what} {', '.join(names[:5])}" for what, names in (("adds", extra), ("lacks", missing)) if names)
+    for joint in a.joints:
+        other = b.joints[b.index(joint.name)]
+        if joint.channels != other.channels:
+            return f"joint {joint.name} has channels {' '.join(other.channels) or 'none'}, not {' '.join(joint.channels) or 'none'}"
+        parents = [s.joints[j.parent].name if j.parent >= 0 else None for s, j in ((a, joint), (b, other))]
+        if parents[0] != parents[1]:
+            return f"joint {joint.name} hangs from {parents[1] or 'nothing'}, not {parents[0] or 'nothing'}"
+    return "its joints are in another order"
+
+
+def grouped_reasons(skipped: list[dict[str, str]]) -> str:
+    """Skip reasons with the clips they apply to, each reason once (a whole corpus often fails for one reason)."""
+    by_reason: dict[str, list[str]] = {}
+    for item in skipped:
+        # The clip's file names in a reason ("Motion/a.bvh: line 3") would keep equal reasons apart.
+        reason = re.sub(rf"(?<![\w.-]){re.escape(item['stem'])}(?=\.\w+)", "<clip>", item["reason"])
+        by_reason.setdefault(reason, []).append(item["stem"])
+    return "; ".join(f"{', '.join(stems[:3])}{f' and {len(stems) - 3} more' if len(stems) > 3 else ''}: {reason}"
+                     for reason, stems in by_reason.items())
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("source", type=Path, help="GENEA-layout folder: Audio/*.wav, Motion/*.bvh, Transcripts/*")
     parser.add_argument("--out", type=Path, required=True, help="features folder to write")
@@ -206,6 +246,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {len(doc['clips'])} clips to {args.out} ({sizes}); skipped {len(doc['skipped'])}")
     for item in doc["skipped"]:
         print(f"  skipped {item['stem']}: {item['reason']}")
+    for item in doc["notes"]:
+        print(f"  note on {item['stem']}: {item['note']}")
     return 0
 
 

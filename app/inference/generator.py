@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import onnxruntime as ort
 
-from app.errors import InvalidBundle, InvalidMotion
+from app.errors import InvalidBundle
 from app.inference.bundle import (
     POSE_DECODER,
     POSE_ROLLOUT,
@@ -36,7 +36,7 @@ from app.inference.bundle import (
 )
 from app.inference.features import FeatureExtractor, SpeechFeatures
 from app.inference.smoothing import Smoother
-from app.motion.joints import select_joints
+from app.motion.joints import driven_joints
 from app.motion.bvh import Motion, read_bvh
 from app.speech.audio import Audio
 from app.speech.text import TextEncoder
@@ -158,11 +158,7 @@ class GestureModel:
                 _check_io(rollout, ("speech", "previous"), output, folder / POSE_ROLLOUT)
         try:
             template = read_bvh(folder / SKELETON)
-            # Every driven joint must exist with three rotation channels, or encoding fails per request.
-            for index in select_joints(template.skeleton, manifest["joints"]):
-                joint = template.skeleton.joints[index]
-                if len(joint.rotation_order) != 3:
-                    raise InvalidMotion(f"joint {joint.name} has rotation channels {joint.rotation_order!r}, not three")
+            driven_joints(template.skeleton, manifest["joints"])  # checked here, or encoding fails per request
         except Exception as exc:  # InvalidMotion or OSError: either way the bundle cannot be served
             raise InvalidBundle(f"{folder / SKELETON} is not a usable skeleton template: {exc}") from exc
         text_encoder = None

@@ -435,8 +435,10 @@ def _parse_hierarchy(header: str) -> Skeleton:
     joint(-1, 0)
     if pos < len(tokens):
         tok, number = tokens[pos]
-        detail = "only one ROOT per file is supported" if tok.upper() == "ROOT" else f"unexpected {tok!r}"
-        raise InvalidMotion(f"line {number}: {detail} after the root joint's closing brace")
+        if tok.upper() == "ROOT":
+            raise InvalidMotion(f"line {number}: a second ROOT; one skeleton per file is supported: export the "
+                                "character alone, without props or other characters")
+        raise InvalidMotion(f"line {number}: unexpected {tok!r} after the root joint's closing brace")
     return Skeleton(joints)
 
 

@@ -60,6 +60,8 @@ def _joint_expmaps(motion: Motion, joints: Sequence[int]) -> np.ndarray:
 
 def motion_features(motion: Motion, joints: Sequence[str] = UPPER_BODY_JOINTS, fps: int = FPS) -> np.ndarray:
     """(frames at ``fps``, 3·len(joints)) continuous expmaps (radians) of ``joints``, resampled by slerp."""
+    if motion.n_frames == 0:
+        raise InvalidMotion("the motion has no frames ('Frames: 0')")
     indices = select_joints(motion.skeleton, joints)
     rotations = _joint_expmaps(motion, indices)
     if motion.fps != fps:

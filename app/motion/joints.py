@@ -37,9 +37,32 @@ def select_joints(skeleton: Skeleton, names: Sequence[str] = UPPER_BODY_JOINTS) 
     lookup = {name: i for i, name in enumerate(skeleton.names)}
     missing = [name for name in names if name not in lookup]
     if missing:
+        near = {name: close for name in missing if (close := _near_name(name, skeleton.names))}
+        hint = f" Close names found: {', '.join(f'{c} for {n}' for n, c in list(near.items())[:6])}." if near else ""
         raise InvalidMotion(
             f"the BVH skeleton lacks joint(s) {', '.join(missing)}; the model needs {', '.join(names)} "
-            f"(found: {', '.join(skeleton.names)})",
+            f"(found: {', '.join(skeleton.names)}).{hint} Names are matched exactly, case included: rename the "
+            "joints in the BVH files, or retarget the motion onto a skeleton with these joints",
             missing=missing,
         )
     return tuple(lookup[name] for name in names)
+
+
+def _near_name(name: str, names: Sequence[str]) -> str | None:
+    """A joint named like ``name`` but for case or a rig prefix ("mixamorig:Spine", "Bip01|Spine", "spine")."""
+    for candidate in names:
+        bare = candidate.rsplit(":", 1)[-1].rsplit("|", 1)[-1]
+        if bare.lower() == name.lower():
+            return candidate
+    return None
+
+
+def driven_joints(skeleton: Skeleton, names: Sequence[str] = UPPER_BODY_JOINTS) -> tuple[int, ...]:
+    """``select_joints``, each joint checked to have three rotation channels: the model sets all three angles."""
+    indices = select_joints(skeleton, names)
+    partial = [skeleton.joints[i] for i in indices if len(skeleton.joints[i].rotation_order) != 3]
+    if partial:
+        listed = ", ".join(f"{j.name} ({' '.join(j.channels) or 'no channels'})" for j in partial)
+        raise InvalidMotion(f"joint(s) {listed} lack rotation channels: the model drives all three rotation axes "
+                            "of each of its joints; export the BVH with Xrotation, Yrotation and Zrotation on each")
+    return indices

@@ -9,15 +9,17 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from app.motion.bvh import read_bvh
+from app.motion.bvh import Joint, Motion, Skeleton, read_bvh, write_bvh
 from exporter.dataset import (
     DEFAULT_TEXT_ENCODER,
     audio_statistics,
     audio_stream,
     build_dataset,
     find_clips,
+    grouped_reasons,
     split_by_duration,
 )
+from exporter.errors import ExporterError
 from exporter.synth import synth_corpus
 
 REPO = Path(__file__).resolve().parents[2]
@@ -116,3 +118,57 @@ def test_audio_stream_concatenates_parts_in_kind_order() -> None:
     assert combined.shape == (5, 66) and (combined[:, :64] == 2).all() and (combined[:, 64:] == 0).all()
     stats = {"mel": {"mean": [1.0] * 64, "std": [2.0] * 64}, "prosody": {"mean": [3.0, 4.0], "std": [5.0, 6.0]}}
     assert audio_statistics(stats, "mel+prosody")["mean"][-2:] == [3.0, 4.0]
+
+
+@pytest.fixture(scope="module")
+def odd_skeletons(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str]]:
+    """Three clips: one as written, one whose rig names a leg joint otherwise, one with hinge elbows."""
+    root = tmp_path_factory.mktemp("odd")
+    synth_corpus(root, minutes=0.3, seed=6, clip_seconds=6, speech="builtin")
+    stems = sorted(p.stem for p in (root / "Motion").iterdir())
+    renamed = root / "Motion" / f"{stems[1]}.bvh"
+    renamed.write_text(renamed.read_text().replace("JOINT RightUpLeg", "JOINT RightThigh"))
+    hinge = root / "Motion" / f"{stems[2]}.bvh"
+    motion = read_bvh(hinge)
+    elbow = motion.skeleton.index("RightForeArm")
+    columns = motion.skeleton.channel_slice(elbow)
+    keep = [c for c in range(motion.skeleton.channel_count) if not columns.start <= c < columns.stop - 1]
+    joints = [Joint(j.name, j.parent, j.offset, j.channels[-1:] if i == elbow else j.channels, j.end_site)
+              for i, j in enumerate(motion.skeleton.joints)]
+    hinge.write_text(write_bvh(Motion(Skeleton(joints), motion.frame_time, motion.values[:, keep])))
+    return root, stems
+
+
+def test_build_dataset_uses_a_clip_on_another_rig_and_skips_one_it_cannot_drive(
+        odd_skeletons: tuple[Path, list[str]], tmp_path: Path) -> None:
+    root, stems = odd_skeletons
+    document = build_dataset(root, tmp_path, ENCODER, progress=False)
+    assert sorted(document["clips"]) == stems[:2]
+    (note,) = [n["note"] for n in document["notes"] if n["stem"] == stems[1]]
+    assert "adds RightThigh; lacks RightUpLeg" in note and f"template comes from the clips shaped like {stems[0]}" in note
+    (skip,) = document["skipped"]
+    assert skip["stem"] == stems[2] and "RightForeArm" in skip["reason"] and "lack rotation channels" in skip["reason"]
+    assert read_bvh(tmp_path / "skeleton.bvh").skeleton.names == read_bvh(root / "Motion" / f"{stems[0]}.bvh").skeleton.names
+
+
+def test_no_usable_clips_names_each_reason_once(odd_skeletons: tuple[Path, list[str]], tmp_path: Path) -> None:
+    root, stems = odd_skeletons
+    for stem in stems:  # every clip on a rig of other names
+        path = root / "Motion" / f"{stem}.bvh"
+        path.write_text(path.read_text().replace("Spine1", "Chest"))
+    try:
+        with pytest.raises(ExporterError) as info:
+            build_dataset(root, tmp_path, ENCODER, progress=False)
+        message = str(info.value)
+        # Two rigs among the three clips (one names a leg joint otherwise): two reasons, every clip named.
+        assert message.count("lacks joint(s) Spine1") == 2 and all(stem in message for stem in stems)
+    finally:
+        for stem in stems:
+            path = root / "Motion" / f"{stem}.bvh"
+            path.write_text(path.read_text().replace("Chest", "Spine1"))
+
+
+def test_grouped_reasons_folds_the_clip_name_out_of_the_reason() -> None:
+    skipped = [{"stem": s, "reason": f"/data/Motion/{s}.bvh: line 3: bad"} for s in ("a", "b", "c", "d", "e")]
+    skipped.append({"stem": "f", "reason": "no audio file"})
+    assert grouped_reasons(skipped) == "a, b, c and 2 more: /data/Motion/<clip>.bvh: line 3: bad; f: no audio file"

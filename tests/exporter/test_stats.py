@@ -32,3 +32,15 @@ def test_the_demo_corpus_moves_like_conversational_motion(tmp_path: Path) -> Non
     assert table["clips"] == 2
     for name, (low, high) in HUMAN.items():  # a little slack: two minutes of one seed
         assert 0.9 * low <= table[name]["mean"] <= 1.1 * high, (name, table[name])
+
+
+def test_a_motion_file_it_cannot_use_is_an_error_naming_the_file_not_a_traceback(tmp_path: Path,
+                                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    from exporter.__main__ import main
+
+    one_frame = tmp_path / "one_frame.bvh"
+    one_frame.write_text("HIERARCHY\nROOT Hips\n{\n\tOFFSET 0 0 0\n\tCHANNELS 3 Zrotation Xrotation Yrotation\n}\n"
+                         "MOTION\nFrames: 1\nFrame Time: 0.05\n0 0 0\n")
+    assert main(["stats", str(one_frame)]) == 2
+    error = capsys.readouterr().err
+    assert error.startswith(f"error: {one_frame}: ") and "Traceback" not in error

@@ -354,3 +354,55 @@ def test_read_bvh_nan_line_number_counts_blank_lines() -> None:
     text = _tiny([GOOD, GOOD, "nan 90 0 10 20 30 1 2 3"]).replace(GOOD + "\n", GOOD + "\n\n", 1)
     with pytest.raises(InvalidMotion, match="line 22: Hips Xposition is nan"):
         read_bvh(text)
+
+
+@pytest.mark.parametrize("encode", [
+    pytest.param(lambda text: text.encode("utf-16"), id="UTF-16 with a byte-order mark (Windows 'Unicode')"),
+    pytest.param(lambda text: text.replace("\n", "\r").encode(), id="old Mac CR-only line ends"),
+    pytest.param(lambda text: text.encode() + b"\x1a", id="DOS end-of-file mark"),
+    pytest.param(lambda text: text.encode() + b"\x00" * 37, id="NUL padding after the last line"),
+    pytest.param(lambda text: text.replace("MOTION", "Motion").encode(), id="lower-case Motion keyword"),
+])
+def test_read_bvh_text_layouts_of_other_tools(encode, tmp_path) -> None:  # noqa: ANN001
+    text = _tiny([GOOD, GOOD])
+    path = tmp_path / "clip.bvh"
+    path.write_bytes(encode(text))
+    motion = read_bvh(path)
+    assert motion.values.tolist() == read_bvh(text).values.tolist() and motion.n_frames == 2
+
+
+def test_read_bvh_errors_name_the_file(tmp_path) -> None:  # noqa: ANN001
+    path = tmp_path / "clip.bvh"
+    path.write_text(_tiny([GOOD, "0 90 0 10 20 30 1 2"]))
+    with pytest.raises(InvalidMotion, match=f"^{path}: line 20: 8 values"):
+        read_bvh(path)
+
+
+@pytest.mark.parametrize(("edit", "fragment"), [
+    (lambda t: t.replace("OFFSET 0.500000 11.000000", "OFFSET nan 11.000000"),
+     "line 8: OFFSET is nan 11.000000 -0.250000; it needs finite numbers"),
+    (lambda t: t.replace("OFFSET 0.500000 11.000000 -0.250000", "OFFSET 0,5 11,0 -0,25"), "decimal commas?"),
+    (lambda t: t.replace(GOOD, GOOD.replace("10 20", "10,5 20"), 1), "decimal commas?"),
+    (lambda t: t.replace("MOTION", "ROOT Prop\n{\n\tOFFSET 0 0 0\n\tCHANNELS 0\n}\nMOTION"), "line 16: a second ROOT"),
+])
+def test_read_bvh_refusals_say_what_to_change(edit, fragment: str) -> None:  # noqa: ANN001
+    text = _tiny([GOOD, GOOD])
+    with pytest.raises(InvalidMotion, match=fragment.replace("?", "\\?")):
+        read_bvh(edit(text))
+
+
+def test_read_bvh_refuses_a_hierarchy_deeper_than_any_rig_clearly() -> None:
+    depth = 1100  # a rope or tail of 1100 joints, one inside the other
+    text = ("HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n"
+            + "".join(f"JOINT J{i}\n{{\nOFFSET 0 1 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n" for i in range(depth))
+            + "}\n" * (depth + 1) + f"MOTION\nFrames: 1\nFrame Time: 0.05\n{' '.join(['0'] * 3 * (depth + 1))}\n")
+    with pytest.raises(InvalidMotion, match="more than 256 joints deep"):
+        read_bvh(text)
+
+
+def test_write_bvh_refuses_a_joint_named_end_as_an_end_site_look_alike() -> None:
+    skeleton = build([("Hips", None, POS + rot("ZXY")), ("End", "Hips", rot("ZXY"))])
+    motion = read_bvh(styled_bvh(skeleton, np.zeros((1, 9)), "0.05"))
+    assert motion.skeleton.names == ("Hips", "End")  # read as a joint
+    with pytest.raises(InvalidMotion, match="take it for an End Site; rename the joint"):
+        write_bvh(motion)

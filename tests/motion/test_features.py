@@ -121,3 +121,8 @@ def test_genea_features_round_trip(genea_motion: Motion) -> None:
     assert rebuilt.skeleton.channel_count == genea_motion.skeleton.channel_count
     np.testing.assert_allclose(motion_features(rebuilt), features, atol=1e-9)
     assert [genea_motion.skeleton.joints[i].name for i in select_joints(rebuilt.skeleton)] == list(UPPER_BODY_JOINTS)
+
+
+def test_motion_features_of_a_motion_without_frames_is_a_clear_error(upper_body) -> None:
+    with pytest.raises(InvalidMotion, match="no frames"):
+        motion_features(Motion(upper_body(), 0.05, np.zeros((0, 54))))

@@ -6,7 +6,7 @@ import pytest
 
 from app.errors import InvalidMotion
 from app.motion.bvh import Motion
-from app.motion.joints import FPS, UPPER_BODY_JOINTS, select_joints
+from app.motion.joints import FPS, UPPER_BODY_JOINTS, driven_joints, select_joints
 
 
 def test_upper_body_joints_are_the_papers_fifteen() -> None:
@@ -32,3 +32,23 @@ def test_select_joints_names_every_missing_joint(upper_body) -> None:
     with pytest.raises(InvalidMotion, match="lacks joint\\(s\\) Spine1, RightHand") as info:
         select_joints(skeleton)
     assert info.value.extra["missing"] == ["Spine1", "RightHand"]
+
+
+def test_select_joints_points_to_names_that_differ_by_case_or_rig_prefix(upper_body) -> None:
+    skeleton = upper_body()
+    skeleton.joints[1].name = "mixamorig:Spine"
+    skeleton.joints[2].name = "spine1"
+    skeleton.__post_init__()
+    with pytest.raises(InvalidMotion, match="Close names found: mixamorig:Spine for Spine, spine1 for Spine1. "
+                                            "Names are matched exactly, case included: rename"):
+        select_joints(skeleton)
+
+
+def test_driven_joints_need_all_three_rotation_channels(upper_body) -> None:
+    skeleton = upper_body()
+    assert driven_joints(skeleton) == select_joints(skeleton)
+    elbow = skeleton.index("RightForeArm")
+    skeleton.joints[elbow].channels = ("Yrotation",)  # a hinge, as some rigs export elbows
+    skeleton.__post_init__()
+    with pytest.raises(InvalidMotion, match=r"RightForeArm \(Yrotation\) lack rotation channels.*Zrotation on each"):
+        driven_joints(skeleton)

@@ -2,7 +2,8 @@
 
 The reader accepts any channel order and any subset of channels per joint (CMU / MotionBuilder, Blender,
 Mixamo / Truebones and GENEA layouts: tests/motion/test_bvh_styles.py), End Sites or none, tabs, spaces or
-both, CRLF line ends, trailing blanks, scientific notation; the motion block is parsed by numpy's C text
+both, CRLF or CR-only line ends, UTF-8 or UTF-16 with its mark, a DOS end-of-file mark or NUL padding,
+trailing blanks, scientific notation; the motion block is parsed by numpy's C text
 parser, so an hour of 60 FPS capture reads in seconds. Undefined values ("nan", MSVC's "1.#QNAN") and frame
 lines of the wrong length are refused with the line number and the joint channel.
 

@@ -83,9 +83,18 @@ def probe_wav(data: bytes | Path, *, max_duration: float | None = None) -> WavIn
 def _probe(blob: bytes, max_duration: float | None) -> tuple[WavInfo, bytes]:
     """(header facts, the bytes to decode): a streamed or oddly laid out file comes back rewritten."""
     check_magic(blob)
-    blob = normalise_wav(blob)
+    original, blob = blob, normalise_wav(blob)
     try:
-        with sf.SoundFile(io.BytesIO(blob)) as handle:
+        try:
+            handle = sf.SoundFile(io.BytesIO(blob))
+        except sf.LibsndfileError:
+            # A damaged metadata chunk (a LIST/INFO item that overruns its list) stops libsndfile even though
+            # the format and the samples are sound: read those alone.
+            rewritten = normalise_wav(original, canonical=True)
+            if rewritten == blob:
+                raise
+            blob, handle = rewritten, sf.SoundFile(io.BytesIO(rewritten))
+        with handle:
             container, subtype = handle.format, handle.subtype
             rate, channels, frames = handle.samplerate, handle.channels, handle.frames
     except sf.LibsndfileError as exc:

@@ -47,13 +47,16 @@ _SIGNATURES: tuple[tuple[Callable[[bytes], bool], str, str], ...] = (
 )
 
 
+_RIFF_IDS = (b"RIFF", b"RIFX", b"RF64", b"BW64")  # BW64: EBU's RF64 (ITU-R BS.2088), which libsndfile does not know
+
+
 def check_magic(blob: bytes) -> None:
-    """Reject anything that is not RIFF/RIFX/RF64 + WAVE, naming what it looks like instead."""
+    """Reject anything that is not RIFF/RIFX/RF64/BW64 + WAVE, naming what it looks like instead."""
     if not blob:
         raise InvalidAudio("The upload is empty; send a WAV file with the speech.", reason="empty")
-    if blob[:4] in (b"RIFF", b"RIFX", b"RF64") and blob[8:12] == b"WAVE":
+    if blob[:4] in _RIFF_IDS and blob[8:12] == b"WAVE":
         return
-    if len(blob) < 12 and blob[:4] in (b"RIFF", b"RIFX", b"RF64"):
+    if len(blob) < 12 and blob[:4] in _RIFF_IDS:
         raise InvalidAudio(
             f"The WAV file is truncated ({len(blob)} bytes, shorter than a WAV header); upload the complete file.",
             reason="truncated",
@@ -120,16 +123,17 @@ def _truncated_header(blob: bytes) -> InvalidAudio:
     )
 
 
-def normalise_wav(blob: bytes) -> bytes:
-    """Walk the chunks of a RIFF/RIFX/RF64 WAVE file: refuse a cut-off one, rewrite a recoverable layout.
+def normalise_wav(blob: bytes, *, canonical: bool = False) -> bytes:
+    """Walk the chunks of a RIFF/RIFX/RF64/BW64 WAVE file: refuse a cut-off one, rewrite a recoverable layout.
 
-    Returns ``blob`` itself when libsndfile reads it as it is, else a canonical ``fmt `` + ``data`` WAV.
+    Returns ``blob`` itself when libsndfile reads it as it is, else (or always, with ``canonical``: for a file
+    whose metadata chunks libsndfile chokes on) a minimal ``fmt `` + ``data`` WAV of the same samples.
     """
     endian = ">" if blob[:4] == b"RIFX" else "<"
     fmt: _Span | None = None
     data: _Span | None = None
     ds64_data: int | None = None
-    rewrite = streamed = cut = False
+    rewrite, streamed, cut = canonical or blob[:4] == b"BW64", False, False
     previous_odd = False
     offset = 12
     while offset + 8 <= len(blob):

@@ -47,6 +47,13 @@ LAYOUTS = {
     "sox / arecord to a pipe (0x7FFFF000)": streamed(0x7FFFF000, 0x7FFFF024),
     "zero data size": streamed(0, 0),
     "streamed, cut mid-sample": streamed(0xFFFFFFFF, 0xFFFFFFFF, PCM + b"\x01"),
+    # An INFO item size two short of its text, as a hand-patched ffmpeg header had it: libsndfile refuses it.
+    "LIST/INFO with a wrong item size": riff(FMT + b"LIST)\x00\x00\x00INFOINAM\x06\x00\x00\x00Title\x00ISFT\r\x00\x00\x00"
+                                             b"Lavf58.76.100\x00\x00\x00" + chunk(b"data", PCM)),
+    # EBU BW64 (ITU-R BS.2088): RF64 under another name, with the real sizes in ds64.
+    "BW64 with ds64": b"BW64" + struct.pack("<I", 0xFFFFFFFF) + b"WAVE"
+                      + chunk(b"ds64", struct.pack("<QQQI", 36 + 28 + len(PCM), len(PCM), RATE, 0)) + FMT
+                      + b"data" + struct.pack("<I", 0xFFFFFFFF) + PCM,
 }
 
 

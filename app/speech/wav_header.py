@@ -78,7 +78,8 @@ def check_magic(blob: bytes) -> None:
         text = blob[:512].decode("utf-8")
     except UnicodeDecodeError:
         text = ""
-    if text and all(ch.isprintable() or ch.isspace() for ch in text.rstrip("\x00")):
+    text = text.rstrip("\x00")  # silence in raw PCM is NUL bytes, not text
+    if text and all(ch.isprintable() or ch.isspace() for ch in text):
         hint = " (a transcript belongs in the transcript field)" if text.lstrip()[:1] in ("{", "[") else ""
         raise InvalidAudio(
             f"The upload is text, not a WAV file (it starts with '{start}'){hint}; "
@@ -88,7 +89,8 @@ def check_magic(blob: bytes) -> None:
         )
     raise InvalidAudio(
         f"The upload is not a WAV file (it starts with '{start}', not 'RIFF…WAVE'); "
-        f"convert it to WAV, e.g. `ffmpeg -i in.mp3 out.wav`.",
+        f"convert it to WAV, e.g. `ffmpeg -i in.mp3 out.wav`, or, for raw PCM samples without a header, "
+        f"`sox -t raw -r 16000 -e signed -b 16 -c 1 in.raw out.wav` with the rate and format they have.",
         reason="not-wav",
     )
 

@@ -161,6 +161,12 @@ def test_probe_wav_rejects_text(text: bytes) -> None:
         probe_wav(text)
 
 
+def test_probe_wav_headerless_pcm_starting_in_silence_is_not_called_text() -> None:
+    raw = bytes(2000) + np.arange(-2000, 2000, dtype="<i2").tobytes()  # TTS raw output: silence, then speech
+    with pytest.raises(InvalidAudio, match="for raw PCM samples without a header, `sox -t raw -r 16000"):
+        probe_wav(raw)
+
+
 def test_probe_wav_points_json_to_the_transcript_field() -> None:
     with pytest.raises(InvalidAudio, match="transcript field"):
         probe_wav(b'{"words": []}')

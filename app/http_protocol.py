@@ -1,10 +1,12 @@
-"""uvicorn's httptools protocol with a deadline for the request head.
+"""uvicorn's httptools protocol with a deadline and a size limit for the request head.
 
 httptools (llhttp, in C) rather than h11 (pure Python) because the event loop parses every request:
 under load, h11's parsing stood in front of health checks (liveness p90 55 → 40 ms, p99 in proportion).
 uvicorn times out idle keep-alive connections but not one that opens and never finishes its request
 line and headers (slowloris): it would stay open for ever. This protocol closes a connection whose head
-is not complete ``header_timeout`` seconds after it opened or after its last response.
+is not complete ``header_timeout`` seconds after it opened or after its last response. Nor does it bound the
+head's size (the parser buffers a 30-MB header whole): a head over MAX_HEAD_BYTES gets 431 and the
+connection is closed.
 """
 
 from __future__ import annotations
@@ -21,16 +23,29 @@ _BAD_HTTP = ("The request is not valid HTTP/1.1 ({why}). Send a request line 'ME
              "GET, HEAD, POST, PUT, PATCH, DELETE, OPTIONS, then well-formed headers and a body that matches them.")
 
 
+MAX_HEAD_BYTES = 64 * 1024  # request line and headers; browsers and proxies stay far below it
+
+
 class TimedHttpToolsProtocol(HttpToolsProtocol):
     header_timeout: float = 10.0
     _head_timer: asyncio.TimerHandle | None = None
+    _head_bytes: int | None = 0  # bytes of the head being received; None once it is complete
 
     def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
         super().connection_made(transport)
         self._arm()
 
+    def data_received(self, data: bytes) -> None:
+        if self._head_bytes is not None:
+            self._head_bytes += len(data)
+        super().data_received(data)
+        if self._head_bytes is not None and self._head_bytes > MAX_HEAD_BYTES and not self.transport.is_closing():
+            self._refuse(431, "Request Header Fields Too Large", "headers-too-large", "The request head is too large",
+                         f"The request line and headers are over {MAX_HEAD_BYTES} bytes; send fewer or shorter headers.")
+
     def on_headers_complete(self) -> None:
         self._disarm()
+        self._head_bytes = None
         super().on_headers_complete()
 
     def on_response_complete(self) -> None:
@@ -44,13 +59,16 @@ class TimedHttpToolsProtocol(HttpToolsProtocol):
 
     def send_400_response(self, msg: str) -> None:
         """A request the parser refuses (a made-up method, a broken header) gets problem+json like any other."""
+        self._refuse(400, "Bad Request", "bad-http", "Malformed HTTP request", _BAD_HTTP.format(why=msg))
+
+    def _refuse(self, status: int, reason: str, code: str, title: str, detail: str) -> None:
+        """A problem+json response written before any request exists, then the connection closed."""
         request_id = uuid.uuid4().hex
-        body = json.dumps(problem_body(400, "bad-http", "Malformed HTTP request", _BAD_HTTP.format(why=msg),
-                                       request_id)).encode()
-        head = [b"HTTP/1.1 400 Bad Request", b"content-type: application/problem+json",
+        body = json.dumps(problem_body(status, code, title, detail, request_id)).encode()
+        head = [f"HTTP/1.1 {status} {reason}".encode(), b"content-type: application/problem+json",
                 b"content-length: " + str(len(body)).encode(), b"x-request-id: " + request_id.encode(),
                 b"connection: close"]
-        self.logger.info("malformed request refused: %s", msg, extra={"request_id": request_id})
+        self.logger.info("request refused: %s", title, extra={"request_id": request_id})
         self.transport.write(b"\r\n".join(head) + b"\r\n\r\n" + body)
         self.transport.close()
 
@@ -59,6 +77,7 @@ class TimedHttpToolsProtocol(HttpToolsProtocol):
 
     def _arm(self) -> None:
         self._disarm()
+        self._head_bytes = 0
         if not self.transport.is_closing():
             self._head_timer = self.loop.call_later(self.header_timeout, self._head_too_slow)
 

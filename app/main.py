@@ -19,6 +19,7 @@ from app.api.deps import Runtime
 from app.api.metrics import Metrics
 from app.api.middleware import (
     AdmissionMiddleware,
+    HeadAsGetMiddleware,
     BodyLimitMiddleware,
     ProblemCORSMiddleware,
     RequestContextMiddleware,
@@ -120,11 +121,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(viewer.router)
     app.mount("/static", StaticFiles(directory=viewer.STATIC), name="static")
 
-    # Last added = outermost: request context wraps CORS wraps the body limit wraps admission wraps the routes.
+    # Last added = outermost: request context wraps CORS wraps the body limit wraps admission wraps HEAD-as-GET
+    # wraps the routes.
+    app.add_middleware(HeadAsGetMiddleware)
     app.add_middleware(AdmissionMiddleware, pool=runtime.pool)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes,
                        per_path={"/v1/jobs": (settings.max_job_upload_bytes, "GESTURE_MAX_JOB_UPLOAD_BYTES")},
-                       stall_seconds=settings.body_timeout_seconds)
+                       stall_seconds=settings.body_timeout_seconds, min_rate=settings.min_upload_bytes_per_second)
     if settings.cors_origins:
         app.add_middleware(
             ProblemCORSMiddleware,

@@ -7,6 +7,7 @@ import hashlib
 import hmac
 from dataclasses import dataclass
 from enum import IntEnum
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Annotated
 
 from fastapi import Depends, Query, Request
@@ -116,15 +117,30 @@ class FrameRate(IntEnum):
 OPTION_NAMES = ("format", "seed", "model", "fps", "rotation", "positions", "robot")
 
 
-def repeated_options(query: QueryParams) -> dict[str, list[str]]:
-    """The options the query gives more than once, with their values. Query parsing keeps the last of
-    repeated keys; a client that sent two seeds meant something else, so they are refused, not picked from."""
-    given = {key: query.getlist(key) for key in OPTION_NAMES}
-    return {key: values for key, values in given.items() if len(values) > 1}
+def query_problems(query: QueryParams, allowed: Sequence[str] = OPTION_NAMES) -> list[dict[str, object]]:
+    """Validation errors for options given twice or not known. Query parsing keeps the last of repeated keys
+    and drops unknown ones: a client that sent two seeds, or "Format=json", meant something else, so such a
+    query is refused, not guessed from."""
+    repeated = {key: values for key in dict.fromkeys(query) if len(values := query.getlist(key)) > 1 and key in allowed}
+    unknown = [key for key in dict.fromkeys(query) if key not in allowed]
+    return [{"loc": ("query", key), "type": "value_error", "input": values,
+             "msg": f"Give '{key}' once; this request has it {len(values)} times"} for key, values in repeated.items()] + [
+            {"loc": ("query", key), "type": "extra_forbidden", "input": query[key],
+             "msg": f"Unknown option '{key}'{_did_you_mean(key, allowed)}; the options are {', '.join(allowed)}"}
+            for key in unknown]
 
 
-def _did_you_mean(key: str) -> str:
-    close = difflib.get_close_matches(key.lower(), OPTION_NAMES, n=1, cutoff=0.6)
+def strict_query(*allowed: str) -> Callable[[Request], None]:
+    """A dependency that refuses repeated and unknown query options of a route that takes ``allowed``."""
+    def check(request: Request) -> None:
+        problems = query_problems(request.query_params, allowed)
+        if problems:
+            raise RequestValidationError(problems)
+    return check
+
+
+def _did_you_mean(key: str, allowed: Sequence[str]) -> str:
+    close = difflib.get_close_matches(key.lower(), allowed, n=1, cutoff=0.6)
     return f" (did you mean '{close[0]}'?)" if close else ""
 
 
@@ -143,17 +159,9 @@ async def gesture_options(
         description="nao or pepper: each frame holds the robot's joint angles (radians) inside its joint and "
                     "speed limits, instead of the skeleton's rotations; json, jsonl and sse only.")] = None,
 ) -> GestureOptions:
-    repeated = repeated_options(request.query_params)
-    unknown = [key for key in request.query_params if key not in OPTION_NAMES]
-    if repeated or unknown:
-        # A misspelt option ("Format=json") would otherwise be ignored and the request answered in the default.
-        raise RequestValidationError([
-            {"loc": ("query", key), "type": "value_error", "input": values,
-             "msg": f"Give '{key}' once; this request has it {len(values)} times"}
-            for key, values in repeated.items()] + [
-            {"loc": ("query", key), "type": "extra_forbidden", "input": request.query_params[key],
-             "msg": f"Unknown option '{key}'{_did_you_mean(key)}; the options are {', '.join(OPTION_NAMES)}"}
-            for key in dict.fromkeys(unknown)])
+    problems = query_problems(request.query_params)
+    if problems:
+        raise RequestValidationError(problems)
     return GestureOptions(format=format, seed=seed, model=model, fps=int(fps), rotation=rotation or "euler",
                           positions=positions, robot=robot).check(rotation_given=rotation is not None)
 
@@ -218,6 +226,13 @@ async def _parse_upload(request: Request, max_transcript: int, ticket: Ticket) -
     return Upload(audio=bytes(audio.data), transcript=text, ticket=ticket)
 
 
+def multipart_problem(why: str) -> str:
+    """A 400's detail for a body that is not multipart/form-data as clients write it, with what to check."""
+    return (f"The multipart body could not be parsed ({why.rstrip('.')}). Send multipart/form-data as curl -F or an "
+            "HTTP library writes it: parts separated by the boundary that Content-Type names, each part with a "
+            "Content-Disposition header, CRLF line ends, and the closing boundary at the end.")
+
+
 def form_parts(body: bytes, content_type: str, max_parts: int, max_transcript: int) -> list[Part]:
     """A multipart body's parts (blocking: run it in a thread), its failures as the API's problems."""
     try:
@@ -227,7 +242,7 @@ def form_parts(body: bytes, content_type: str, max_parts: int, max_transcript: i
         raise OverLimit(f"The transcript text field is over {max_transcript} bytes; send a shorter transcript "
                         "or raise GESTURE_MAX_TRANSCRIPT_BYTES.", limit=max_transcript) from exc
     except MultipartError as exc:
-        raise HTTPException(400, f"The multipart body could not be parsed: {exc}") from exc
+        raise HTTPException(400, multipart_problem(str(exc))) from exc
 
 
 def transcript_of(part: Part, content_type: str, max_transcript: int) -> bytes | str:

@@ -9,15 +9,15 @@ import zipfile
 from urllib.parse import quote, urlencode
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Header, Query, Request
+from fastapi import APIRouter, Depends, Header, Query, Request
 from fastapi.responses import FileResponse, JSONResponse, Response
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException
 from starlette.formparsers import MultiPartException
 
-from app.api.deps import Authorized, JobsDep, OptionsDep, OwnerDep
+from app.api.deps import Authorized, JobsDep, OptionsDep, OwnerDep, multipart_problem, strict_query
 from app.api.schemas import JobList, JobView, multipart_body, problem_responses
-from app.errors import InvalidJob
+from app.errors import InvalidJob, OverLimit
 from app.jobs.files import RESULT_SUFFIX
 from app.jobs.manager import JobManager, Part
 from app.jobs.models import STATUSES, Job
@@ -66,8 +66,13 @@ async def _parts(request: Request, max_items: int) -> tuple[list[Part], Any]:
                                  f"by file name); got {content_type or 'no content type'}.")
     try:
         form = await request.form(max_files=2 * max_items + 2, max_fields=8)
-    except MultiPartException as exc:
-        raise HTTPException(400, f"The multipart body could not be parsed: {exc.message}") from exc
+    except (MultiPartException, HTTPException) as exc:  # Starlette turns the first into the second
+        why = str(getattr(exc, "message", None) or getattr(exc, "detail", ""))
+        if why.startswith("Too many files"):
+            raise OverLimit(f"The job has more than {2 * max_items + 2} file parts; a job takes up to {max_items} "
+                            "audio parts, each with at most one transcript. Split it into several jobs.",
+                            limit=max_items) from exc
+        raise HTTPException(400, multipart_problem(why)) from exc
     parts: list[Part] = []
     for field, value in form.multi_items():
         if field not in ("audio", "transcript"):
@@ -109,7 +114,7 @@ async def create_job(request: Request, options: OptionsDep, jobs: JobsDep, owner
 
 
 @router.get("/jobs", operation_id="listJobs", summary="List your jobs", response_model=JobList,
-            responses=problem_responses(401, 422))
+            responses=problem_responses(401, 422), dependencies=[Depends(strict_query("status", "limit", "offset"))])
 async def list_jobs(jobs: JobsDep, owner: OwnerDep,
                     status: Annotated[str | None, Query(description="Only jobs in this state.",
                                                         pattern="^(" + "|".join(STATUSES) + ")$")] = None,

@@ -18,18 +18,19 @@ import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import FrameRate, Runtime, repeated_options
+from app.api.deps import OPTION_NAMES, FrameRate, Runtime, query_problems
 from app.encoding import FrameEncoder, event_json, output_fields
 from app.errors import GestureError, InvalidTranscript, OverLimit, ServiceBusy, Unauthorized
 from app.inference.live import LiveGenerator
 from app.service import SEED_LIMIT, GestureOptions, RobotName, Rotation
-from app.speech.transcripts import Word, seconds
+from app.speech.transcripts import END_OVERRUN_TOLERANCE, Word, seconds
 
 log = logging.getLogger("app.live")
 router = APIRouter(prefix="/v1", tags=["live"])
 
 POLICY, BAD_DATA, SERVER_FAULT = 1008, 1003, 1011
 START_TIMEOUT_SECONDS = 10.0
+FAIL_TIMEOUT_SECONDS = 2.0  # to say why a session ends, to a client that may not be reading
 MAX_WORD_LENGTH = 100
 FOREVER = 10**9  # FrameEncoder's frame count while the utterance's length is unknown
 
@@ -58,6 +59,7 @@ def close_code(error: GestureError) -> int:
 ROTATIONS: tuple[str, ...] = get_args(Rotation)
 ROBOTS: tuple[str, ...] = get_args(RobotName)
 FRAME_RATES: tuple[int, ...] = tuple(int(rate) for rate in FrameRate)
+LIVE_OPTIONS = tuple(name for name in OPTION_NAMES if name != "format")  # frames always go out as JSON messages
 
 
 def options_from_query(query: Any) -> GestureOptions:
@@ -73,10 +75,9 @@ def options_from_query(query: Any) -> GestureOptions:
             raise BadMessage(f"query {name}={query[name][:20]!r} is not valid; use one of {_describe(allowed)}.")
         return value
 
-    repeated = repeated_options(query)
-    if repeated:
-        key = next(iter(repeated))
-        raise BadMessage(f"query {key} is given {len(repeated[key])} times; give it once.")
+    problems = query_problems(query, LIVE_OPTIONS)
+    if problems:
+        raise BadMessage(f"query {problems[0]['msg']}.")
     rotation = query.get("rotation", "euler")
     robot = query.get("robot")
     if robot is not None and robot not in ROBOTS:
@@ -99,7 +100,9 @@ def _describe(allowed: range | tuple[int, ...]) -> str:
     return f"{allowed.start}..{allowed.stop - 1}" if isinstance(allowed, range) else ", ".join(map(str, allowed))
 
 
-def parse_words(message: dict[str, Any]) -> list[Word]:
+def parse_words(message: dict[str, Any], max_seconds: float) -> list[Word]:
+    """A words message's words; a word past the session's longest audio is refused (its frames could never come,
+    and the text rows up to it would be made at once)."""
     words = message.get("words")
     if not isinstance(words, list):
         raise InvalidTranscript('a words message holds "words": [{"word", "start", "end"}, ...].')
@@ -110,7 +113,12 @@ def parse_words(message: dict[str, Any]) -> list[Word]:
             raise InvalidTranscript('each word is {"word": text, "start": seconds, "end": seconds}.')
         if len(item["word"]) > MAX_WORD_LENGTH:
             raise InvalidTranscript(f"a word is over {MAX_WORD_LENGTH} characters.")
-        out.append(Word(item["word"], seconds(item["start"], "a word's start"), seconds(item["end"], "a word's end")))
+        word = Word(item["word"], seconds(item["start"], "a word's start"), seconds(item["end"], "a word's end"))
+        if word.end > max_seconds + END_OVERRUN_TOLERANCE:
+            raise OverLimit(f'the word "{word.word[:40]}" ends at {word.end:.3g} s, past the {max_seconds:g} s a session '
+                            "may last (GESTURE_MAX_AUDIO_SECONDS); send word times in seconds from the session's start.",
+                            limit=max_seconds)
+        out.append(word)
     return out
 
 
@@ -121,16 +129,11 @@ class LiveSession:
         self.ws, self.runtime, self.settings = websocket, runtime, runtime.settings
         self.sent = 0  # frames sent
         self.received = 0  # audio bytes received
+        self.holds_place = False
+        self.stalled = False  # a send timed out: the client is not reading
 
     async def run(self) -> None:
         await self.ws.accept()
-        runtime = self.runtime
-        if runtime.live_sessions >= self.settings.max_live_sessions:
-            await self.fail(ServiceBusy(f"All {self.settings.max_live_sessions} live sessions are in use "
-                                        "(GESTURE_MAX_LIVE_SESSIONS); retry later.", retry_after=2))
-            return
-        runtime.live_sessions += 1
-        runtime.metrics.live_sessions.inc()
         try:
             await self.serve()
         except WebSocketDisconnect:
@@ -141,8 +144,19 @@ class LiveSession:
             log.exception("live session failed")
             await self.fail(GestureError("The server failed during this live session; report the time."))
         finally:
-            runtime.live_sessions -= 1
-            runtime.metrics.live_sessions.dec()
+            if self.holds_place:
+                self.runtime.live_sessions -= 1
+                self.runtime.metrics.live_sessions.dec()
+
+    def take_place(self) -> None:
+        """Count the session once it is authenticated: connections that never start cannot fill the places."""
+        runtime = self.runtime
+        if runtime.live_sessions >= self.settings.max_live_sessions:
+            raise ServiceBusy(f"All {self.settings.max_live_sessions} live sessions are in use "
+                              "(GESTURE_MAX_LIVE_SESSIONS); retry later.", retry_after=2)
+        runtime.live_sessions += 1
+        runtime.metrics.live_sessions.inc()
+        self.holds_place = True
 
     async def serve(self) -> None:
         options = options_from_query(self.ws.query_params)
@@ -153,6 +167,7 @@ class LiveSession:
         if not isinstance(start, dict) or start.get("type") != "start":
             raise BadMessage('the first message is {"type": "start", "sample_rate", "channels", "encoding"}.')
         self.authenticate(start.get("api_key"))
+        self.take_place()
         model = self.runtime.store.get(options.model)
         seed = options.seed if options.seed is not None else secrets.randbelow(SEED_LIMIT)
         live = LiveGenerator(model, seed, sample_rate=start.get("sample_rate"), channels=start.get("channels", 1),
@@ -160,7 +175,7 @@ class LiveSession:
                              max_seconds=self.settings.max_audio_seconds, max_words=self.settings.max_words)
         frames = FrameEncoder(model, FOREVER, options)
         # The stream header without duration and frame_count (unknown yet); words arrive as the session goes.
-        await self.ws.send_text(event_json({
+        await self.send_text(event_json({
             "type": "header", "model": {"name": model.name, "version": model.version}, "fps": options.fps,
             "seed": seed, **output_fields(model, options),
             "transcript": {"format": "live", "words": 0, "skipped": []}}))
@@ -178,12 +193,12 @@ class LiveSession:
                                     limit=self.settings.max_upload_bytes)
                 await self.send(frames, await run_in_threadpool(live.add_audio, message))
             elif message.get("type") == "words":
-                live.add_words(parse_words(message))
+                live.add_words(parse_words(message, self.settings.max_audio_seconds))
             elif message.get("type") == "end":
                 poses = await run_in_threadpool(live.finish)
                 frames.set_source_frames(live.total_frames or 0)
                 await self.send(frames, poses)
-                await self.ws.send_text(event_json({"type": "end", "frame_count": self.sent, "words": len(live.words)}))
+                await self.send_text(event_json({"type": "end", "frame_count": self.sent, "words": len(live.words)}))
                 await self.ws.close(1000)
                 return
             else:
@@ -222,15 +237,28 @@ class LiveSession:
     async def send(self, frames: FrameEncoder, poses: np.ndarray) -> None:
         if len(poses):
             for obj in frames.push(poses):
-                await self.ws.send_text(event_json(obj))
+                await self.send_text(event_json(obj))
                 self.sent += 1
 
-    async def fail(self, error: GestureError) -> None:
+    async def send_text(self, text: str) -> None:
+        """One message; a client that reads nothing for the idle timeout loses its session (and its place)."""
+        timeout = self.settings.body_timeout_seconds
         try:
-            await self.ws.send_text(json.dumps({"type": "error", "status": error.status, "code": error.code,
-                                                "detail": error.detail}))
-            await self.ws.close(close_code(error))
-        except (WebSocketDisconnect, RuntimeError):  # already gone or closed
+            await asyncio.wait_for(self.ws.send_text(text), timeout)
+        except TimeoutError:
+            self.stalled = True
+            raise Idle(f"the client read nothing for {timeout:g} s (GESTURE_BODY_TIMEOUT_SECONDS); read the frames "
+                       "as they come.") from None
+
+    async def fail(self, error: GestureError) -> None:
+        if self.stalled:  # it reads nothing, so nothing more is sent: returning lets the server drop the connection
+            return
+        try:
+            await asyncio.wait_for(self.ws.send_text(json.dumps({"type": "error", "status": error.status,
+                                                                  "code": error.code, "detail": error.detail})),
+                                   FAIL_TIMEOUT_SECONDS)
+            await asyncio.wait_for(self.ws.close(close_code(error)), FAIL_TIMEOUT_SECONDS)
+        except (TimeoutError, WebSocketDisconnect, RuntimeError):  # not reading, already gone or closed
             pass
 
 

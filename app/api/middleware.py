@@ -105,6 +105,23 @@ class RequestContextMiddleware:
             request_id_var.reset(token)
 
 
+class HeadAsGetMiddleware:
+    """HEAD answered as GET without the body (RFC 9110 §9.3.2): the routes declare GET only."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope["method"] != "HEAD":
+            await self.app(scope, receive, send)
+            return
+
+        async def without_body(message: Message) -> None:
+            await send({**message, "body": b""} if message["type"] == "http.response.body" else message)
+
+        await self.app({**scope, "method": "GET"}, receive, without_body)
+
+
 class BodyLimitMiddleware:
     """413 while the body streams in: by Content-Length at once, else by counting bytes as they arrive.
 
@@ -112,11 +129,14 @@ class BodyLimitMiddleware:
     """
 
     def __init__(self, app: ASGIApp, max_bytes: int, per_path: dict[str, tuple[int, str]] | None = None,
-                 stall_seconds: float = 30.0) -> None:
+                 stall_seconds: float = 30.0, min_rate: float = 0.0) -> None:
         self.app = app
         self.max_bytes = max_bytes
         self.per_path = per_path or {}  # path → (limit, setting that raises it), e.g. the jobs endpoint
         self.stall_seconds = stall_seconds  # a body that sends nothing for this long is dropped (408)
+        # A byte now and then resets the stall timer, so a trickle could hold an inference place for hours:
+        # after the first stall window the body must also average this many bytes a second.
+        self.min_rate = min_rate
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -132,6 +152,7 @@ class BodyLimitMiddleware:
         received = 0
         started = False
         body_done = scope.get("method") in ("GET", "HEAD", "OPTIONS", "DELETE") and length in (None, "0")
+        began = time.perf_counter()
 
         async def counting_receive() -> Message:
             nonlocal received, body_done
@@ -146,6 +167,12 @@ class BodyLimitMiddleware:
                 body_done = not message.get("more_body", False)
                 if received > max_bytes:
                     raise BodyTooLarge(max_bytes, setting)
+                elapsed = time.perf_counter() - began
+                if not body_done and elapsed > self.stall_seconds and received < self.min_rate * elapsed:
+                    raise BodyStalled(self.stall_seconds, (
+                        f"The request body arrived at {received / elapsed:.0f} bytes a second, under the "
+                        f"{self.min_rate:g} the service waits for (GESTURE_MIN_UPLOAD_BYTES_PER_SECOND); "
+                        "send it again over a faster connection."))
             return message
 
         async def send_wrapper(message: Message) -> None:

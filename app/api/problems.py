@@ -53,9 +53,9 @@ class BodyTooLarge(StarletteHTTPException):
 class BodyStalled(StarletteHTTPException):
     """Raised by the body-limit middleware when an upload sends nothing for too long."""
 
-    def __init__(self, seconds: float) -> None:
-        super().__init__(408, f"The request body sent nothing for {seconds:g} s and was dropped; send it again "
-                              "without pausing (GESTURE_BODY_TIMEOUT_SECONDS).")
+    def __init__(self, seconds: float, detail: str | None = None) -> None:
+        super().__init__(408, detail or f"The request body sent nothing for {seconds:g} s and was dropped; send it "
+                                        "again without pausing (GESTURE_BODY_TIMEOUT_SECONDS).")
 
 
 class ProblemResponse(JSONResponse):

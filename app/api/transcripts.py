@@ -8,11 +8,11 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Request
+from fastapi import APIRouter, Depends, Query, Request
 from fastapi.exceptions import RequestValidationError
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import Authorized, RuntimeDep, form_parts, transcript_of
+from app.api.deps import Authorized, RuntimeDep, form_parts, strict_query, transcript_of
 from app.api.schemas import TranscriptWords, problem_responses
 from app.errors import InvalidTranscript, OverLimit
 from app.speech.transcripts import parse_transcript
@@ -30,6 +30,7 @@ router = APIRouter(prefix="/v1", tags=["transcripts"], dependencies=[Authorized]
         "description": "The transcript file as the body, in any format /v1/gestures reads, or multipart/form-data "
                        "with a 'transcript' part as /v1/gestures takes it."}}}}},
     responses=problem_responses(400, 401, 413, 422),
+    dependencies=[Depends(strict_query("duration"))],
 )
 async def read_transcript(
     request: Request,

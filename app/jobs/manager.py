@@ -50,6 +50,7 @@ class JobLimits:
     max_item_seconds: float = 300.0  # per item, as for POST /v1/gestures
     max_active_jobs: int = 50  # queued or running; beyond it 503
     retry_after: int = 5
+    max_transcript_bytes: int = 2 * 1024 * 1024  # per transcript part, as for POST /v1/gestures
 
 
 @dataclass(frozen=True)
@@ -97,6 +98,20 @@ def pair_parts(parts: list[Part], max_items: int) -> list[tuple[str, Part, Part 
     return [(stem, audio[stem], transcripts.get(stem)) for stem in sorted(audio)]
 
 
+def check_transcript_sizes(items: list[tuple[str, Part, Part | None]], limit: int) -> None:
+    """A 413 naming each transcript part over the limit of POST /v1/gestures, before anything is stored."""
+    over = []
+    for _, _, transcript in items:
+        if transcript is not None:
+            size = transcript.file.seek(0, 2)
+            transcript.file.seek(0)
+            if size > limit:
+                over.append(f"{transcript.filename!r} ({size} bytes)")
+    if over:
+        raise OverLimit(f"Transcript part(s) {', '.join(over)} are over the limit of {limit} bytes "
+                        "(GESTURE_MAX_TRANSCRIPT_BYTES); send shorter transcripts.", limit=limit)
+
+
 class JobManager:
     """The job API's logic over a store, a queue and the data directory."""
 
@@ -123,6 +138,7 @@ class JobManager:
         self.check_model(options.model)
         self.check_capacity()
         items = pair_parts(parts, self.limits.max_items)
+        check_transcript_sizes(items, self.limits.max_transcript_bytes)
         staging = self.files.root / f".staging-{uuid.uuid4().hex}"
         try:
             digest = hashlib.sha256(json.dumps(asdict(options), sort_keys=True).encode())
@@ -247,7 +263,8 @@ class JobManager:
 
     def result(self, owner: str, job_id: str, name: str) -> tuple[Item, Path]:
         job = self.get(owner, job_id)
-        item = job.item(name) or job.item(stem_of(name))
+        # By item name, or by its result's file name ("a" or "a.bvh"); another suffix is not that item.
+        item = job.item(name) or next((i for i in job.items if i.result is not None and i.result == name), None)
         if item is None:
             names = ", ".join(i.name for i in job.items[:20])
             raise JobNotFound(f"Job {job_id} has no item {name!r}; its items are: {names}.")

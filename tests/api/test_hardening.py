@@ -159,7 +159,8 @@ def strict_server(model_store: Path, tmp_path_factory: pytest.TempPathFactory) -
     srv = Server([sys.executable, "-m", "app", "--port", "{port}", "--model-store", str(model_store),
                   "--default-model", "tiny"],
                  SERVER_ENV | {"GESTURE_BODY_TIMEOUT_SECONDS": "1", "GESTURE_KEEP_ALIVE_SECONDS": "1",
-                               "GESTURE_HEADER_TIMEOUT_SECONDS": "1",
+                               "GESTURE_HEADER_TIMEOUT_SECONDS": "1", "GESTURE_MIN_UPLOAD_BYTES_PER_SECOND": "1.5",
+                               "GESTURE_MAX_LIVE_SESSIONS": "1",
                                "GESTURE_DATA_DIR": str(tmp_path_factory.mktemp("strict"))})
     srv.wait_ready()
     yield srv
@@ -202,6 +203,86 @@ def test_a_slow_body_after_a_complete_head_is_not_cut_by_the_header_deadline(str
     sock.settimeout(5)
     assert sock.recv(4096).startswith(b"HTTP/1.1 422")  # the route's answer, not a closed connection
     sock.close()
+
+
+def test_a_trickling_body_is_dropped_once_it_falls_under_the_minimum_rate(strict_server: Server) -> None:
+    """A byte now and then would reset the stall timer for ever; past the first second it must average 1.5 B/s."""
+    sock = _raw(strict_server.port, b"POST /v1/gestures HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; "
+                                    b"boundary=b\r\nContent-Length: 5000\r\n\r\n")
+    start = time.monotonic()
+    sock.settimeout(0.9)
+    reply = b""
+    try:
+        while time.monotonic() - start < 10:
+            sock.sendall(b"-")  # a byte every 0.9 s: under the 1-s stall limit each time, 1.1 B/s on average
+            try:
+                reply += sock.recv(4096)
+                break
+            except TimeoutError:
+                continue
+        sock.settimeout(2)
+        while chunk := sock.recv(4096):
+            reply += chunk
+    except OSError:
+        pass
+    sock.close()
+    assert reply.startswith(b"HTTP/1.1 408"), reply
+    assert b"GESTURE_MIN_UPLOAD_BYTES_PER_SECOND" in reply and time.monotonic() - start < 6
+
+
+def test_a_request_head_over_the_size_limit_is_431(strict_server: Server) -> None:
+    sock = _raw(strict_server.port, b"GET /health/live HTTP/1.1\r\nHost: x\r\nX-Big: " + b"a" * 200_000)
+    sock.settimeout(5)
+    reply = b""
+    try:
+        while chunk := sock.recv(4096):
+            reply += chunk
+    except ConnectionResetError:  # closed while the rest of our header was still on its way
+        pass
+    sock.close()
+    head, _, body = reply.partition(b"\r\n\r\n")
+    assert head.startswith(b"HTTP/1.1 431") and json.loads(body)["code"] == "headers-too-large"
+    assert httpx.get(strict_server.url + "/health/live", headers={"X-Fine": "a" * 8000}).status_code == 200
+
+
+def test_a_live_client_that_reads_nothing_loses_its_session(strict_server: Server) -> None:
+    """It sends a long utterance and never reads the frames: after the idle timeout (1 s) its one place is free."""
+    import base64
+    import os
+
+    def frame(opcode: int, payload: bytes) -> bytes:  # a masked client frame
+        mask, n = os.urandom(4), len(payload)
+        size = bytes([0x80 | n]) if n < 126 else bytes([0x80 | 126]) + n.to_bytes(2, "big") if n < 65536 else \
+            bytes([0x80 | 127]) + n.to_bytes(8, "big")
+        masked = (np.frombuffer(payload, np.uint8) ^ np.resize(np.frombuffer(mask, np.uint8), n)).tobytes()
+        return bytes([0x80 | opcode]) + size + mask + masked
+
+    sock = socket.create_connection(("127.0.0.1", strict_server.port), timeout=10)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    key = base64.b64encode(os.urandom(16))
+    sock.sendall(b"GET /v1/live?positions=true HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                 b"Sec-WebSocket-Key: " + key + b"\r\nSec-WebSocket-Version: 13\r\n\r\n")
+    assert sock.recv(12) == b"HTTP/1.1 101"
+    sock.sendall(frame(1, json.dumps({"type": "start", "sample_rate": 16000, "channels": 1}).encode()))
+    audio = np.zeros(16000 * 280, "<i2").tobytes()
+    try:
+        for i in range(0, len(audio), 64000):
+            sock.sendall(frame(2, audio[i:i + 64000]))
+        sock.sendall(frame(1, b'{"type": "end"}'))
+    except OSError:
+        pass  # the server may drop us while we are still sending
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and "gesture_live_sessions 0.0" not in httpx.get(strict_server.url + "/metrics").text:
+        time.sleep(0.2)
+    assert "gesture_live_sessions 0.0" in httpx.get(strict_server.url + "/metrics").text
+    sock.close()
+
+
+def test_head_is_answered_like_get_without_a_body(http: httpx.Client) -> None:
+    for path in ("/v1/models", "/v1/models/tiny", "/v1/jobs", "/docs", "/"):
+        get, head = http.get(path), http.head(path)
+        assert head.status_code == get.status_code == 200 and head.content == b"", path
+        assert head.headers["content-type"] == get.headers["content-type"]
 
 
 def test_pipelined_requests_are_all_answered(strict_server: Server) -> None:

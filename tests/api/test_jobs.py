@@ -193,3 +193,38 @@ def test_jobs_item_names_with_spaces_have_working_links(http: httpx.Client) -> N
     assert result.status_code == 200 and 'filename="take 1.bvh"' in result.headers["content-disposition"]
     assert_problem(http.post("/v1/jobs", files=[("audio", ("日本.wav", speech_wav(1.0), "audio/wav"))]),
                    422, "invalid-job")
+
+
+def test_jobs_transcript_parts_have_the_transcript_size_limit(make_client: AppFactory) -> None:
+    client = make_client(job_workers=0, max_transcript_bytes=1000)
+    files = job_files(("a",), transcripts=()) + [("transcript", ("a.tsv", "0.1\t0.2\tword\n" * 200, "text/plain"))]
+    body = assert_problem(client.post("/v1/jobs", files=files), 413, "over-limit")
+    assert "'a.tsv' (2600 bytes)" in body["detail"] and "GESTURE_MAX_TRANSCRIPT_BYTES" in body["detail"]
+    assert client.get("/v1/jobs").json()["total"] == 0  # nothing stored
+
+
+def test_jobs_too_many_parts_and_broken_multipart_say_what_to_do(make_client: AppFactory) -> None:
+    client = make_client(job_workers=0, max_job_items=2)
+    many = job_files(("a", "b"), transcripts=()) + [("transcript", (f"{n}.tsv", "0\t1\tw\n", "text/plain"))
+                                                    for n in "cdefg"]
+    body = assert_problem(client.post("/v1/jobs", files=many), 413, "over-limit")
+    assert "up to 2 audio parts" in body["detail"]
+    broken = client.post("/v1/jobs", content=b"--x\r\nnot a part header\r\n\r\n", headers={
+        "Content-Type": "multipart/form-data; boundary=x"})
+    assert "closing boundary" in assert_problem(broken, 400, "bad-request")["detail"]
+
+
+def test_jobs_query_and_item_paths_are_exact(http: httpx.Client) -> None:
+    body = assert_problem(http.get("/v1/jobs", params={"Limit": 5}), 422, "invalid-request")
+    assert "did you mean 'limit'?" in body["errors"][0]["msg"]
+    assert_problem(http.get("/v1/jobs", params=[("status", "failed"), ("status", "queued")]), 422, "invalid-request")
+    job = wait_for(http, http.post("/v1/jobs", params={"format": "json"}, files=job_files(("a",))).json()["id"])
+    assert http.get(f"/v1/jobs/{job['id']}/items/a").status_code == 200
+    assert http.get(f"/v1/jobs/{job['id']}/items/a.json").status_code == 200  # its result's file name
+    assert_problem(http.get(f"/v1/jobs/{job['id']}/items/a.zip"), 404, "job-not-found")
+
+
+def test_transcripts_query_is_exact(http: httpx.Client) -> None:
+    assert_problem(http.post("/v1/transcripts", params={"durration": 2}, content=b"0\t1\tw\n"), 422, "invalid-request")
+    assert_problem(http.post("/v1/transcripts", params=[("duration", 1), ("duration", 2)], content=b"0\t1\tw\n"),
+                   422, "invalid-request")

@@ -131,6 +131,9 @@ def test_bad_messages_mid_session_and_limits(make_client) -> None:  # noqa: ANN0
         (lambda ws: ws.send_text('{"type": "words", "words": [{"word": "a", "start": 0, "end": 1%s}]}' % ("0" * 400)),
          1003, 422),  # a time of 400 digits: not an OverflowError
         (lambda ws: ws.send_text('{"type": "words", "words": ' + "[" * 50_000 + "]" * 50_000 + "}"), 1003, 400),
+        # a word far past the longest session: refused before any text row is made for it
+        (lambda ws: ws.send_text(json.dumps({"type": "words", "words": [{"word": "later", "start": 9e6, "end": 9e6 + 1}]})),
+         1008, 413),
     ):
         with client.websocket_connect("/v1/live?seed=1") as ws:
             ws.send_text(json.dumps(START))
@@ -174,6 +177,7 @@ def test_sessions_beyond_the_limit_are_refused_and_counted(make_client) -> None:
         assert json.loads(first.receive_text())["type"] == "header"
         assert "gesture_live_sessions 1.0" in client.get("/metrics").text
         with client.websocket_connect("/v1/live") as second:
+            second.send_text(json.dumps(START))  # the place is taken once the session starts (and is authorised)
             message = ended(second, 1008)
             assert message["status"] == 503 and "GESTURE_MAX_LIVE_SESSIONS" in message["detail"]
     assert "gesture_live_sessions 0.0" in client.get("/metrics").text
@@ -213,3 +217,25 @@ def test_live_command_line_client_writes_the_frames(demo_server: Server, speech:
     assert code == 0 and "120 frames" in capsys.readouterr().err
     assert [json.loads(line)["index"] for line in out.read_text().splitlines()] == list(range(120))
     assert main(["live", str(wav), "--url", demo_server.url, "--fast", "--model", "nope"]) == 1  # error said
+
+
+def test_connections_that_never_start_take_no_place(make_client) -> None:  # noqa: ANN001
+    """Unauthenticated or silent connections cannot fill the live places (the key is checked first)."""
+    client: TestClient = make_client(max_live_sessions=1, api_keys=["k1"])
+    with client.websocket_connect("/v1/live") as idle:
+        with client.websocket_connect("/v1/live") as ws:
+            ws.send_text(json.dumps(START | {"api_key": "k1"}))
+            assert json.loads(ws.receive_text())["type"] == "header"
+            with client.websocket_connect("/v1/live") as stranger:
+                stranger.send_text(json.dumps(START | {"api_key": "wrong"}))
+                assert ended(stranger, 1008)["status"] == 401
+        idle.close()
+
+
+def test_live_query_is_exact(make_client) -> None:  # noqa: ANN001
+    client: TestClient = make_client()
+    for query, fragment in (("?foo=1", "Unknown option 'foo'"), ("?format=bvh", "Unknown option 'format'"),
+                            ("?sede=1", "did you mean 'seed'?")):
+        with client.websocket_connect("/v1/live" + query) as ws:
+            message = ended(ws, 1003)
+            assert message["status"] == 400 and fragment in message["detail"], message

@@ -29,7 +29,9 @@ MAX_HEAD_BYTES = 64 * 1024  # request line and headers; browsers and proxies sta
 class TimedHttpToolsProtocol(HttpToolsProtocol):
     header_timeout: float = 10.0
     _head_timer: asyncio.TimerHandle | None = None
-    _head_bytes: int | None = 0  # bytes of the head being received; None once it is complete
+    # Bytes received while a request head is incomplete: from the connection's start or the parser's message
+    # begin to the end of the headers; None in between (a body, or the rest of one the app did not read).
+    _head_bytes: int | None = 0
 
     def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
         super().connection_made(transport)
@@ -42,6 +44,10 @@ class TimedHttpToolsProtocol(HttpToolsProtocol):
         if self._head_bytes is not None and self._head_bytes > MAX_HEAD_BYTES and not self.transport.is_closing():
             self._refuse(431, "Request Header Fields Too Large", "headers-too-large", "The request head is too large",
                          f"The request line and headers are over {MAX_HEAD_BYTES} bytes; send fewer or shorter headers.")
+
+    def on_message_begin(self) -> None:
+        super().on_message_begin()
+        self._head_bytes = 0
 
     def on_headers_complete(self) -> None:
         self._disarm()
@@ -68,7 +74,7 @@ class TimedHttpToolsProtocol(HttpToolsProtocol):
         head = [f"HTTP/1.1 {status} {reason}".encode(), b"content-type: application/problem+json",
                 b"content-length: " + str(len(body)).encode(), b"x-request-id: " + request_id.encode(),
                 b"connection: close"]
-        self.logger.info("request refused: %s", title, extra={"request_id": request_id})
+        self.logger.info("request refused: %s", detail, extra={"request_id": request_id})
         self.transport.write(b"\r\n".join(head) + b"\r\n\r\n" + body)
         self.transport.close()
 
@@ -77,7 +83,6 @@ class TimedHttpToolsProtocol(HttpToolsProtocol):
 
     def _arm(self) -> None:
         self._disarm()
-        self._head_bytes = 0
         if not self.transport.is_closing():
             self._head_timer = self.loop.call_later(self.header_timeout, self._head_too_slow)
 

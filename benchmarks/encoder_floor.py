@@ -97,10 +97,12 @@ def floor(folder: Path, frames: int = 100, repeat: int = 15) -> dict[str, Any]:
     """The block's profile, this core's MatMul rate and the float32 floor of 30 s of speech on all cores."""
     block = encoder_block(folder, frames, repeat)
     model = block["model"]
-    rate = matmul_gflops(frames, (model["past"] + model["future"]) * 2 * model["gru_hidden"], PROJECT_DIM, repeat)
-    cores = os.cpu_count() or 1
+    inner = (model["past"] + model["future"]) * 2 * model["gru_hidden"]  # the projection's input: 3840
+    rate = matmul_gflops(frames, inner, PROJECT_DIM, repeat)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     flops_30s = encoder_flops(model, 600) / 1e9
-    return {**block, "matmul_gflops": rate, "cores": cores, "gflop_30s": flops_30s,
+    return {**block, "matmul_gflops": rate, "matmul_shape": [frames, inner, PROJECT_DIM], "cores": cores,
+            "gflop_30s": flops_30s,
             "floor_30s_ms": flops_30s / (rate * cores) * 1e3}
 
 
@@ -116,7 +118,8 @@ def main() -> None:
     print("kernel time by operator (ONNX Runtime profiler):")
     for op, row in list(f["ops"].items())[:10]:
         print(f"  {op:12s} {row['share'] * 100:5.1f} %  {row['nodes']:4d} nodes")
-    print(f"MatMul alone, one thread, {f['frames']}×3840 @ 3840×512: {f['matmul_gflops']:.0f} GFLOP/s")
+    rows, inner, cols = f["matmul_shape"]
+    print(f"MatMul alone, one thread, {rows}×{inner} @ {inner}×{cols}: {f['matmul_gflops']:.0f} GFLOP/s")
     print(f"floor of 30 s of speech ({f['gflop_30s']:.1f} GFLOP) on {f['cores']} cores at that rate: "
           f"{f['floor_30s_ms']:.0f} ms")
 

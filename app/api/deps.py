@@ -117,12 +117,16 @@ class FrameRate(IntEnum):
 OPTION_NAMES = ("format", "seed", "model", "fps", "rotation", "positions", "robot")
 
 
+MAX_QUERY_PROBLEMS = 10  # named in a 422; the rest would only make it longer
+
+
 def query_problems(query: QueryParams, allowed: Sequence[str] = OPTION_NAMES) -> list[dict[str, object]]:
     """Validation errors for options given twice or not known. Query parsing keeps the last of repeated keys
     and drops unknown ones: a client that sent two seeds, or "Format=json", meant something else, so such a
     query is refused, not guessed from."""
-    repeated = {key: values for key in dict.fromkeys(query) if len(values := query.getlist(key)) > 1 and key in allowed}
-    unknown = [key for key in dict.fromkeys(query) if key not in allowed]
+    keys = list(dict.fromkeys(query))[:MAX_QUERY_PROBLEMS * 4]  # a query of 7000 keys is not read key by key
+    repeated = {key: values for key in keys if len(values := query.getlist(key)) > 1 and key in allowed}
+    unknown = [key for key in keys if key not in allowed][:MAX_QUERY_PROBLEMS]
     return [{"loc": ("query", key), "type": "value_error", "input": values,
              "msg": f"Give '{key}' once; this request has it {len(values)} times"} for key, values in repeated.items()] + [
             {"loc": ("query", key), "type": "extra_forbidden", "input": query[key],

@@ -22,11 +22,10 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 
 def probe(path: str, **options: Any) -> Callable[[F], F]:
-    """GET as documented, and HEAD (same handler, left out of the schema so operation ids stay unique)."""
+    """GET as documented (HEAD is answered for every GET route by app.api.middleware.HeadAsGetMiddleware)."""
 
     def register(endpoint: F) -> F:
         router.get(path, **options)(endpoint)
-        router.head(path, include_in_schema=False, response_model=None)(endpoint)
         return endpoint
 
     return register

@@ -66,11 +66,13 @@ async def _parts(request: Request, max_items: int) -> tuple[list[Part], Any]:
                                  f"by file name); got {content_type or 'no content type'}.")
     try:
         form = await request.form(max_files=2 * max_items + 2, max_fields=8)
-    except (MultiPartException, HTTPException) as exc:  # Starlette turns the first into the second
+    except (MultiPartException, HTTPException) as exc:  # Starlette turns the first into a 400 HTTPException
+        if isinstance(exc, HTTPException) and exc.status_code != 400:
+            raise  # the body limit's 413 and the stall's 408, raised while the form streamed in
         why = str(getattr(exc, "message", None) or getattr(exc, "detail", ""))
-        if why.startswith("Too many files"):
-            raise OverLimit(f"The job has more than {2 * max_items + 2} file parts; a job takes up to {max_items} "
-                            "audio parts, each with at most one transcript. Split it into several jobs.",
+        if why.startswith(("Too many files", "Too many fields")):
+            raise OverLimit(f"The job has more than {2 * max_items + 2} file parts or 8 fields; a job takes up to "
+                            f"{max_items} audio parts, each with at most one transcript. Split it into several jobs.",
                             limit=max_items) from exc
         raise HTTPException(400, multipart_problem(why)) from exc
     parts: list[Part] = []

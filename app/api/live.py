@@ -199,7 +199,10 @@ class LiveSession:
                 frames.set_source_frames(live.total_frames or 0)
                 await self.send(frames, poses)
                 await self.send_text(event_json({"type": "end", "frame_count": self.sent, "words": len(live.words)}))
-                await self.ws.close(1000)
+                try:
+                    await asyncio.wait_for(self.ws.close(1000), FAIL_TIMEOUT_SECONDS)
+                except TimeoutError:  # every frame went out; a client that stopped reading need not see the close
+                    self.stalled = True
                 return
             else:
                 raise BadMessage(f"unknown message type {str(message.get('type'))[:40]!r}; send words or end.")
@@ -251,7 +254,7 @@ class LiveSession:
                        "as they come.") from None
 
     async def fail(self, error: GestureError) -> None:
-        if self.stalled:  # it reads nothing, so nothing more is sent: returning lets the server drop the connection
+        if self.stalled:  # it reads nothing, so nothing more is sent; the server closes the transport after us
             return
         try:
             await asyncio.wait_for(self.ws.send_text(json.dumps({"type": "error", "status": error.status,

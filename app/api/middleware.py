@@ -119,7 +119,15 @@ class HeadAsGetMiddleware:
         async def without_body(message: Message) -> None:
             await send({**message, "body": b""} if message["type"] == "http.response.body" else message)
 
-        await self.app({**scope, "method": "GET"}, receive, without_body)
+        # A copy, not the server's own scope, which must go on saying HEAD (it then expects no body); what
+        # routing found is copied back for the access log and the metrics' route label.
+        inner = {**scope, "method": "GET"}
+        try:
+            await self.app(inner, receive, without_body)
+        finally:
+            for key in ("route", "endpoint", "path_params"):
+                if key in inner:
+                    scope[key] = inner[key]
 
 
 class BodyLimitMiddleware:
@@ -152,25 +160,28 @@ class BodyLimitMiddleware:
         received = 0
         started = False
         body_done = scope.get("method") in ("GET", "HEAD", "OPTIONS", "DELETE") and length in (None, "0")
-        began = time.perf_counter()
+        waited = 0.0  # seconds spent waiting for the client's bytes (not for the app, which may read late)
 
         async def counting_receive() -> Message:
             nonlocal received, body_done
             if body_done:  # after the body only a disconnect can come: wait as long as it takes
                 return await receive()
+            nonlocal waited
+            asked = time.perf_counter()
             try:
                 message = await asyncio.wait_for(receive(), self.stall_seconds)
             except TimeoutError:
                 raise BodyStalled(self.stall_seconds) from None
+            finally:
+                waited += time.perf_counter() - asked
             if message["type"] == "http.request":
                 received += len(message.get("body", b""))
                 body_done = not message.get("more_body", False)
                 if received > max_bytes:
                     raise BodyTooLarge(max_bytes, setting)
-                elapsed = time.perf_counter() - began
-                if not body_done and elapsed > self.stall_seconds and received < self.min_rate * elapsed:
+                if not body_done and waited > self.stall_seconds and received < self.min_rate * waited:
                     raise BodyStalled(self.stall_seconds, (
-                        f"The request body arrived at {received / elapsed:.0f} bytes a second, under the "
+                        f"The request body arrived at {received / waited:.0f} bytes a second, under the "
                         f"{self.min_rate:g} the service waits for (GESTURE_MIN_UPLOAD_BYTES_PER_SECOND); "
                         "send it again over a faster connection."))
             return message

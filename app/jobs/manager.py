@@ -30,7 +30,7 @@ from app.errors import (
     OverLimit,
     ServiceBusy,
 )
-from app.jobs.files import JobFiles
+from app.jobs.files import RESULT_SUFFIX, JobFiles
 from app.jobs.models import ACTIVE, TERMINAL, Item, Job
 from app.jobs.queue import ItemQueue
 from app.jobs.store import JobStore
@@ -264,7 +264,8 @@ class JobManager:
     def result(self, owner: str, job_id: str, name: str) -> tuple[Item, Path]:
         job = self.get(owner, job_id)
         # By item name, or by its result's file name ("a" or "a.bvh"); another suffix is not that item.
-        item = job.item(name) or next((i for i in job.items if i.result is not None and i.result == name), None)
+        suffix = RESULT_SUFFIX.get(str(job.options.get("format", "bvh")), "")
+        item = job.item(name) or (job.item(name.removesuffix(suffix)) if suffix and name.endswith(suffix) else None)
         if item is None:
             names = ", ".join(i.name for i in job.items[:20])
             raise JobNotFound(f"Job {job_id} has no item {name!r}; its items are: {names}.")

@@ -58,14 +58,15 @@ def read_json(document: object) -> Read:
             return _read_whisper({"segments": items})
         if all("NBest" in item for item in items):  # Azure Speech SDK: one detailed result per utterance
             return services.read_azure({"recognizedPhrases": items})
-        if all(isinstance(item.get("result"), list) for item in items):  # Vosk: one result per utterance
-            return _read_vosk([word for item in items for word in item["result"]])
+        if any(isinstance(item.get("result"), list) for item in items) and all(  # Vosk: a result per utterance,
+                isinstance(item.get("result"), list) or item.get("text") == "" for item in items):  # none if silent
+            return _read_vosk([word for item in items for word in item.get("result", [])])
     elif isinstance(document, dict):
         if isinstance(document.get("response"), dict):  # a long-running recognize operation
             document = document["response"]
         for test, read in ((services.is_aws, services.read_aws), (services.is_deepgram, services.read_deepgram),
-                           (services.is_revai, services.read_revai), (services.is_assemblyai, services.read_assemblyai),
-                           (services.is_elevenlabs, services.read_elevenlabs), (services.is_azure, services.read_azure),
+                           (services.is_revai, services.read_revai), (services.is_elevenlabs, services.read_elevenlabs),
+                           (services.is_assemblyai, services.read_assemblyai), (services.is_azure, services.read_azure),
                            (services.is_speechmatics, services.read_speechmatics),
                            (services.is_watson, services.read_watson), (services.is_azure_fast, services.read_azure_fast),
                            (services.is_whisper_cpp, services.read_whisper_cpp)):
@@ -227,6 +228,11 @@ def _read_mfa_json(tiers: dict[str, Any]) -> Read:
     return "mfa-json", words, notes
 
 
+def _is_phone_tier(name: str) -> bool:
+    """A tier named for phones or segments, never read as words."""
+    return "phon" in name.lower() or "segment" in name.lower()
+
+
 def _word_tier(tiers: list[tuple[str, Any]]) -> tuple[str, Any]:
     """The tier that holds words: named so (words, word, ortho, ...), else the first not named for phones."""
     if not tiers:
@@ -237,7 +243,7 @@ def _word_tier(tiers: list[tuple[str, Any]]) -> tuple[str, Any]:
     # is named for words); any tier not named for phones.
     word_names = ("words", "word", "wrd", "mot", "mots", "wort", "wörter", "woerter", "palabras", "parole", "tokens")
     for fits in (lambda n: n.endswith(word_names), lambda n: n.startswith(("ortho", "ort", "transcri")),
-                 lambda n: "phon" not in n and "segment" not in n):
+                 lambda n: not _is_phone_tier(n)):
         for index, name in enumerate(lowered):
             if fits(name):
                 return tiers[index]
@@ -430,7 +436,7 @@ def read_textgrid(text: str) -> Read:
         raise InvalidTranscript("The TextGrid has no interval tier; it needs a word tier such as Montreal Forced Aligner's \"words\".")
     name, intervals = _word_tier(tiers)
     if _holds_phrases(intervals):  # an utterance or sentence tier: its words' own times are unknown
-        single = [(n, i) for n, i in tiers if not _holds_phrases(i) and "phon" not in n.lower() and
+        single = [(n, i) for n, i in tiers if not _holds_phrases(i) and not _is_phone_tier(n) and
                   any(label.strip().lower() not in _SILENCE_LABELS for _, _, label in i)]
         if not single:
             example = next(label.strip() for _, _, label in intervals if len(label.split()) > 1)

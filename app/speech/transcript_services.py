@@ -16,6 +16,16 @@ from app.speech.transcripts import seconds as _number
 Read = tuple[str, list[RawWord], list[str]]
 
 
+def most_words(channels: dict[str, tuple[list[RawWord], list[str]]]) -> tuple[list[RawWord], list[str]]:
+    """The words and notes of the channel with the most words (the first of equals), and a note if there are several."""
+    channel = max(channels, key=lambda c: len(channels[c][0]))  # dicts keep order: the first of equals
+    words, notes = channels[channel]
+    if len(channels) > 1:
+        notes = [f"{len(channels)} channels found: words were read from channel {channel[:20]}, the one with the "
+                 "most words", *notes]
+    return words, notes
+
+
 def _list(value: object, what: str) -> list[dict[str, Any]]:
     if not isinstance(value, list) or not all(isinstance(item, dict) for item in value):
         raise InvalidTranscript(f"{what} must be a list of objects as the service writes it; send the file unchanged.")
@@ -37,12 +47,9 @@ def read_aws(document: dict[str, Any]) -> Read:
     labels = results.get("channel_labels")
     channels = labels.get("channels") if isinstance(labels, dict) else None
     if isinstance(channels, list) and len(channels) > 1:
-        channels = _list(channels, '"results.channel_labels.channels"')
-        reads = [_aws_items(c.get("items", []), f'items of {str(c.get("channel_label", k))[:20]}') for k, c in enumerate(channels)]
-        best = max(range(len(reads)), key=lambda k: len(reads[k][0]))
-        label = str(channels[best].get("channel_label", best))[:20]
-        return "aws-transcribe-json", reads[best][0], [
-            f"{len(channels)} channels found: words were read from {label}, the one with the most words", *reads[best][1]]
+        labelled = {str(c.get("channel_label", k)): c for k, c in enumerate(_list(channels, '"results.channel_labels.channels"'))}
+        return "aws-transcribe-json", *most_words({label: _aws_items(c.get("items", []), f"items of {label[:20]}")
+                                                   for label, c in labelled.items()})
     words, notes = _aws_items(results["items"], '"results.items"')
     return "aws-transcribe-json", words, notes
 
@@ -115,16 +122,16 @@ def _text_words(document: dict[str, Any]) -> list[dict[str, Any]] | None:
     return None
 
 
-def is_assemblyai(document: dict[str, Any]) -> bool:
-    """AssemblyAI: text words with integer millisecond times (ElevenLabs' are seconds with a fraction)."""
-    words = _text_words(document)
-    return words is not None and all(type(w.get(k)) is int for w in words for k in ("start", "end") if k in w)
-
-
 def is_elevenlabs(document: dict[str, Any]) -> bool:
-    """ElevenLabs Speech-to-Text: text words, typed "word", "spacing" or "audio_event", times in seconds."""
+    """ElevenLabs Speech-to-Text: text words, each typed "word", "spacing" or "audio_event", times in seconds."""
     words = _text_words(document)
     return words is not None and all("type" in w for w in words)
+
+
+def is_assemblyai(document: dict[str, Any]) -> bool:
+    """AssemblyAI: text words without a type (ElevenLabs' have one), times in milliseconds."""
+    words = _text_words(document)
+    return words is not None and not is_elevenlabs(document)
 
 
 def read_assemblyai(document: dict[str, Any]) -> Read:
@@ -214,20 +221,18 @@ def is_azure_fast(document: dict[str, Any]) -> bool:
 def read_azure_fast(document: dict[str, Any]) -> Read:
     """Azure fast transcription: phrases[].words[] (text, offsetMilliseconds, durationMilliseconds), channel 0."""
     phrases = _list(document["phrases"], '"phrases"')
-    channels = sorted({str(p.get("channel", 0)) for p in phrases})
-    words: list[RawWord] = []
+    by_channel: dict[str, tuple[list[RawWord], list[str]]] = {}
     for p, phrase in enumerate(phrases):
-        if str(phrase.get("channel", 0)) != channels[0]:
-            continue
+        words, _ = by_channel.setdefault(str(phrase.get("channel", 0)), ([], []))
         for w, item in enumerate(_list(phrase.get("words", []), f'"words" of phrase {p}')):
             text, where = str(item.get("text", "")).strip(), f"phrase {p} word {w}"
             if text:
                 start = _number(item.get("offsetMilliseconds"), f"offsetMilliseconds of {where}", 1e-3)
                 words.append(RawWord(text, start, start + _number(item.get("durationMilliseconds"),
                                                                   f"durationMilliseconds of {where}", 1e-3), where))
+    words, notes = most_words(by_channel) if by_channel else ([], [])
     if not words and any(str(p.get("text", "")).strip() for p in phrases):
         raise InvalidTranscript('The Azure fast transcription has no word times; ask for them ("wordLevelTimestampsEnabled").')
-    notes = [f"{len(channels)} channels found: words were read from channel {channels[0][:20]}"] if len(channels) > 1 else []
     return "azure-speech-json", words, notes
 
 
@@ -293,9 +298,4 @@ def read_azure(document: dict[str, Any]) -> Read:
             words.append(RawWord(text, start, start + _number(duration, f"duration of {where}", TICK), where))
     if not by_channel:
         return "azure-speech-json", [], []
-    channel = max(by_channel, key=lambda c: len(by_channel[c][0]))  # the first of equals: dicts keep order
-    words, notes = by_channel[channel]
-    if len(by_channel) > 1:
-        notes = [f"{len(by_channel)} channels found: words were read from channel {channel[:20]}, the one with "
-                 "the most words", *notes]
-    return "azure-speech-json", words, notes
+    return "azure-speech-json", *most_words(by_channel)

@@ -24,9 +24,13 @@ _TAG = re.compile(r"<[^<>]*>|\{\\[^{}]*\}")
 MAX_HOUR_DIGITS = 3  # a cue at hour 999 is far past any recording; more digits are a broken or hostile file
 
 
+# WebVTT's character references ("&amp;", "&lt;", "&nbsp;", "&#8217;"), each ending in ";" as the format requires.
+_REFERENCE = re.compile(r"&(?:[A-Za-z]{2,8}|#\d{1,7}|#[xX][0-9A-Fa-f]{1,6});")
+
+
 def _plain(cue: str) -> str:
-    """A cue's text without tags, its character references decoded (WebVTT writes "&amp;", "&lt;", "&nbsp;")."""
-    return " ".join(html.unescape(_TAG.sub(" ", cue)).split())
+    """A cue's text without tags, its character references decoded (SRT has none, and "&" is text there)."""
+    return " ".join(_REFERENCE.sub(lambda m: html.unescape(m.group()), _TAG.sub(" ", cue)).split())
 
 
 def is_subtitles(text: str) -> bool:

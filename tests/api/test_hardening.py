@@ -279,10 +279,28 @@ def test_a_live_client_that_reads_nothing_loses_its_session(strict_server: Serve
 
 
 def test_head_is_answered_like_get_without_a_body(http: httpx.Client) -> None:
-    for path in ("/v1/models", "/v1/models/tiny", "/v1/jobs", "/docs", "/"):
+    for path in ("/v1/models", "/v1/models/tiny", "/v1/jobs", "/docs", "/", "/health/live"):
         get, head = http.get(path), http.head(path)
         assert head.status_code == get.status_code == 200 and head.content == b"", path
         assert head.headers["content-type"] == get.headers["content-type"]
+    metrics = http.get("/metrics").text  # counted under the route, as load balancers' probes should be
+    assert 'method="HEAD",route="/health/live"' in metrics and 'method="HEAD",route="unmatched"' not in metrics
+
+
+def test_the_unread_rest_of_a_refused_body_is_not_taken_for_a_head(strict_server: Server) -> None:
+    """An early refusal (here a 422 for the query) leaves 200 KB of body unread on a keep-alive connection."""
+    body = b"x" * 200_000
+    sock = _raw(strict_server.port, b"POST /v1/jobs?Format=json HTTP/1.1\r\nHost: x\r\nContent-Type: "
+                                    b"multipart/form-data; boundary=b\r\nContent-Length: %d\r\n\r\n" % len(body) + body)
+    sock.settimeout(3)
+    reply = b""
+    try:
+        while chunk := sock.recv(65536):
+            reply += chunk
+    except (TimeoutError, ConnectionResetError):
+        pass
+    sock.close()
+    assert reply.startswith(b"HTTP/1.1 422") and b"HTTP/1.1 431" not in reply
 
 
 def test_pipelined_requests_are_all_answered(strict_server: Server) -> None:

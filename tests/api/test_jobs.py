@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import time
 import zipfile
+from collections.abc import Iterator
 from typing import Any
 
 import httpx
@@ -228,3 +229,23 @@ def test_transcripts_query_is_exact(http: httpx.Client) -> None:
     assert_problem(http.post("/v1/transcripts", params={"durration": 2}, content=b"0\t1\tw\n"), 422, "invalid-request")
     assert_problem(http.post("/v1/transcripts", params=[("duration", 1), ("duration", 2)], content=b"0\t1\tw\n"),
                    422, "invalid-request")
+
+
+def test_jobs_body_limit_and_stall_keep_their_status_while_the_form_streams(make_client: AppFactory) -> None:
+    client = make_client(job_workers=0, max_job_upload_bytes=20_000)
+    boundary = b"--x\r\nContent-Disposition: form-data; name=\"audio\"; filename=\"a.wav\"\r\n\r\n"
+
+    def chunked() -> Iterator[bytes]:  # no Content-Length: the limit is found while the form is read
+        yield boundary
+        for _ in range(10):
+            yield bytes(4000)
+
+    response = client.post("/v1/jobs", content=chunked(), headers={"Content-Type": "multipart/form-data; boundary=x"})
+    assert_problem(response, 413, "over-limit")
+
+
+def test_jobs_item_by_its_file_name_while_it_runs_is_409_not_404(make_client: AppFactory) -> None:
+    client = make_client(job_workers=0)
+    job = client.post("/v1/jobs", params={"format": "json"}, files=job_files(("a",))).json()
+    assert_problem(client.get(f"/v1/jobs/{job['id']}/items/a.json"), 409, "conflict")
+    assert_problem(client.get(f"/v1/jobs/{job['id']}/items/a.bvh"), 404, "job-not-found")

@@ -190,3 +190,21 @@ def test_hostile_transcripts_are_answered_promptly(name: str, tmp_path: Path) ->
     code = ("import sys; from app.errors import InvalidTranscript; from app.speech.transcripts import parse_transcript\n"
             "try: parse_transcript(open(sys.argv[1], 'rb').read())\nexcept InvalidTranscript: pass")
     subprocess.run([sys.executable, "-c", code, str(tmp_path / "hostile")], cwd=REPO, check=True, timeout=30)
+
+
+def test_elevenlabs_and_assemblyai_are_told_apart_by_the_word_type_not_the_number_type() -> None:
+    eleven = {"words": [{"text": "hi", "start": 1, "end": 2, "type": "word"}]}  # whole seconds, as JSON.stringify(1.0)
+    assert spans(parse_transcript(json.dumps(eleven))) == [("hi", 1.0, 2.0)]
+    assembly = {"words": [{"text": "hi", "start": 100.0, "end": 500.0, "confidence": 0.9}]}  # float milliseconds
+    transcript = parse_transcript(json.dumps(assembly))
+    assert transcript.format == "assemblyai-json" and spans(transcript) == [("hi", 0.1, 0.5)]
+
+
+def test_vosk_list_with_a_silent_utterance() -> None:
+    doc = [{"result": [{"conf": 1.0, "start": a, "end": b, "word": w} for w, a, b in EXPECTED]}, {"text": ""}]
+    assert spans(parse_transcript(json.dumps(doc), duration=2.0)) == EXPECTED
+
+
+def test_an_ampersand_in_subtitles_stays_text() -> None:
+    srt = "1\n00:00:00,100 --> 00:00:00,450\nR&B\n\n2\n00:00:00,500 --> 00:00:00,900\nthis&nothing\n"
+    assert [w.word for w in parse_transcript(srt).words] == ["R&B", "this&nothing"]

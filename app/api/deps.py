@@ -19,6 +19,7 @@ from starlette.exceptions import HTTPException
 
 from app.api.multipart import FieldTooLarge, MultipartError, Part, parse_multipart, text_of
 from app.errors import JobsUnavailable, OverLimit, Unauthorized
+from app.speech.transcripts import transcript_too_large
 from app.inference.store import ModelStore
 from app.jobs import JobManager, JobRunner
 from app.pool import InferencePool, Ticket
@@ -254,8 +255,7 @@ def transcript_of(part: Part, content_type: str, max_transcript: int) -> bytes |
     if part.filename is None and not bytes(part.data[:3]).startswith((b"\xff\xfe", b"\xfe\xff", b"\xef\xbb\xbf")):
         return text_of(part, content_type)  # a field with a byte-order mark (curl -F 'transcript=<f') stays bytes
     if len(part.data) > max_transcript:
-        raise OverLimit(f"The transcript is {len(part.data)} bytes; the limit is {max_transcript} "
-                        "(GESTURE_MAX_TRANSCRIPT_BYTES). Send a shorter one.", limit=max_transcript)
+        raise transcript_too_large(len(part.data), max_transcript)
     return bytes(part.data)
 
 

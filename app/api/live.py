@@ -59,7 +59,6 @@ def close_code(error: GestureError) -> int:
 ROTATIONS: tuple[str, ...] = get_args(Rotation)
 ROBOTS: tuple[str, ...] = get_args(RobotName)
 FRAME_RATES: tuple[int, ...] = tuple(int(rate) for rate in FrameRate)
-LIVE_OPTIONS = tuple(name for name in OPTION_NAMES if name != "format")  # frames always go out as JSON messages
 
 
 def options_from_query(query: Any) -> GestureOptions:
@@ -75,9 +74,12 @@ def options_from_query(query: Any) -> GestureOptions:
             raise BadMessage(f"query {name}={query[name][:20]!r} is not valid; use one of {_describe(allowed)}.")
         return value
 
-    problems = query_problems(query, LIVE_OPTIONS)
+    problems = query_problems(query, OPTION_NAMES)
     if problems:
         raise BadMessage(f"query {problems[0]['msg']}.")
+    if query.get("format", "jsonl") != "jsonl":  # accepted for clients that say so; frames are JSON messages
+        raise BadMessage(f"query format={query['format'][:20]!r}: live frames are JSON messages; leave format "
+                         "out or give jsonl.")
     rotation = query.get("rotation", "euler")
     robot = query.get("robot")
     if robot is not None and robot not in ROBOTS:

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import onnxruntime as ort
 
-from app.errors import InvalidBundle
+from app.errors import InvalidBundle, InvalidMotion
 from app.inference.bundle import (
     POSE_DECODER,
     POSE_ROLLOUT,
@@ -160,7 +160,9 @@ class GestureModel:
             template = read_bvh(folder / SKELETON)
             driven_joints(template.skeleton, manifest["joints"])  # checked here, or encoding fails per request
         except Exception as exc:  # InvalidMotion or OSError: either way the bundle cannot be served
-            raise InvalidBundle(f"{folder / SKELETON} is not a usable skeleton template: {exc}") from exc
+            detail = exc.detail if isinstance(exc, InvalidMotion) else str(exc)  # read errors name the file already
+            where = "" if str(folder / SKELETON) in detail else f"{folder / SKELETON}: "
+            raise InvalidBundle(f"{where}not a usable skeleton template: {detail}") from exc
         text_encoder = None
         text_folder = text_encoder_folder(folder, manifest)
         if text_folder is not None and manifest["features"]["use_text"]:

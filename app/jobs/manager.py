@@ -36,6 +36,7 @@ from app.jobs.queue import ItemQueue
 from app.jobs.store import JobStore
 from app.service import SEED_LIMIT, GestureOptions
 from app.speech.audio import probe_wav
+from app.speech.transcripts import transcript_too_large
 
 log = logging.getLogger("app.jobs")
 # A stem is a file name without its folder: letters, digits and . _ - space, not starting with a dot.
@@ -99,17 +100,13 @@ def pair_parts(parts: list[Part], max_items: int) -> list[tuple[str, Part, Part 
 
 
 def check_transcript_sizes(items: list[tuple[str, Part, Part | None]], limit: int) -> None:
-    """A 413 naming each transcript part over the limit of POST /v1/gestures, before anything is stored."""
-    over = []
+    """The limit of POST /v1/gestures on each transcript part, checked before anything is stored."""
     for _, _, transcript in items:
         if transcript is not None:
             size = transcript.file.seek(0, 2)
             transcript.file.seek(0)
             if size > limit:
-                over.append(f"{transcript.filename!r} ({size} bytes)")
-    if over:
-        raise OverLimit(f"Transcript part(s) {', '.join(over)} are over the limit of {limit} bytes "
-                        "(GESTURE_MAX_TRANSCRIPT_BYTES); send shorter transcripts.", limit=limit)
+                raise transcript_too_large(size, limit, transcript.filename)
 
 
 class JobManager:

@@ -29,7 +29,10 @@ _GOOGLE_START = ("start_time", "startTime", "startOffset", "start_offset")
 _GOOGLE_END = ("end_time", "endTime", "endOffset", "end_offset")
 _DIARISATION_KEYS = ("speakerTag", "speaker_tag", "speakerLabel", "speaker_label")
 # Interval labels that aligners write for silence rather than for a word.
-_SILENCE_LABELS = frozenset({"", "sil", "sp", "<sil>", "<eps>", "<p:>", "#"})
+# Silence and the aligners' and recognisers' tokens for unknown speech or noise: none is a word the text encoder
+# could read (MFA's "spn", Kaldi's "<unk>", "[noise]").
+_SILENCE_LABELS = frozenset({"", "sil", "sp", "<sil>", "<eps>", "<p:>", "#", "spn", "<unk>", "<spn>", "[unk]",
+                             "<noise>", "[noise]", "[laughter]", "<v-noise>"})
 
 
 def _text(value: object, what: str) -> str:

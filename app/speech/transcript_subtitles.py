@@ -76,7 +76,9 @@ def read_subtitles(text: str) -> Read:
             following = lines[index]
             # A cue ends at a blank line; YouTube's karaoke cues hold lines of one space, which do not end them.
             blank = not following if karaoke else not following.strip()
-            if blank or _CUE.match(following):
+            # Some writers leave out the blank line between cues: the next cue's number, then its times.
+            numbered = following.strip().isdigit() and index + 1 < len(lines) and _CUE.match(lines[index + 1])
+            if blank or _CUE.match(following) or numbered:
                 break
             body.append(following)
         if karaoke:
@@ -89,6 +91,7 @@ def read_subtitles(text: str) -> Read:
         raw = " ".join(body)
         underlined = _UNDERLINED.search(raw) if highlight else None
         cue_text = _plain(underlined.group(1) if underlined else raw)
+        cue_text = cue_text[2:] if cue_text.startswith("- ") else cue_text  # a speaker-change dash, not a word
         if not cue_text:
             continue
         if len(cue_text.split()) > 1:

@@ -146,6 +146,13 @@ def _utf16_without_mark(data: bytes) -> str | None:
     return None
 
 
+def transcript_too_large(size: int, limit: int, name: str | None = None) -> OverLimit:
+    """The refusal of a transcript over GESTURE_MAX_TRANSCRIPT_BYTES, for a request's part or a job's."""
+    which = f"The transcript {name!r}" if name else "The transcript"
+    return OverLimit(f"{which} is {size} bytes, over the limit of {limit} (GESTURE_MAX_TRANSCRIPT_BYTES); send a "
+                     "shorter one.", limit=limit)
+
+
 def parse_transcript(data: bytes | str, *, duration: float | None = None, max_words: int | None = None) -> Transcript:
     """Parse a transcript in any supported format and check its times against the audio ``duration``.
 

@@ -200,7 +200,7 @@ def test_jobs_transcript_parts_have_the_transcript_size_limit(make_client: AppFa
     client = make_client(job_workers=0, max_transcript_bytes=1000)
     files = job_files(("a",), transcripts=()) + [("transcript", ("a.tsv", "0.1\t0.2\tword\n" * 200, "text/plain"))]
     body = assert_problem(client.post("/v1/jobs", files=files), 413, "over-limit")
-    assert "'a.tsv' (2600 bytes)" in body["detail"] and "GESTURE_MAX_TRANSCRIPT_BYTES" in body["detail"]
+    assert "'a.tsv' is 2600 bytes" in body["detail"] and "GESTURE_MAX_TRANSCRIPT_BYTES" in body["detail"]
     assert client.get("/v1/jobs").json()["total"] == 0  # nothing stored
 
 

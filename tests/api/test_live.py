@@ -234,7 +234,7 @@ def test_connections_that_never_start_take_no_place(make_client) -> None:  # noq
 
 def test_live_query_is_exact(make_client) -> None:  # noqa: ANN001
     client: TestClient = make_client()
-    for query, fragment in (("?foo=1", "Unknown option 'foo'"), ("?format=bvh", "Unknown option 'format'"),
+    for query, fragment in (("?foo=1", "Unknown option 'foo'"), ("?format=bvh", "leave format out or give jsonl"),
                             ("?sede=1", "did you mean 'seed'?")):
         with client.websocket_connect("/v1/live" + query) as ws:
             message = ended(ws, 1003)

@@ -208,3 +208,17 @@ def test_vosk_list_with_a_silent_utterance() -> None:
 def test_an_ampersand_in_subtitles_stays_text() -> None:
     srt = "1\n00:00:00,100 --> 00:00:00,450\nR&B\n\n2\n00:00:00,500 --> 00:00:00,900\nthis&nothing\n"
     assert [w.word for w in parse_transcript(srt).words] == ["R&B", "this&nothing"]
+
+
+def test_srt_without_blank_lines_and_with_dialogue_dashes() -> None:
+    srt = ("1\n00:00:00,100 --> 00:00:00,450\n- Hello\n2\n00:00:00,500 --> 00:00:00,900\n- world\n"
+           "3\n00:00:01,200 --> 00:00:01,600\nagain\n")
+    assert spans(parse_transcript(srt, duration=2.0)) == EXPECTED
+
+
+def test_unknown_speech_and_noise_tokens_of_aligners_are_not_words() -> None:
+    ctm = "".join(f"utt 1 {a:.2f} {b - a:.2f} {w}\n" for w, a, b in EXPECTED)
+    ctm += "utt 1 1.70 0.05 <unk>\nutt 1 1.80 0.05 [noise]\n"
+    assert spans(parse_transcript(ctm, duration=2.0)) == EXPECTED
+    tier_words = [(a, b, w) for w, a, b in EXPECTED] + [(1.7, 1.75, "spn"), (1.8, 1.85, "<unk>")]
+    assert spans(parse_transcript(TEXTGRID.format(size=1, tiers=tier("words", tier_words)), duration=2.0)) == EXPECTED

@@ -70,10 +70,13 @@ async def _parts(request: Request, max_items: int) -> tuple[list[Part], Any]:
         if isinstance(exc, HTTPException) and exc.status_code != 400:
             raise  # the body limit's 413 and the stall's 408, raised while the form streamed in
         why = str(getattr(exc, "message", None) or getattr(exc, "detail", ""))
-        if why.startswith(("Too many files", "Too many fields")):
-            raise OverLimit(f"The job has more than {2 * max_items + 2} file parts or 8 fields; a job takes up to "
-                            f"{max_items} audio parts, each with at most one transcript. Split it into several jobs.",
+        if why.startswith("Too many files"):  # a limit, as 101 audio parts is
+            raise OverLimit(f"The job has more than {2 * max_items + 2} file parts; a job takes up to {max_items} "
+                            "audio parts, each with at most one transcript. Split it into several jobs.",
                             limit=max_items) from exc
+        if why.startswith("Too many fields"):  # not a limit to raise: the job has no text fields at all
+            raise HTTPException(400, "The job has many text fields; it takes only 'audio' and 'transcript' file "
+                                     "parts (curl -F audio=@a.wav -F transcript=@a.json).") from exc
         raise HTTPException(400, multipart_problem(why)) from exc
     parts: list[Part] = []
     for field, value in form.multi_items():

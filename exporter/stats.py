@@ -31,14 +31,12 @@ def corpus_statistics(data: Path) -> dict:
         raise ExporterError(f"no BVH motion under {data}")
     values: dict[str, list[float]] = {name: [] for name in HUMAN}
     for path in files:
+        motion = read_bvh(path)  # its errors name the file
         try:
-            motion = read_bvh(path)  # its errors name the file
             positions = feature_positions(motion_features(motion), motion)
             figures = {name: metric(positions, FPS) for name, metric in (("speed", speed), ("acceleration", acceleration),
                                                                          ("jerk", jerk))}
-        except GestureError as exc:
-            raise ExporterError(str(exc) if str(path) in str(exc) else f"{path}: {exc}") from exc
-        except ValueError as exc:  # too few frames for a third difference
+        except (GestureError, ValueError) as exc:  # joints it lacks, or too few frames for a third difference
             raise ExporterError(f"{path}: {exc}") from exc
         for name, value in figures.items():
             values[name].append(value)

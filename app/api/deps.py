@@ -5,9 +5,9 @@ from __future__ import annotations
 import difflib
 import hashlib
 import hmac
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
-from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Annotated
 
 from fastapi import Depends, Query, Request

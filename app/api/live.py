@@ -18,7 +18,7 @@ import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import OPTION_NAMES, FrameRate, Runtime, query_problems
+from app.api.deps import FrameRate, Runtime, query_problems
 from app.encoding import FrameEncoder, event_json, output_fields
 from app.errors import GestureError, InvalidTranscript, OverLimit, ServiceBusy, Unauthorized
 from app.inference.live import LiveGenerator
@@ -74,7 +74,7 @@ def options_from_query(query: Any) -> GestureOptions:
             raise BadMessage(f"query {name}={query[name][:20]!r} is not valid; use one of {_describe(allowed)}.")
         return value
 
-    problems = query_problems(query, OPTION_NAMES)
+    problems = query_problems(query)
     if problems:
         raise BadMessage(f"query {problems[0]['msg']}.")
     if query.get("format", "jsonl") != "jsonl":  # accepted for clients that say so; frames are JSON messages

@@ -163,10 +163,9 @@ class BodyLimitMiddleware:
         waited = 0.0  # seconds spent waiting for the client's bytes (not for the app, which may read late)
 
         async def counting_receive() -> Message:
-            nonlocal received, body_done
+            nonlocal received, body_done, waited
             if body_done:  # after the body only a disconnect can come: wait as long as it takes
                 return await receive()
-            nonlocal waited
             asked = time.perf_counter()
             try:
                 message = await asyncio.wait_for(receive(), self.stall_seconds)

@@ -111,9 +111,12 @@ def _read_service(items: list[dict[str, Any]]) -> Read:
 
 
 def _read_vosk(items: object) -> Read:
-    """Vosk: result[] of {"word", "start", "end", "conf"}, the service's own word layout."""
+    """Vosk: result[] of {"word", "start", "end", "conf"}, the service's own word layout; its "[unk]" is no word."""
     _, words, notes = _read_service(_dicts(items, '"result"'))
-    return "vosk-json", words, notes
+    known = [w for w in words if w.word.strip().lower() not in _SILENCE_LABELS]
+    if len(known) < len(words):
+        notes.append(f"{len(words) - len(known)} unknown-speech or noise tokens ([unk]) were skipped")
+    return "vosk-json", known, notes
 
 
 def _read_google(results: list[dict[str, Any]]) -> Read:

@@ -131,7 +131,7 @@ def is_elevenlabs(document: dict[str, Any]) -> bool:
 def is_assemblyai(document: dict[str, Any]) -> bool:
     """AssemblyAI: text words without a type (ElevenLabs' have one), times in milliseconds."""
     words = _text_words(document)
-    return words is not None and not is_elevenlabs(document)
+    return words is not None and not all("type" in w for w in words)
 
 
 def read_assemblyai(document: dict[str, Any]) -> Read:

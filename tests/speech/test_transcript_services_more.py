@@ -222,3 +222,10 @@ def test_unknown_speech_and_noise_tokens_of_aligners_are_not_words() -> None:
     assert spans(parse_transcript(ctm, duration=2.0)) == EXPECTED
     tier_words = [(a, b, w) for w, a, b in EXPECTED] + [(1.7, 1.75, "spn"), (1.8, 1.85, "<unk>")]
     assert spans(parse_transcript(TEXTGRID.format(size=1, tiers=tier("words", tier_words)), duration=2.0)) == EXPECTED
+
+
+def test_vosk_unknown_word_token_is_skipped_with_a_note() -> None:
+    result = [{"conf": 1.0, "start": a, "end": b, "word": w} for w, a, b in EXPECTED]
+    result.append({"conf": 0.4, "start": 1.7, "end": 1.8, "word": "[unk]"})
+    transcript = parse_transcript(json.dumps({"result": result, "text": "hello world again"}), duration=2.0)
+    assert spans(transcript) == EXPECTED and "[unk]" in transcript.skipped[-1]

@@ -157,12 +157,13 @@ class GestureModel:
             for output in ("poses", "last"):
                 _check_io(rollout, ("speech", "previous"), output, folder / POSE_ROLLOUT)
         try:
-            template = read_bvh(folder / SKELETON)
+            template = read_bvh(folder / SKELETON)  # its errors (an unreadable file among them) name the file
+        except InvalidMotion as exc:
+            raise InvalidBundle(f"not a usable skeleton template: {exc.detail}") from exc
+        try:
             driven_joints(template.skeleton, manifest["joints"])  # checked here, or encoding fails per request
-        except Exception as exc:  # InvalidMotion or OSError: either way the bundle cannot be served
-            detail = exc.detail if isinstance(exc, InvalidMotion) else str(exc)  # read errors name the file already
-            where = "" if str(folder / SKELETON) in detail else f"{folder / SKELETON}: "
-            raise InvalidBundle(f"{where}not a usable skeleton template: {detail}") from exc
+        except InvalidMotion as exc:
+            raise InvalidBundle(f"{folder / SKELETON}: not a usable skeleton template: {exc.detail}") from exc
         text_encoder = None
         text_folder = text_encoder_folder(folder, manifest)
         if text_folder is not None and manifest["features"]["use_text"]:

@@ -198,7 +198,7 @@ class FrameEncoder:
         if self.rotation == "quaternion":
             return expmap_to_quaternion(block)
         euler = np.empty_like(block)
-        for order, joints in self._by_order.items():  # one scipy call per rotation order, not per joint
+        for order, joints in self._by_order.items():  # one call per rotation order, not per joint
             euler[:, joints] = expmap_to_euler(block[:, joints], order)
         if self._last_euler is not None:  # unwrap against the previous frame, as features_to_euler does
             euler = np.unwrap(np.concatenate([self._last_euler[None], euler]), period=360.0, axis=0)[1:]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query, Request
+from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.exceptions import RequestValidationError
 from starlette.concurrency import run_in_threadpool
 
@@ -29,7 +29,7 @@ router = APIRouter(prefix="/v1", tags=["transcripts"], dependencies=[Authorized]
         "type": "string", "format": "binary",
         "description": "The transcript file as the body, in any format /v1/gestures reads, or multipart/form-data "
                        "with a 'transcript' part as /v1/gestures takes it."}}}}},
-    responses=problem_responses(400, 401, 413, 422),
+    responses=problem_responses(400, 401, 413, 415, 422),
     dependencies=[Depends(strict_query("duration"))],
 )
 async def read_transcript(
@@ -39,6 +39,10 @@ async def read_transcript(
                                                                       "words past it are refused as in /v1/gestures.")] = None,
 ) -> TranscriptWords:
     """The detected format, the words with their times, and notes on what was skipped."""
+    if request.headers.get("content-type", "").startswith("application/x-www-form-urlencoded"):
+        # What `curl -d @file` sends: curl has dropped the file's line breaks, which TSV, CTM and SRT need.
+        raise HTTPException(415, "The body is form-encoded, which is what `curl -d @file` sends after removing the "
+                                 "file's line breaks; send the file unchanged: `curl --data-binary @words.tsv`.")
     limit = runtime.settings.max_transcript_bytes
     body = bytearray()
     async for chunk in request.stream():

@@ -18,7 +18,7 @@ from app.motion.resample import resample_count, resample_expmap
 from app.motion.rotations import (
     continuous_expmap,
     euler_to_expmap,
-    euler_to_rotation,
+    euler_to_quaternion,
     expmap_to_euler,
     quaternion_to_expmap,
 )
@@ -137,7 +137,7 @@ def skeleton_template(motions: Sequence[Motion]) -> Motion:
     """One frame of mean channel values over a corpus, on the first motion's skeleton and offsets.
 
     Position channels: arithmetic mean. Rotations: per joint, the chordal L2 mean rotation (the principal
-    eigenvector of Σ q qᵀ over all frames, as scipy's Rotation.mean), accumulated motion by motion so a
+    eigenvector of Σ q qᵀ over all frames, Markley et al. 2007), accumulated motion by motion so a
     corpus of hours fits in memory, then written back as Euler angles in the joint's channel order. Joints
     with only one or two rotation channels get the per-channel circular mean instead.
     """
@@ -159,15 +159,14 @@ def skeleton_template(motions: Sequence[Motion]) -> Motion:
         for i, joint in enumerate(skeleton.joints):
             if len(joint.rotation_order) == 3 and m.n_frames:
                 angles, order = joint_euler(m, i)
-                q = euler_to_rotation(angles, order).as_quat()
+                q = euler_to_quaternion(angles, order).reshape(-1, 4)
                 scatter[i] += q.T @ q
     mean = sums / total
     for i, joint in enumerate(skeleton.joints):
         columns = [skeleton.channel_index(i, f"{axis}rotation") for axis in joint.rotation_order]
         if len(columns) == 3:
             _, vectors = np.linalg.eigh(scatter[i])
-            xyzw = vectors[:, -1]  # eigenvector of the largest eigenvalue
-            rotvec = quaternion_to_expmap(np.concatenate([xyzw[3:], xyzw[:3]]))
+            rotvec = quaternion_to_expmap(vectors[:, -1])  # eigenvector of the largest eigenvalue
             mean[columns] = expmap_to_euler(rotvec, joint.rotation_order)
         elif columns:
             mean[columns] = np.degrees(np.angle(circular[columns]))

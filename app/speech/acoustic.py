@@ -10,7 +10,6 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-import scipy.fft
 
 from app.speech.audio import HOP, SAMPLE_RATE, Audio, frame_count
 
@@ -135,7 +134,7 @@ def _power_spectrum(samples: np.ndarray, n_frames: int, first: int = 0) -> np.nd
     frames, window = _frames(samples, n_frames, N_FFT, first), _hann(N_FFT)
     power = np.empty((n_frames, N_FFT // 2 + 1), dtype=np.float32)
     for start in range(0, n_frames, _BLOCK):
-        spectrum = scipy.fft.rfft(frames[start : start + _BLOCK] * window, axis=1)
+        spectrum = np.fft.rfft(frames[start : start + _BLOCK] * window, axis=1)
         power[start : start + _BLOCK] = spectrum.real**2 + spectrum.imag**2
     return power
 
@@ -147,7 +146,32 @@ def _log_mel(power: np.ndarray, n_mels: int) -> np.ndarray:
 
 def _mfcc(power: np.ndarray, n_mfcc: int) -> np.ndarray:
     log_mel = _log_mel(power, max(MFCC_MELS, n_mfcc))
-    return scipy.fft.dct(log_mel, type=2, norm="ortho", axis=1)[:, :n_mfcc].astype(np.float32)
+    return (log_mel.astype(np.float64) @ _dct_basis(log_mel.shape[1], n_mfcc)).astype(np.float32)
+
+
+@lru_cache(maxsize=4)
+def _dct_basis(n: int, keep: int) -> np.ndarray:
+    """(n, keep) orthonormal DCT-II for a right product: the first ``keep`` coefficients of each row.
+
+    For 26 bands a product is as fast as an FFT-based DCT, and it needs no scipy; it gives the numbers of
+    scipy.fft.dct(type=2, norm="ortho") (a test checks it).
+    """
+    k, i = np.meshgrid(np.arange(keep), np.arange(n))
+    basis = np.cos(np.pi * (2 * i + 1) * k / (2 * n)) * np.sqrt(2.0 / n)
+    basis[:, 0] /= np.sqrt(2.0)
+    return basis
+
+
+def _fast_length(n: int) -> int:
+    """The smallest 2·3·5-smooth length >= n: an FFT of it is fast."""
+    while True:
+        m = n
+        for p in (2, 3, 5):
+            while m % p == 0:
+                m //= p
+        if m == 1:
+            return n
+        n += 1
 
 
 def _log_energy(samples: np.ndarray, n_frames: int, first: int = 0) -> np.ndarray:
@@ -168,14 +192,14 @@ def _log_pitch(samples: np.ndarray, n_frames: int, first: int = 0) -> np.ndarray
     thresholds of 0.15).
     """
     tau_min, tau_max = int(SAMPLE_RATE // PITCH_FMAX), int(np.ceil(SAMPLE_RATE / PITCH_FMIN))
-    n_fft = scipy.fft.next_fast_len(PITCH_WINDOW + tau_max, real=True)  # no circular wrap up to tau_max
+    n_fft = _fast_length(PITCH_WINDOW + tau_max)  # no circular wrap up to tau_max
     frames = _frames(samples, n_frames, PITCH_WINDOW, first)
     lags = np.arange(tau_max + 1)
     pitch = np.zeros(n_frames, dtype=np.float64)
     for start in range(0, n_frames, _BLOCK):
         x = frames[start : start + _BLOCK]
-        spectrum = scipy.fft.rfft(x, n_fft, axis=1)
-        acf = scipy.fft.irfft(spectrum.real**2 + spectrum.imag**2, n_fft, axis=1)[:, : tau_max + 1]
+        spectrum = np.fft.rfft(x, n_fft, axis=1)
+        acf = np.fft.irfft(spectrum.real**2 + spectrum.imag**2, n_fft, axis=1)[:, : tau_max + 1]
         # d[τ] = Σ_{j<W-τ} (x[j] - x[j+τ])² = Σ_{j<W-τ} x[j]² + Σ_{j≥τ} x[j]² - 2 acf[τ]
         cumulative = np.zeros((len(x), PITCH_WINDOW + 1), dtype=np.float32)
         np.cumsum(x * x, axis=1, out=cumulative[:, 1:])

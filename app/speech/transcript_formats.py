@@ -48,7 +48,43 @@ def _dicts(items: object, what: str) -> list[dict[str, Any]]:
 
 
 def read_json(document: object) -> Read:
-    """Dispatch a parsed JSON document to its format by the keys it has."""
+    """Dispatch a parsed JSON document to its format by the keys it has.
+
+    A recogniser's result that holds text but not one timed word (word timestamps not asked for) is refused:
+    read as no words it would give the motion of silence, and nothing would say why.
+    """
+    fmt, words, notes = _read_json_layout(document)
+    text = _spoken_text(document) if not words and not notes else None
+    if text:
+        raise InvalidTranscript(
+            f'The transcript ({fmt}) holds text ("{text[:40]}") but no word with its own times. Ask the '
+            "recogniser for word timestamps (Whisper: word_timestamps=True; Deepgram, AWS and AssemblyAI give "
+            "them by default), or send the words with their times in seconds."
+        )
+    return fmt, words, notes
+
+
+def _spoken_text(document: object, depth: int = 0) -> str | None:
+    """The first non-empty "text" or "transcript" string in the document (bounded depth), else None."""
+    if depth > 8:
+        return None
+    if isinstance(document, dict):
+        for key in ("text", "transcript"):
+            value = document.get(key)
+            if isinstance(value, str) and value.strip():
+                return " ".join(value.split())
+        children: Any = document.values()
+    elif isinstance(document, list):
+        children = document
+    else:
+        return None
+    for child in children:
+        if isinstance(child, dict | list) and (found := _spoken_text(child, depth + 1)):
+            return found
+    return None
+
+
+def _read_json_layout(document: object) -> Read:
     if isinstance(document, list):
         if not document:
             return "service-json", [], []
@@ -348,8 +384,9 @@ def _is_ctm(line: str) -> bool:
     """``recording channel start duration word ...``: the third and fourth fields are times, the fifth a word."""
     fields = line.split()
     # The recording id is a name (a TSV or label track starts with a time), so the word may be a numeral: "2024".
-    return ("\t" not in line and len(fields) >= 5 and bool(_DECIMAL.fullmatch(fields[2]))
-            and bool(_DECIMAL.fullmatch(fields[3])) and not (_DECIMAL.fullmatch(fields[0]) and _DECIMAL.fullmatch(fields[4])))
+    # Some writers separate the fields with tabs; a tab-separated line that starts with a time is a TSV.
+    return (len(fields) >= 5 and bool(_DECIMAL.fullmatch(fields[2])) and bool(_DECIMAL.fullmatch(fields[3]))
+            and not (_DECIMAL.fullmatch(fields[0]) and ("\t" in line or _DECIMAL.fullmatch(fields[4]))))
 
 
 def _read_ctm(lines: list[tuple[int, str]]) -> Read:
@@ -391,53 +428,97 @@ _COMMA_DECIMAL = re.compile(r"\d+,\d+")
 def is_textgrid(text: str) -> bool:
     head = text[:200]
     # Praat's short format once began "ooTextFile short" (File type = "ooTextFile short" / "TextGrid").
-    return 'Object class = "TextGrid"' in head or (('"ooTextFile"' in head or '"ooTextFile short"' in head)
-                                                   and '"TextGrid"' in head)
+    return 'Object class = "TextGrid"' in head or _CHRONOLOGICAL in head or (
+        ('"ooTextFile"' in head or '"ooTextFile short"' in head) and '"TextGrid"' in head)
 
 
+_CHRONOLOGICAL = '"Praat chronological TextGrid text file"'
 # Long and short TextGrids hold the same sequence of values; labels ("xmin =") and indices ("[3]") are noise.
 # Every alternative matches a given text one way only, so hostile input cannot make the scan quadratic.
-_TOKEN = re.compile(r'"((?:[^"]|"")*)"|(<exists>|<absent>)|\[\s*(?:\d+\s*)?\]|(' + _DECIMAL.pattern + ")")
+# Outside a string, "!" starts a comment to the end of the line (the chronological format writes them).
+_TOKEN = re.compile(r'"((?:[^"]|"")*)"|(<exists>|<absent>)|\[\s*(?:\d+\s*)?\]|!.*|(' + _DECIMAL.pattern + ")")
+
+Tiers = list[tuple[str, list[tuple[float, float, str]]]]
+
+
+class _Values:
+    """The TextGrid's values in order, taken one by one with a check of each one's kind."""
+
+    def __init__(self, text: str) -> None:
+        self.values: list[str | float] = []
+        for match in _TOKEN.finditer(text):
+            string, flag, number = match.groups()
+            if string is not None:
+                self.values.append(string.replace('""', '"'))
+            elif flag is not None:
+                self.values.append(flag)
+            elif number is not None:
+                self.values.append(float(number))
+        self.position = 0
+
+    def more(self) -> bool:
+        return self.position < len(self.values)
+
+    def take(self, kind: type) -> Any:
+        if self.position >= len(self.values) or not isinstance(self.values[self.position], kind):
+            raise InvalidTranscript(f"The TextGrid is cut short or malformed near value {self.position}; save it again "
+                                    "from Praat or the aligner as a text TextGrid.")
+        self.position += 1
+        return self.values[self.position - 1]
+
+    def count(self) -> int:
+        value = self.take(float)
+        if not (math.isfinite(value) and 0 <= value <= len(self.values)):
+            raise InvalidTranscript(f"The TextGrid gives {value:g} as a count of tiers or intervals; save it again from "
+                                    "Praat or the aligner.")
+        return int(value)
+
+
+def _tiers(values: _Values) -> Tiers:
+    """Interval tiers of a long or short text TextGrid."""
+    values.take(str), values.take(str)  # "ooTextFile" "TextGrid"
+    values.take(float), values.take(float)
+    tiers: Tiers = []
+    if values.take(str) == "<exists>":
+        for _ in range(values.count()):
+            tier_class, name = values.take(str), values.take(str)
+            values.take(float), values.take(float)
+            count_ = values.count()
+            if tier_class == "IntervalTier":
+                tiers.append((name, [(values.take(float), values.take(float), values.take(str)) for _ in range(count_)]))
+            else:  # TextTier: points, no durations, so it cannot hold words
+                for _ in range(count_):
+                    values.take(float), values.take(str)
+    return tiers
+
+
+def _chronological_tiers(values: _Values) -> Tiers:
+    """Interval tiers of Praat's chronological TextGrid: the tiers declared first, then every entry in time
+    order as ``tier xmin xmax "text"`` (a point tier's entries have one time)."""
+    values.take(str)
+    values.take(float), values.take(float)
+    declared = []
+    for _ in range(values.count()):
+        tier_class, name = values.take(str), values.take(str)
+        values.take(float), values.take(float)
+        declared.append((tier_class == "IntervalTier", name, []))
+    while values.more():
+        number = values.take(float)
+        if not (number.is_integer() and 1 <= number <= len(declared)):
+            raise InvalidTranscript(f"An entry of the chronological TextGrid names tier {number:g}, which it does not "
+                                    "declare; save it again from Praat.")
+        interval, _, entries = declared[int(number) - 1]
+        if interval:
+            entries.append((values.take(float), values.take(float), values.take(str)))
+        else:
+            values.take(float), values.take(str)
+    return [(name, entries) for interval, name, entries in declared if interval]
 
 
 def read_textgrid(text: str) -> Read:
-    """Praat TextGrid (long or short text format): the word tier's non-silent intervals."""
-    values: list[str | float] = []
-    for match in _TOKEN.finditer(text):
-        string, flag, number = match.groups()
-        if string is not None:
-            values.append(string.replace('""', '"'))
-        elif flag is not None:
-            values.append(flag)
-        elif number is not None:
-            values.append(float(number))
-    position = 2  # after "ooTextFile" "TextGrid"
-
-    def take(kind: type) -> Any:
-        nonlocal position
-        if position >= len(values) or not isinstance(values[position], kind):
-            raise InvalidTranscript(f"The TextGrid is cut short or malformed near value {position}; save it again from Praat or the aligner as a text TextGrid.")
-        position += 1
-        return values[position - 1]
-
-    def count() -> int:
-        value = take(float)
-        if not (math.isfinite(value) and 0 <= value <= len(values)):
-            raise InvalidTranscript(f"The TextGrid gives {value:g} as a count of tiers or intervals; save it again from Praat or the aligner.")
-        return int(value)
-
-    take(float), take(float)
-    tiers: list[tuple[str, list[tuple[float, float, str]]]] = []
-    if take(str) == "<exists>":
-        for _ in range(count()):
-            tier_class, name = take(str), take(str)
-            take(float), take(float)
-            count_ = count()
-            if tier_class == "IntervalTier":
-                tiers.append((name, [(take(float), take(float), take(str)) for _ in range(count_)]))
-            else:  # TextTier: points, no durations, so it cannot hold words
-                for _ in range(count_):
-                    take(float), take(str)
+    """Praat TextGrid (long, short or chronological text format): the word tier's non-silent intervals."""
+    values = _Values(text)
+    tiers = _chronological_tiers(values) if _CHRONOLOGICAL in text[:200] else _tiers(values)
     if not tiers:
         raise InvalidTranscript("The TextGrid has no interval tier; it needs a word tier such as Montreal Forced Aligner's \"words\".")
     name, intervals = _word_tier(tiers)

@@ -99,18 +99,24 @@ def is_deepgram(document: dict[str, Any]) -> bool:
 
 
 def read_deepgram(document: dict[str, Any]) -> Read:
-    """Deepgram: results.channels[0].alternatives[0].words[] (start, end in seconds; punctuated_word if asked)."""
+    """Deepgram: results.channels[].alternatives[0].words[] (start, end in seconds; punctuated_word if asked).
+
+    With multichannel each channel has its words: the one with the most is read, and a note says so.
+    """
     channels = _list(document["results"]["channels"], '"results.channels"')
-    notes = [f"{len(channels)} channels found: words were read from channel 0"] if len(channels) > 1 else []
-    alternatives = _list(channels[0].get("alternatives", []), '"alternatives" of channel 0') if channels else []
+    return "deepgram-json", *most_words({str(c): _deepgram_words(channel, c) for c, channel in enumerate(channels)})
+
+
+def _deepgram_words(channel: dict[str, Any], c: int) -> tuple[list[RawWord], list[str]]:
+    alternatives = _list(channel.get("alternatives", []), f'"alternatives" of channel {c}')
     words: list[RawWord] = []
     for w, item in enumerate(_list(alternatives[0].get("words", []), '"words"') if alternatives else []):
         text = str(item.get("punctuated_word", item.get("word", ""))).strip()
-        where = f"word {w}"
+        where = f"word {w}" if c == 0 else f"channel {c} word {w}"
         if not text:
             continue
         words.append(RawWord(text, _number(item.get("start"), f"start of {where}"), _number(item.get("end"), f"end of {where}"), where))
-    return "deepgram-json", words, notes
+    return words, []
 
 
 def _text_words(document: dict[str, Any]) -> list[dict[str, Any]] | None:
@@ -135,14 +141,24 @@ def is_assemblyai(document: dict[str, Any]) -> bool:
 
 
 def read_assemblyai(document: dict[str, Any]) -> Read:
-    """AssemblyAI: words[] with text, start and end in milliseconds."""
+    """AssemblyAI: words[] with text, start and end in whole milliseconds.
+
+    The same layout with fractional times (0.2, 1.05) is another tool's, in seconds: read so, with a note.
+    """
+    items = _list(document["words"], '"words"')
+    times = [item.get(key) for item in items for key in ("start", "end")]
+    fractional = any(isinstance(t, float) and not t.is_integer() for t in times)
+    scale = 1.0 if fractional else 1e-3
     words: list[RawWord] = []
-    for w, item in enumerate(_list(document["words"], '"words"')):
+    for w, item in enumerate(items):
         text = str(item.get("text", "")).strip()
         where = f"word {w}"
         if text:
-            words.append(RawWord(text, _number(item.get("start"), f"start of {where}", 1e-3),
-                                 _number(item.get("end"), f"end of {where}", 1e-3), where))
+            words.append(RawWord(text, _number(item.get("start"), f"start of {where}", scale),
+                                 _number(item.get("end"), f"end of {where}", scale), where))
+    if fractional:
+        return "words-json", words, ["the word times have fractions, so they were read as seconds (AssemblyAI's "
+                                     "whole numbers are read as milliseconds)"]
     return "assemblyai-json", words, []
 
 

@@ -24,6 +24,12 @@ _TAG = re.compile(r"<[^<>]*>|\{\\[^{}]*\}")
 MAX_HOUR_DIGITS = 3  # a cue at hour 999 is far past any recording; more digits are a broken or hostile file
 
 
+# Cues that describe sound rather than speech: "♪ ♪", "[Music]", "(applause)".
+_SOUND = re.compile(r"[♪♫♩♬#\s]+|\[[^\[\]]*\]|\([^()]*\)")
+# WhisperX writes a diarised cue as "[SPEAKER_00]: word"; the label is not a word.
+_SPEAKER = re.compile(r"\[[^\[\]]{1,40}\]:\s*")
+
+
 # WebVTT's character references ("&amp;", "&lt;", "&nbsp;", "&#8217;"), each ending in ";" as the format requires.
 _REFERENCE = re.compile(r"&(?:[A-Za-z]{2,8}|#\d{1,7}|#[xX][0-9A-Fa-f]{1,6});")
 
@@ -64,7 +70,7 @@ def read_subtitles(text: str) -> Read:
     # Whisper underlines a word in most cues; an underline here and there is emphasis, not word times.
     highlight = not karaoke and text.count("<u>") * 2 > text.count("-->") > 0
     words: list[RawWord] = []
-    repeats = 0
+    repeats = sounds = blanks = 0
     for number, line in enumerate(lines, start=1):
         match = _CUE.match(line)
         if not match:
@@ -92,7 +98,13 @@ def read_subtitles(text: str) -> Read:
         underlined = _UNDERLINED.search(raw) if highlight else None
         cue_text = _plain(underlined.group(1) if underlined else raw)
         cue_text = cue_text[2:] if cue_text.startswith("- ") else cue_text  # a speaker-change dash, not a word
+        speaker = _SPEAKER.match(cue_text)
+        cue_text = cue_text[speaker.end():] if speaker else cue_text
         if not cue_text:
+            blanks += 1
+            continue
+        if _SOUND.fullmatch(cue_text):
+            sounds += 1
             continue
         if len(cue_text.split()) > 1:
             if highlight and not underlined:
@@ -110,6 +122,10 @@ def read_subtitles(text: str) -> Read:
         notes.append("karaoke captions: each word ends where the next begins")
     if repeats:
         notes.append(f"{repeats} cues without word times (repeats of a line shown before) were skipped")
+    if sounds:
+        notes.append(f"{sounds} cues describing sound, not speech (♪, [Music], (applause)), were skipped")
+    if blanks:
+        notes.append(f"{blanks} cues without text were skipped")
     return kind, words, notes
 
 

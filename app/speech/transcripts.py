@@ -247,9 +247,11 @@ def validate_words(raw: Sequence[RawWord], *, duration: float | None = None) -> 
                 f"{_describe(index, item)} ends before it starts; swap the times or fix the end (end must be >= start).", index=index
             )
         if duration is not None and item.start >= duration:
+            last = max(w.end for w in raw) / 1000  # in milliseconds the words would end within the audio, near its end
+            hint = ("the times look like milliseconds: give them in seconds (divide by 1000)"
+                    if duration / 10 <= last <= duration + END_OVERRUN_TOLERANCE else "remove it or send the audio it belongs to")
             raise InvalidTranscript(
-                f"{_describe(index, item)} starts at or after the end of the audio ({duration:.3f} s); "
-                "remove it or send the audio it belongs to.",
+                f"{_describe(index, item)} starts at or after the end of the audio ({duration:.3f} s); {hint}.",
                 index=index,
             )
         if duration is not None and item.end > duration + END_OVERRUN_TOLERANCE:

@@ -50,6 +50,24 @@ _SIGNATURES: tuple[tuple[Callable[[bytes], bool], str, str], ...] = (
 _RIFF_IDS = (b"RIFF", b"RIFX", b"RF64", b"BW64")  # BW64: EBU's RF64 (ITU-R BS.2088), which libsndfile does not know
 
 
+# WAVE format tags libsndfile may decode here: PCM, IEEE float, A-law, µ-law, and "extensible", whose
+# SubFormat GUID starts with one of the others. Any other codec is refused from the header, before libsndfile
+# opens it: its MPEG decoder reads ahead at open (and writes to stderr), and the ADPCM and GSM decoders are where
+# its memory-safety bugs have been. Names as libsndfile gives them, for the common ones.
+_ACCEPTED_TAGS = frozenset({0x0001, 0x0003, 0x0006, 0x0007})
+_EXTENSIBLE = 0xFFFE
+_TAG_NAMES = {0x0002: "MS_ADPCM", 0x0011: "IMA_ADPCM", 0x0031: "GSM610", 0x0040: "G721_32", 0x0045: "G723_24",
+              0x0050: "MPEG_LAYER_II", 0x0055: "MPEG_LAYER_III", 0x0161: "WMA", 0x2000: "AC3", 0x674F: "VORBIS"}
+
+
+def _codec_tag(blob: bytes, fmt: _Span, endian: str) -> int:
+    """The codec of a fmt chunk: its format tag, or for WAVE_FORMAT_EXTENSIBLE the tag its SubFormat GUID holds."""
+    (tag,) = struct.unpack_from(endian + "H", blob, fmt.start)
+    if tag == _EXTENSIBLE and fmt.size >= 40:
+        (tag,) = struct.unpack_from(endian + "H", blob, fmt.start + 24)
+    return int(tag)
+
+
 def check_magic(blob: bytes) -> None:
     """Reject anything that is not RIFF/RIFX/RF64/BW64 + WAVE, naming what it looks like instead."""
     if not blob:
@@ -171,6 +189,15 @@ def normalise_wav(blob: bytes, *, canonical: bool = False) -> bytes:
                     reason="unreadable-header",
                 )
             fmt = _Span(body, size)
+            tag = _codec_tag(blob, fmt, endian)
+            if tag not in _ACCEPTED_TAGS | {_EXTENSIBLE}:
+                name = _TAG_NAMES.get(tag, f"with format tag 0x{tag:04X}")
+                raise InvalidAudio(
+                    f"The WAV codec {name} is not supported (use PCM 8/16/24/32-bit, 32/64-bit float, µ-law or "
+                    "A-law); convert it to 16-bit PCM WAV, e.g. `ffmpeg -i in.wav -c:a pcm_s16le out.wav`.",
+                    reason="unsupported-codec",
+                    subtype=name,
+                )
         elif cid == b"data":
             present = len(blob) - body
             if size == _STREAMED and ds64_data:

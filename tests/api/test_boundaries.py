@@ -1,4 +1,4 @@
-"""Layering: the service never loads torch, transformers, librosa or the exporter; settings come from GESTURE_*."""
+"""Layering: the service never loads torch, transformers, librosa, scipy or the exporter; settings come from GESTURE_*."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ REPO = Path(__file__).resolve().parents[2]
 @pytest.mark.slow  # a fresh interpreter importing the app: a few seconds
 def test_boundaries_app_main_loads_no_torch() -> None:
     code = ("import sys, app.main, app.client, app.worker; print(sorted(m for m in "
-            "('torch', 'transformers', 'librosa', 'numba', 'exporter') if m in sys.modules))")
+            "('torch', 'transformers', 'librosa', 'numba', 'scipy', 'exporter') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
 

@@ -20,13 +20,17 @@ from app.jobs.store import JobStore
 from tests.api.conftest import Server, speech_wav, words_json
 
 ITEMS = 12
-SECONDS = 10.0
+LONG = {3, 6, 9}  # 60-s clips: the kill lands while one of these runs, never just after it finished
 LEASE = "2"
 
 
+def _seconds(n: int) -> float:
+    return 60.0 if n in LONG else 10.0
+
+
 def _files() -> list:
-    files = [("audio", (f"clip{n:02d}.wav", speech_wav(SECONDS, seed=n), "audio/wav")) for n in range(ITEMS)]
-    files += [("transcript", (f"clip{n:02d}.json", words_json(20, SECONDS), "application/json"))
+    files = [("audio", (f"clip{n:02d}.wav", speech_wav(_seconds(n), seed=n), "audio/wav")) for n in range(ITEMS)]
+    files += [("transcript", (f"clip{n:02d}.json", words_json(20, _seconds(n)), "application/json"))
               for n in range(0, ITEMS, 2)]
     return files
 
@@ -40,16 +44,24 @@ def _serve(data: Path, **env: str) -> Server:
 
 
 def _kill_mid_job(srv: Server, job_id: str, store: JobStore) -> tuple[dict, set[str]]:
-    """SIGKILL the server once some items have succeeded and one is running on it: (the job then, those items)."""
+    """SIGKILL the server once some items have succeeded and a long one is running on it.
+
+    Returns the job as the kill left it and the items that were running on the dead server then.
+    """
+    long_names = {f"clip{n:02d}" for n in LONG}
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         doc = store.get(job_id)
         assert doc is not None
         mine = {i.name for i in doc.items if i.status == "running" and f":{srv.process.pid}:" in (i.worker or "")}
-        if doc.counts()["succeeded"] >= 2 and mine:
+        if doc.counts()["succeeded"] >= 2 and mine & long_names:
             srv.process.send_signal(signal.SIGKILL)
             srv.process.wait(10)
-            return doc.to_dict(), mine
+            after = store.get(job_id)
+            assert after is not None
+            killed = {i.name for i in after.items if i.status == "running" and f":{srv.process.pid}:" in (i.worker or "")}
+            assert killed, "no item was left running by the killed server"
+            return after.to_dict(), killed
         time.sleep(0.005)
     raise AssertionError("the job finished before it could be interrupted")
 
@@ -77,9 +89,9 @@ def _check_finished_once(before: dict, killed: set[str], after: dict, url: str) 
             assert item["attempts"] == 2  # taken up again after its worker died
     with httpx.Client(base_url=url, timeout=60) as client:
         for n, item in enumerate(after["items"]):
-            files = {"audio": ("x.wav", speech_wav(SECONDS, seed=n), "audio/wav")}
+            files = {"audio": ("x.wav", speech_wav(_seconds(n), seed=n), "audio/wav")}
             if n % 2 == 0:
-                files["transcript"] = ("x.json", words_json(20, SECONDS), "application/json")
+                files["transcript"] = ("x.json", words_json(20, _seconds(n)), "application/json")
             sync = client.post("/v1/gestures", params={"seed": 5}, files=files)
             assert client.get(item["result"]).content == sync.content, item["name"]
 

@@ -22,7 +22,7 @@ import pytest
 
 from app.motion.bvh import Motion, read_bvh, write_bvh
 from app.motion.features import features_to_motion, joint_euler, motion_features
-from app.motion.rotations import euler_to_rotation
+from app.motion.rotations import euler_to_quaternion
 from tests.motion.test_bvh_styles import (
     biped_skeleton,
     blender_skeleton,
@@ -104,7 +104,7 @@ def assert_three_agrees(motion: Motion, text: str, parsed: dict) -> None:
         assert len(track["times"]) == motion.n_frames
         theirs = np.asarray(track["values"]).reshape(-1, 4)  # x y z w
         angles, order = joint_euler(motion, index)
-        ours = euler_to_rotation(angles, order).as_quat()  # x y z w
+        ours = np.roll(euler_to_quaternion(angles, order), -1, axis=1)  # w x y z -> x y z w
         dots = np.abs(np.sum(theirs * ours, axis=1))
         assert dots.min() >= 1 - 1e-6, f"{joint.name}: three.js rotation differs from ours"
         positions = np.asarray(tracks[f"{joint.name}.position"]["values"]).reshape(-1, 3)

@@ -11,6 +11,7 @@ from app.motion.rotations import (
     continuous_expmap,
     euler_to_expmap,
     euler_to_matrix,
+    euler_to_quaternion,
     expmap_to_euler,
     expmap_to_matrix,
     expmap_to_quaternion,
@@ -96,3 +97,50 @@ def test_continuous_expmap_through_identity_and_short_input() -> None:
     np.testing.assert_allclose(expmap_to_matrix(out), expmap_to_matrix(x), atol=1e-12)
     assert out.shape == (3, 3)
     np.testing.assert_array_equal(continuous_expmap(x[:1]), x[:1])
+
+
+def _same_quaternions(ours: np.ndarray, reference_xyzw: np.ndarray) -> None:
+    """Equal up to the sign that every rotation's two quaternions differ by."""
+    theirs = np.roll(reference_xyzw, 1, axis=-1)  # x y z w -> w x y z
+    dots = np.abs(np.sum(ours * theirs, axis=-1))
+    np.testing.assert_allclose(dots, 1.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("order", ORDERS)
+def test_every_conversion_matches_scipy(order: str) -> None:
+    rng = np.random.default_rng(11)
+    angles = rng.uniform(-180, 180, (300, 3))
+    angles[:20, 1] = 90.0  # gimbal lock, both signs, and just off it
+    angles[20:40, 1] = -90.0
+    angles[40:50, 1] = 90.0 - 1e-6
+    reference = Rotation.from_euler(order, angles, degrees=True)
+    _same_quaternions(euler_to_quaternion(angles, order), reference.as_quat())
+    np.testing.assert_allclose(euler_to_matrix(angles, order), reference.as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(euler_to_expmap(angles, order), reference.as_rotvec(), atol=1e-9)
+    # Back to Euler: scipy's angles wherever they are unique (off the lock); the same rotation everywhere.
+    expmap = reference.as_rotvec()
+    back = expmap_to_euler(expmap, order)
+    np.testing.assert_allclose(euler_to_matrix(back, order), reference.as_matrix(), atol=1e-7)
+    assert np.abs(back[:, 1]).max() <= 90.0 + 1e-9
+    np.testing.assert_allclose(back[50:], reference[50:].as_euler(order, degrees=True), atol=1e-7)
+    np.testing.assert_array_equal(back[:40, 2], 0.0)  # at the lock the third angle is 0, as scipy sets it
+
+
+def test_rotation_vectors_match_scipy_at_small_and_half_turn_angles() -> None:
+    rng = np.random.default_rng(12)
+    axes = rng.normal(size=(8, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    theta = np.array([0.0, 1e-12, 1e-7, 9.99e-4, 1.001e-3, 1.0, np.pi - 1e-9, np.pi])
+    rotvec = theta[:, None] * axes
+    reference = Rotation.from_rotvec(rotvec)
+    q = expmap_to_quaternion(rotvec)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-15)
+    _same_quaternions(q, reference.as_quat())
+    np.testing.assert_allclose(expmap_to_matrix(rotvec), reference.as_matrix(), atol=1e-15)
+    np.testing.assert_allclose(quaternion_to_expmap(q[:-1]), rotvec[:-1], rtol=1e-12, atol=1e-15)
+    # A half turn's vector is ±π·n: either is the same rotation.
+    np.testing.assert_allclose(np.abs(quaternion_to_expmap(q[-1])), np.abs(rotvec[-1]), atol=1e-12)
+    scaled = 3.5 * np.roll(reference.as_quat(), 1, axis=-1)  # any norm above zero
+    np.testing.assert_allclose(expmap_to_matrix(quaternion_to_expmap(scaled)), reference.as_matrix(), atol=1e-12)
+    with pytest.raises(InvalidMotion, match="norm above zero"):
+        quaternion_to_expmap(np.zeros((2, 4)))

@@ -13,6 +13,8 @@ import scipy.signal
 from app.speech.acoustic import (
     AUDIO_FEATURES,
     N_FFT,
+    _dct_basis,
+    _fast_length,
     _mel_basis,
     all_audio_frames,
     audio_frames,
@@ -78,6 +80,15 @@ def test_mfcc_and_mel_frames_equal_the_librosa_reference() -> None:
     reference = scipy.fft.dct(_librosa_log_mel(samples, 26), type=2, norm="ortho", axis=1)[:40]
     np.testing.assert_allclose(mfcc_frames(audio), reference, atol=1e-3)
     np.testing.assert_allclose(mel_frames(audio), _librosa_log_mel(samples, 64)[:40], atol=1e-3)
+
+
+def test_dct_and_fft_lengths_equal_scipy() -> None:
+    log_mel = np.random.default_rng(5).normal(0.0, 30.0, (50, 40))
+    for keep in (13, 26, 40):
+        np.testing.assert_allclose(log_mel @ _dct_basis(40, keep),
+                                   scipy.fft.dct(log_mel, type=2, norm="ortho", axis=1)[:, :keep], atol=1e-10)
+    for n in (1, 7, 97, 1067, 1103, 7919):
+        assert _fast_length(n) == scipy.fft.next_fast_len(n, real=True)
 
 
 def test_mfcc_frames_of_a_steady_tone_are_steady_and_repeatable() -> None:

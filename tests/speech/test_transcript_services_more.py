@@ -229,3 +229,73 @@ def test_vosk_unknown_word_token_is_skipped_with_a_note() -> None:
     result.append({"conf": 0.4, "start": 1.7, "end": 1.8, "word": "[unk]"})
     transcript = parse_transcript(json.dumps({"result": result, "text": "hello world again"}), duration=2.0)
     assert spans(transcript) == EXPECTED and "[unk]" in transcript.skipped[-1]
+
+
+def test_text_words_with_fractional_times_are_seconds_not_assemblyai_milliseconds() -> None:
+    doc = {"words": [{"text": w, "start": a, "end": b} for w, a, b in EXPECTED]}
+    transcript = parse_transcript(json.dumps(doc), duration=2.0)
+    assert spans(transcript) == EXPECTED and transcript.format == "words-json"
+    assert "read as seconds" in transcript.skipped[0]
+
+
+@pytest.mark.parametrize("doc", [
+    {"results": {"items": [], "transcripts": [{"transcript": "hello world"}]}},  # AWS
+    {"results": {"channels": [{"alternatives": [{"transcript": "hello world", "words": []}]}]}},  # Deepgram
+    {"id": "x", "status": "completed", "text": "hello world", "words": []},  # AssemblyAI
+    {"text": " hello world", "segments": [{"start": 0, "end": 1, "text": " hello world", "words": []}]},  # Whisper
+])
+def test_a_result_with_text_but_no_timed_word_is_refused(doc: dict) -> None:
+    with pytest.raises(InvalidTranscript, match=r'holds text \("hello world"\) but no word with its own times'):
+        parse_transcript(json.dumps(doc), duration=2.0)
+
+
+def test_silence_transcribed_as_silence_is_no_words_and_no_error() -> None:
+    for doc in ({"text": "", "segments": []}, [{"text": "", "result": []}] * 2, []):
+        assert parse_transcript(json.dumps(doc), duration=2.0).words == ()
+
+
+def test_deepgram_multichannel_reads_the_channel_with_words() -> None:
+    words = [{"word": w.lower(), "punctuated_word": w, "start": a, "end": b} for w, a, b in EXPECTED]
+    doc = {"results": {"channels": [{"alternatives": [{"transcript": "", "words": []}]},
+                                    {"alternatives": [{"transcript": "Hello world again", "words": words}]}]}}
+    transcript = parse_transcript(json.dumps(doc), duration=2.0)
+    assert spans(transcript) == EXPECTED and "channel 1, the one with the most words" in transcript.skipped[0]
+
+
+def test_subtitle_cues_of_music_sounds_speakers_and_nothing_are_not_words() -> None:
+    cues = [("♪ ♪", 0.0, 0.08), ("Hello", 0.1, 0.45), ("[Music]", 0.46, 0.48), ("[SPEAKER_00]: world", 0.5, 0.9),
+            ("(applause)", 0.95, 1.1), ("again", 1.2, 1.6), (" ", 1.7, 1.8)]
+    srt = "".join(f"{n}\n00:00:0{a:.3f} --> 00:00:0{b:.3f}\n{text}\n\n".replace(".", ",")
+                  for n, (text, a, b) in enumerate(cues, start=1))
+    transcript = parse_transcript(srt, duration=2.0)
+    assert spans(transcript) == EXPECTED
+    assert "3 cues describing sound" in transcript.skipped[0] and "1 cues without text" in transcript.skipped[1]
+
+
+def test_word_times_in_milliseconds_are_named_as_such() -> None:
+    doc = [{"word": w, "start": a * 1000, "end": b * 1000} for w, a, b in EXPECTED]
+    with pytest.raises(InvalidTranscript, match=r"look like milliseconds: give them in seconds \(divide by 1000\)"):
+        parse_transcript(json.dumps(doc), duration=2.0)
+    late = [{"word": "hi", "start": 5.0, "end": 5.5}]  # past the audio, but not milliseconds
+    with pytest.raises(InvalidTranscript, match="remove it or send the audio it belongs to"):
+        parse_transcript(json.dumps(late), duration=2.0)
+
+
+def test_praat_chronological_textgrid_reads_the_word_tier() -> None:
+    chronological = (
+        '"Praat chronological TextGrid text file"\n0 1.8   ! Time domain.\n2   ! Number of tiers.\n'
+        '"IntervalTier" "words" 0 1.8\n"TextTier" "events" 0 1.8\n\n'
+        '1 0 0.1\n""\n\n1 0.1 0.45\n"Hello"\n\n2 0.3\n"a click!"\n\n1 0.45 0.5\n""\n\n'
+        '1 0.5 0.9\n"world"\n\n1 1.2 1.6\n"again"\n')
+    transcript = parse_transcript(chronological, duration=2.0)
+    assert transcript.format == "textgrid" and spans(transcript) == EXPECTED
+    with pytest.raises(InvalidTranscript, match="names tier 3, which it does not declare"):
+        parse_transcript(chronological + '\n3 1.7 1.8\n"x"\n')
+
+
+def test_ctm_with_tabs_is_ctm_and_a_tsv_with_numeric_columns_stays_tsv() -> None:
+    ctm = "".join(f"utt1\t1\t{a:.2f}\t{b - a:.2f}\t{w}\t0.98\n" for w, a, b in EXPECTED)
+    transcript = parse_transcript(ctm, duration=2.0)
+    assert transcript.format == "ctm" and spans(transcript) == EXPECTED
+    tsv = "".join(f"{a}\t{b}\t{w}\t0.5\t1\n" for w, a, b in EXPECTED)
+    assert parse_transcript(tsv, duration=2.0).format == "genea-tsv"

@@ -131,3 +131,32 @@ def test_decode_wav_reads_sox_written_to_a_pipe() -> None:
                            check=True, capture_output=True).stdout
     assert struct.unpack_from("<I", piped, 40)[0] == 0x7FFFF000  # sox's "unknown length"
     assert decode_wav(piped).duration == pytest.approx(0.3, abs=1e-4)
+
+
+def _extensible(sub_tag: int) -> bytes:
+    """A WAVE_FORMAT_EXTENSIBLE fmt chunk whose SubFormat GUID carries ``sub_tag``."""
+    guid = struct.pack("<H", sub_tag) + bytes.fromhex("000000001000800000aa00389b71")
+    return chunk(b"fmt ", struct.pack("<HHIIHHHHI", 0xFFFE, 1, RATE, RATE * 2, 2, 16, 22, 16, 4) + guid)
+
+
+@pytest.mark.parametrize(("fmt", "named"), [
+    (chunk(b"fmt ", struct.pack("<HHIIHHH", 0x55, 1, 22050, 16000, 1, 0, 12) + bytes(12)), "MPEG_LAYER_III"),
+    (chunk(b"fmt ", struct.pack("<HHIIHHH", 0x1234, 1, RATE, RATE * 2, 2, 16, 0)), "with format tag 0x1234"),
+    (_extensible(0x0011), "IMA_ADPCM"),
+])
+def test_codecs_outside_the_accepted_ones_are_refused_from_the_header_alone(
+        fmt: bytes, named: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """libsndfile never opens them: its MPEG decoder reads ahead at open, and its ADPCM ones have had bugs."""
+    import app.speech.audio as audio
+
+    def never(*args: object, **kwargs: object) -> None:
+        raise AssertionError("libsndfile was asked to open a refused codec")
+
+    monkeypatch.setattr(audio.sf, "SoundFile", never)
+    with pytest.raises(InvalidAudio, match=f"codec {named} is not supported") as caught:
+        probe_wav(riff(fmt + chunk(b"data", bytes(4180))))
+    assert caught.value.extra["reason"] == "unsupported-codec" and "pcm_s16le" in caught.value.detail
+
+
+def test_an_extensible_pcm_header_is_still_read() -> None:
+    assert probe_wav(riff(_extensible(0x0001) + chunk(b"data", PCM))).subtype == "PCM_16"

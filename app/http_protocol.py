@@ -32,6 +32,8 @@ class TimedHttpToolsProtocol(HttpToolsProtocol):
     # Bytes received while a request head is incomplete: from the connection's start or the parser's message
     # begin to the end of the headers; None in between (a body, or the rest of one the app did not read).
     _head_bytes: int | None = 0
+    _parsed_head = 0  # bytes of the request line and headers the parser has handed over for this request
+    _refused = False  # a problem was written and the connection is closing: the parser's callbacks are ignored
 
     def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
         super().connection_made(transport)
@@ -41,18 +43,45 @@ class TimedHttpToolsProtocol(HttpToolsProtocol):
         if self._head_bytes is not None:
             self._head_bytes += len(data)
         super().data_received(data)
-        if self._head_bytes is not None and self._head_bytes > MAX_HEAD_BYTES and not self.transport.is_closing():
-            self._refuse(431, "Request Header Fields Too Large", "headers-too-large", "The request head is too large",
-                         f"The request line and headers are over {MAX_HEAD_BYTES} bytes; send fewer or shorter headers.")
+        if self._head_bytes is not None and self._head_bytes > MAX_HEAD_BYTES and not self._refused:
+            self._refuse_head()  # a head still arriving: never let the parser buffer it whole
 
     def on_message_begin(self) -> None:
         super().on_message_begin()
         self._head_bytes = 0
+        self._parsed_head = 0
+
+    def on_url(self, url: bytes) -> None:
+        self._count_head(len(url))
+        super().on_url(url)
+
+    def on_header(self, name: bytes, value: bytes) -> None:
+        # A head that arrives in one packet is parsed whole before data_received can count it: count here.
+        self._count_head(len(name) + len(value) + 4)
+        super().on_header(name, value)
 
     def on_headers_complete(self) -> None:
         self._disarm()
         self._head_bytes = None
-        super().on_headers_complete()
+        if not self._refused:
+            super().on_headers_complete()
+
+    def on_body(self, body: bytes) -> None:
+        if not self._refused:
+            super().on_body(body)
+
+    def on_message_complete(self) -> None:
+        if not self._refused:
+            super().on_message_complete()
+
+    def _count_head(self, size: int) -> None:
+        self._parsed_head += size
+        if self._parsed_head > MAX_HEAD_BYTES and not self._refused:
+            self._refuse_head()
+
+    def _refuse_head(self) -> None:
+        self._refuse(431, "Request Header Fields Too Large", "headers-too-large", "The request head is too large",
+                     f"The request line and headers are over {MAX_HEAD_BYTES} bytes; send fewer or shorter headers.")
 
     def on_response_complete(self) -> None:
         super().on_response_complete()
@@ -65,10 +94,13 @@ class TimedHttpToolsProtocol(HttpToolsProtocol):
 
     def send_400_response(self, msg: str) -> None:
         """A request the parser refuses (a made-up method, a broken header) gets problem+json like any other."""
+        if self._refused:
+            return
         self._refuse(400, "Bad Request", "bad-http", "Malformed HTTP request", _BAD_HTTP.format(why=msg))
 
     def _refuse(self, status: int, reason: str, code: str, title: str, detail: str) -> None:
         """A problem+json response written before any request exists, then the connection closed."""
+        self._refused = True
         request_id = uuid.uuid4().hex
         body = json.dumps(problem_body(status, code, title, detail, request_id)).encode()
         head = [f"HTTP/1.1 {status} {reason}".encode(), b"content-type: application/problem+json",

@@ -22,6 +22,7 @@ from app.api.middleware import (
     HeadAsGetMiddleware,
     BodyLimitMiddleware,
     ProblemCORSMiddleware,
+    RangeMiddleware,
     RequestContextMiddleware,
 )
 from app.api.schemas import GestureMotion, Problem
@@ -123,6 +124,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     # Last added = outermost: request context wraps CORS wraps the body limit wraps admission wraps HEAD-as-GET
     # wraps the routes.
+    app.add_middleware(RangeMiddleware)
     app.add_middleware(HeadAsGetMiddleware)
     app.add_middleware(AdmissionMiddleware, pool=runtime.pool)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes,

@@ -7,7 +7,7 @@ import re
 from pathlib import Path
 
 import app.errors as errors
-from app.api.problems import _HTTP_TITLES
+from app.api.problems import HTTP_TITLES
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -26,7 +26,7 @@ def test_each_problem_code_has_one_title() -> None:
     titles: dict[str, set[str]] = {}
     for cls in classes:
         titles.setdefault(cls.code, set()).add(cls.title)
-    for code, title in _HTTP_TITLES.values():
+    for code, title in HTTP_TITLES.values():
         titles.setdefault(code, set()).add(title)
     assert {code: t for code, t in titles.items() if len(t) > 1} == {}
     codes = [c.code for c in classes if c is not errors.GestureError]

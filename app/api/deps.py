@@ -128,11 +128,16 @@ def query_problems(query: QueryParams, allowed: Sequence[str] = OPTION_NAMES) ->
     keys = list(dict.fromkeys(query))[:MAX_QUERY_PROBLEMS * 4]  # a query of 7000 keys is not read key by key
     repeated = {key: values for key in keys if len(values := query.getlist(key)) > 1 and key in allowed}
     unknown = [key for key in keys if key not in allowed][:MAX_QUERY_PROBLEMS]
-    return [{"loc": ("query", key), "type": "value_error", "input": values,
+    return [{"loc": ("query", key), "type": "value_error", "input": [_short(v) for v in values[:4]],
              "msg": f"Give '{key}' once; this request has it {len(values)} times"} for key, values in repeated.items()] + [
-            {"loc": ("query", key), "type": "extra_forbidden", "input": query[key],
-             "msg": f"Unknown option '{key}'{_did_you_mean(key, allowed)}; the options are {', '.join(allowed)}"}
+            {"loc": ("query", _short(key)), "type": "extra_forbidden", "input": _short(query[key]),
+             "msg": f"Unknown option '{_short(key)}'{_did_you_mean(key, allowed)}; the options are {', '.join(allowed)}"}
             for key in unknown]
+
+
+def _short(text: str, limit: int = 64) -> str:
+    """A client's text as a problem echoes it: a 60-KB query key must not come back four times over."""
+    return text if len(text) <= limit else text[:limit] + "…"
 
 
 def strict_query(*allowed: str) -> Callable[[Request], None]:
@@ -195,16 +200,21 @@ def _duplicate(field: str) -> RequestValidationError:
                                     "msg": f"Send one '{field}' part; this request has several."}])
 
 
+def media_type(request: Request) -> str:
+    """The request's media type, lower case and without parameters: type and subtype are case-insensitive."""
+    return request.headers.get("content-type", "").split(";", 1)[0].strip().lower()
+
+
 async def read_upload(request: Request, runtime: RuntimeDep) -> Upload:
     """Parse the multipart body (size-limited by the middleware) of a request already admitted.
 
     AdmissionMiddleware gave the request its place in the pool before the body was read, so at most
     ``workers + queue_size`` bodies are held at once (503 beyond).
     """
-    content_type = request.headers.get("content-type", "")
-    if not content_type.startswith("multipart/form-data"):
+    if media_type(request) != "multipart/form-data":
+        content_type = request.headers.get("content-type", "")
         raise HTTPException(415, "Send multipart/form-data with an 'audio' file part (and optionally "
-                                 f"'transcript'); got {content_type or 'no content type'}.")
+                                 f"'transcript'); got {content_type[:100] or 'no content type'}.")
     return await _parse_upload(request, runtime.settings.max_transcript_bytes, request.state.ticket)
 
 

@@ -3,19 +3,32 @@
 from __future__ import annotations
 
 import asyncio
-import io
 import json
+import os
+import tempfile
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Annotated, Any, BinaryIO, Iterator
 from urllib.parse import quote, urlencode
-from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Header, Query, Request
-from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
+from python_multipart.multipart import parse_options_header
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException
 from starlette.formparsers import MultiPartException
+from starlette.types import Message, Receive
 
-from app.api.deps import Authorized, JobsDep, OptionsDep, OwnerDep, multipart_problem, strict_query
+from app.api.deps import (
+    Authorized,
+    JobsDep,
+    OptionsDep,
+    OwnerDep,
+    media_type,
+    multipart_problem,
+    strict_query,
+)
 from app.api.schemas import JobList, JobView, multipart_body, problem_responses
 from app.errors import InvalidJob, OverLimit
 from app.jobs.files import RESULT_SUFFIX
@@ -59,13 +72,32 @@ def _idempotency_key(raw: str | None) -> str | None:
     return key
 
 
+class _ClosingBoundary:
+    """Watches a body as it streams in for the multipart close delimiter, ``--boundary--``."""
+
+    def __init__(self, receive: Receive, boundary: bytes) -> None:
+        self._receive, self._delimiter = receive, b"--" + boundary + b"--"
+        self._tail = b""
+        self.seen = False
+
+    async def receive(self) -> Message:
+        message = await self._receive()
+        if message["type"] == "http.request" and not self.seen:
+            window = self._tail + message.get("body", b"")  # the delimiter may straddle two chunks
+            self.seen = self._delimiter in window
+            self._tail = window[-len(self._delimiter):]
+        return message
+
+
 async def _parts(request: Request, max_items: int) -> tuple[list[Part], Any]:
-    content_type = request.headers.get("content-type", "")
-    if not content_type.startswith("multipart/form-data"):
+    if media_type(request) != "multipart/form-data":
+        content_type = request.headers.get("content-type", "")
         raise HTTPException(415, "Send multipart/form-data with 'audio' file parts (and 'transcript' parts paired "
-                                 f"by file name); got {content_type or 'no content type'}.")
+                                 f"by file name); got {content_type[:100] or 'no content type'}.")
+    _, options = parse_options_header(request.headers.get("content-type", ""))
+    closing = _ClosingBoundary(request.receive, options.get(b"boundary", b""))
     try:
-        form = await request.form(max_files=2 * max_items + 2, max_fields=8)
+        form = await Request(request.scope, closing.receive).form(max_files=2 * max_items + 2, max_fields=8)
     except (MultiPartException, HTTPException) as exc:  # Starlette turns the first into a 400 HTTPException
         if isinstance(exc, HTTPException) and exc.status_code != 400:
             raise  # the body limit's 413 and the stall's 408, raised while the form streamed in
@@ -78,6 +110,10 @@ async def _parts(request: Request, max_items: int) -> tuple[list[Part], Any]:
             raise HTTPException(400, "The job has many text fields; it takes only 'audio' and 'transcript' file "
                                      "parts (curl -F audio=@a.wav -F transcript=@a.json).") from exc
         raise HTTPException(400, multipart_problem(why)) from exc
+    if not closing.seen:  # Starlette drops a last part that was never closed: the upload was cut short
+        await form.close()
+        raise HTTPException(400, multipart_problem("the body ends without its closing boundary: the upload was cut "
+                                                   "short; send it again"))
     parts: list[Part] = []
     for field, value in form.multi_items():
         if field not in ("audio", "transcript"):
@@ -177,18 +213,50 @@ async def get_job_item(job_id: str, name: str, jobs: JobsDep, owner: OwnerDep) -
                              "content": {"application/zip": {"schema": {"type": "string", "format": "binary"}}}},
                        **problem_responses(401, 404)})
 async def get_job_results(job_id: str, jobs: JobsDep, owner: OwnerDep) -> Response:
-    body = await asyncio.to_thread(_zip, jobs, owner, job_id)
-    return Response(body, media_type="application/zip",
-                    headers={"Content-Disposition": f'attachment; filename="job-{job_id}.zip"'})
+    archive = await asyncio.get_running_loop().run_in_executor(_ZIP_BUILDER, _zip, jobs, owner, job_id)
+    size = os.fstat(archive.fileno()).st_size
+    return StreamingResponse(_chunks(archive), media_type="application/zip", headers={
+        "Content-Disposition": f'attachment; filename="job-{job_id}.zip"', "Content-Length": str(size)})
 
 
-def _zip(jobs: JobManager, owner: str, job_id: str) -> bytes:
+def _chunks(archive: BinaryIO) -> Iterator[bytes]:
+    with archive:
+        while chunk := archive.read(1 << 20):
+            yield chunk
+
+
+# One zip is built at a time, on a thread of its own: downloads of big jobs queue here, not in the pool that
+# job status, submit and cancel run on. A finished job's zip is built once and kept beside its results.
+_ZIP_BUILDER = ThreadPoolExecutor(1, thread_name_prefix="results-zip")
+RESULTS_ZIP = "results.zip"
+
+
+def _zip(jobs: JobManager, owner: str, job_id: str) -> BinaryIO:
+    """The zip of every succeeded result and job.json, open for reading; built on disk, not in memory.
+
+    The file is open before anything can remove it, so a delete of the job meanwhile does not cut the download.
+    """
     job = jobs.get(owner, job_id)
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-        archive.writestr("job.json", json.dumps(job_view(job).model_dump(), indent=2))
-        for item in job.items:
-            path = jobs.files.result(job.id, item.result) if item.result else None
-            if item.status == "succeeded" and path is not None and path.is_file():
-                archive.write(path, item.result)
-    return buffer.getvalue()
+    folder = jobs.files.folder(job.id)
+    kept = folder / RESULTS_ZIP
+    final = job.finished is not None  # no item will change any more
+    if final:
+        try:
+            return open(kept, "rb")  # noqa: SIM115 (closed by _chunks)
+        except FileNotFoundError:
+            pass
+    folder.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=folder, prefix=f".{RESULTS_ZIP}.", suffix=".partial")
+    try:
+        with os.fdopen(handle, "wb") as out, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as archive:
+            archive.writestr("job.json", json.dumps(job_view(job).model_dump(), indent=2))
+            for item in job.items:
+                path = jobs.files.result(job.id, item.result) if item.result else None
+                if item.status == "succeeded" and path is not None and path.is_file():
+                    archive.write(path, item.result)
+        result = open(temporary, "rb")  # noqa: SIM115 (closed by _chunks)
+        if final:
+            os.replace(temporary, kept)
+        return result
+    finally:
+        Path(temporary).unlink(missing_ok=True)  # a running job's zip lives only as long as its download

@@ -15,7 +15,7 @@ import secrets
 from typing import Any, get_args
 
 import numpy as np
-from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, HTTPException, WebSocket, WebSocketDisconnect
 from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import FrameRate, Runtime, query_problems
@@ -271,3 +271,11 @@ class LiveSession:
 async def live(websocket: WebSocket) -> None:
     """Live input (DESIGN 6.2); see the README's "Live input"."""
     await LiveSession(websocket, websocket.app.state.runtime).run()
+
+
+@router.get("/live", include_in_schema=False)
+async def live_over_http() -> None:
+    """A plain HTTP request to the WebSocket endpoint: 426, saying what it takes (RFC 9110 §15.5.22)."""
+    raise HTTPException(426, "/v1/live is a WebSocket endpoint: open it with a WebSocket client "
+                             "(ws://HOST/v1/live, or python -m app.client live speech.wav), not a plain HTTP request.",
+                        headers={"Upgrade": "websocket", "Connection": "Upgrade"})

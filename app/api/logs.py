@@ -44,7 +44,7 @@ class JsonFormatter(logging.Formatter):
 
 
 def configure_logging(level: str = "info") -> dict[str, Any]:
-    """Route the app's and uvicorn's loggers to stderr as JSON; returns the dictConfig for uvicorn."""
+    """Route every logger to stderr as JSON (the app's and uvicorn's at ``level``); returns the dictConfig for uvicorn."""
     config: dict[str, Any] = {
         "version": 1,
         "disable_existing_loggers": False,
@@ -57,7 +57,11 @@ def configure_logging(level: str = "info") -> dict[str, Any]:
             "uvicorn": {"handlers": ["stderr"], "level": level.upper(), "propagate": False},
             # The app writes its own access log (with route, status, duration and request id).
             "uvicorn.access": {"handlers": [], "level": "WARNING", "propagate": False},
+            # Its warnings describe a client's malformed body, which the client is told of with a 400.
+            "python_multipart": {"handlers": ["stderr"], "level": "ERROR", "propagate": False},
         },
+        # Any other library's warnings: JSON lines too, not Python's bare last-resort output.
+        "root": {"handlers": ["stderr"], "level": "WARNING"},
     }
     logging.config.dictConfig(config)
     logging.captureWarnings(True)  # warnings.warn (numpy, librosa) become log records, one JSON line each

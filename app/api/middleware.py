@@ -20,7 +20,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.api.logs import request_id_var, trace_id_var
 from app.api.metrics import Metrics
-from app.api.problems import BodyStalled, BodyTooLarge, problem_body
+from app.api.problems import HTTP_TITLES, BodyStalled, BodyTooLarge, problem_body
 from app.errors import OverLimit, ServiceBusy
 from app.pool import InferencePool
 
@@ -128,6 +128,58 @@ class HeadAsGetMiddleware:
             for key in ("route", "endpoint", "path_params"):
                 if key in inner:
                     scope[key] = inner[key]
+
+
+_BYTE_RANGE = re.compile(r"\s*(?:(\d{1,18})-(\d{0,18})|-\d{1,18})\s*")
+
+
+def _parses_as_range(value: str) -> bool:
+    """``bytes=first-last, first-, -suffix`` with first <= last: RFC 9110 §14.1.2."""
+    unit, _, ranges = value.partition("=")
+    if unit.strip().lower() != "bytes" or not ranges.strip():
+        return False
+    for spec in ranges.split(","):
+        match = _BYTE_RANGE.fullmatch(spec)
+        if match is None or (match.group(2) and int(match.group(1)) > int(match.group(2))):
+            return False
+    return True
+
+
+class RangeMiddleware:
+    """Range requests as RFC 9110 §14.2 has them, for every file the service sends (results, viewer, examples).
+
+    A Range that does not parse is ignored: the whole file, 200. One past the end of the file is a 416 in
+    problem+json, with the Content-Range that says the file's length.
+    """
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        value = next((v for k, v in scope.get("headers", ()) if k == b"range"), None) if scope["type"] == "http" else None
+        if value is None:
+            await self.app(scope, receive, send)
+            return
+        if not _parses_as_range(value.decode("latin-1")):
+            scope["headers"] = [(k, v) for k, v in scope["headers"] if k != b"range"]
+            await self.app(scope, receive, send)
+            return
+        unsatisfiable = False
+
+        async def as_problem(message: Message) -> None:
+            nonlocal unsatisfiable
+            if message["type"] == "http.response.start" and message["status"] == 416:
+                unsatisfiable = True
+                length = [(k, v) for k, v in message.get("headers", []) if k.lower() == b"content-range"]
+                code, title = HTTP_TITLES[416]
+                await _send_problem(send, 416, code, title,
+                                    f"The Range {value.decode('latin-1')[:60]!r} starts past the end of the file; "
+                                    "ask for bytes within its length (Content-Range) or drop the Range header.",
+                                    request_id_var.get(), instance=scope.get("path"), headers=length)
+            elif not unsatisfiable:
+                await send(message)
+
+        await self.app(scope, receive, as_problem)
 
 
 class BodyLimitMiddleware:

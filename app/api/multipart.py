@@ -12,8 +12,10 @@ from __future__ import annotations
 import codecs
 from dataclasses import dataclass, field
 
-from python_multipart.exceptions import MultipartParseError
-from python_multipart.multipart import MultipartParser, parse_options_header
+from python_multipart.exceptions import FormParserError
+from python_multipart.multipart import MultipartParser, MultipartState, parse_options_header
+
+MAX_BOUNDARY = 70  # RFC 2046: 1 to 70 characters
 
 
 class MultipartError(ValueError):
@@ -47,6 +49,9 @@ def parse_multipart(body: bytes, content_type: str, *, max_files: int, max_field
     boundary = params.get(b"boundary")
     if not boundary:
         raise MultipartError("Missing boundary in multipart.")
+    if len(boundary) > MAX_BOUNDARY:
+        raise MultipartError(f"The multipart boundary is {len(boundary)} characters; RFC 2046 allows at most "
+                             f"{MAX_BOUNDARY}.")
     charset = params.get(b"charset", b"utf-8").decode("latin-1")
     try:
         charset = codecs.lookup(charset).name
@@ -94,12 +99,15 @@ def parse_multipart(body: bytes, content_type: str, *, max_files: int, max_field
     callbacks = {"on_part_begin": on_part_begin, "on_header_field": on_header_field,
                  "on_header_value": on_header_value, "on_header_end": on_header_end,
                  "on_headers_finished": on_headers_finished, "on_part_data": on_part_data}
-    parser = MultipartParser(boundary, callbacks)  # type: ignore[arg-type]
     try:
+        parser = MultipartParser(boundary, callbacks)  # type: ignore[arg-type]
         parser.write(body)
         parser.finalize()
-    except MultipartParseError as exc:
+    except FormParserError as exc:
         raise MultipartError("Invalid multipart data.") from exc
+    if parser.state != MultipartState.END:  # the last part was never closed: the upload was cut off
+        raise MultipartError(f"The multipart body ends without its closing boundary (--{_decode(boundary, 'latin-1')}--): "
+                             "the upload was cut short; send it again.")
     return parts
 
 

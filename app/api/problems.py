@@ -25,7 +25,7 @@ PROBLEM_MEDIA_TYPE = "application/problem+json"
 TYPE_PREFIX = "tag:speech-gesture-gan,2024:problem:"
 log = logging.getLogger("app.api")
 
-_HTTP_TITLES = {
+HTTP_TITLES = {
     400: ("bad-request", "The request could not be read"),
     401: (Unauthorized.code, Unauthorized.title),
     404: ("not-found", "No such resource"),
@@ -34,7 +34,9 @@ _HTTP_TITLES = {
     408: ("request-timeout", "The request body stalled"),
     413: (OverLimit.code, OverLimit.title),
     415: ("unsupported-media-type", "Unsupported media type"),
+    416: ("range-not-satisfiable", "Range not satisfiable"),
     422: ("invalid-request", "The request is not valid"),
+    426: ("upgrade-required", "Upgrade required"),
     500: ("internal-error", "Internal error"),
 }
 
@@ -130,7 +132,7 @@ async def _validation_error(request: Request, exc: Exception) -> ProblemResponse
 
 async def _http_error(request: Request, exc: Exception) -> ProblemResponse:
     assert isinstance(exc, StarletteHTTPException)
-    code, title = _HTTP_TITLES.get(exc.status_code, ("http-error", "HTTP error"))
+    code, title = HTTP_TITLES.get(exc.status_code, ("http-error", "HTTP error"))
     detail = str(exc.detail)
     if exc.status_code == 404 and detail == "Not Found":
         path = request.url.path

@@ -12,7 +12,7 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.exceptions import RequestValidationError
 from starlette.concurrency import run_in_threadpool
 
-from app.api.deps import Authorized, RuntimeDep, form_parts, strict_query, transcript_of
+from app.api.deps import Authorized, RuntimeDep, form_parts, media_type, strict_query, transcript_of
 from app.api.schemas import TranscriptWords, problem_responses
 from app.errors import InvalidTranscript, OverLimit
 from app.speech.transcripts import parse_transcript
@@ -39,7 +39,7 @@ async def read_transcript(
                                                                       "words past it are refused as in /v1/gestures.")] = None,
 ) -> TranscriptWords:
     """The detected format, the words with their times, and notes on what was skipped."""
-    if request.headers.get("content-type", "").startswith("application/x-www-form-urlencoded"):
+    if media_type(request) == "application/x-www-form-urlencoded":
         # What `curl -d @file` sends: curl has dropped the file's line breaks, which TSV, CTM and SRT need.
         raise HTTPException(415, "The body is form-encoded, which is what `curl -d @file` sends after removing the "
                                  "file's line breaks; send the file unchanged: `curl --data-binary @words.tsv`.")
@@ -54,7 +54,7 @@ async def read_transcript(
                                 "(curl --data-binary @words.json).")
     content_type = request.headers.get("content-type", "")
     transcript: bytes | str = bytes(body)
-    if content_type.startswith("multipart/form-data"):  # the form /v1/gestures takes, without the audio
+    if media_type(request) == "multipart/form-data":  # the form /v1/gestures takes, without the audio
         transcript = await run_in_threadpool(_transcript_part, transcript, content_type, limit)
     parsed = await run_in_threadpool(parse_transcript, transcript, duration=duration,
                                      max_words=runtime.settings.max_words)

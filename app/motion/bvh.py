@@ -216,6 +216,11 @@ def _parse(raw: bytes) -> Motion:
     return Motion(skeleton=skeleton, frame_time=frame_time, values=values)
 
 
+# 'Frame Time:' bounds: 1 FPS (keyframed animation) to 10,000 FPS (far past any capture system). Outside them a
+# file is broken or in other units, and resampling it to the model's rate would make millions of frames.
+MIN_FRAME_TIME, MAX_FRAME_TIME = 1e-4, 1.0
+
+
 def _parse_header(text: str, has_frame_time: bool) -> tuple[Skeleton, int, float]:
     """Skeleton, 'Frames:' and 'Frame Time:' from the text up to the end of the 'Frame Time:' line."""
     motion = _MOTION.search(text)
@@ -246,6 +251,11 @@ def _parse_header(text: str, has_frame_time: bool) -> tuple[Skeleton, int, float
             f"line {line_of(time_match.start())}: 'Frame Time:' must be a positive number of seconds, "
             f"got {time_match.group(1)!r}"
         )
+    if not MIN_FRAME_TIME <= frame_time <= MAX_FRAME_TIME:
+        hint = ("it looks like milliseconds: write seconds, e.g. 0.0333333 for 30 FPS" if 1 < frame_time <= 1000
+                else f"motion is captured at 1 to {1 / MIN_FRAME_TIME:.0f} frames a second")
+        raise InvalidMotion(f"line {line_of(time_match.start())}: 'Frame Time: {time_match.group(1)[:30]}' is "
+                            f"{frame_time:.4g} s a frame; {hint}.")
     return skeleton, n_frames, frame_time
 
 
@@ -398,7 +408,7 @@ def _parse_hierarchy(header: str) -> Skeleton:
             number = tokens[pos][1]
             pos += 1
             count_tok = tokens[pos][0] if pos < len(tokens) else ""
-            if not count_tok.isdigit():
+            if not (count_tok.isascii() and count_tok.isdigit()):  # "³" is a digit to str.isdigit, not to int()
                 raise InvalidMotion(f"line {number}: CHANNELS must be followed by a count, found {count_tok!r}")
             pos += 1
             names = [t for t, _ in tokens[pos : pos + int(count_tok)]]

@@ -51,6 +51,9 @@ def _seconds(groups: tuple[str | None, ...]) -> float:
     if hours and len(hours.lstrip("0")) > MAX_HOUR_DIGITS:
         raise InvalidTranscript(f"A cue time has the hour {hours[:12]}{'…' if len(hours) > 12 else ''}, far past any "
                                 "recording; write cue times as HH:MM:SS,mmm.")
+    if int(seconds or 0) > 59 or (hours and int(minutes or 0) > 59):
+        raise InvalidTranscript(f"A cue time reads {':'.join(g for g in groups[:3] if g)}: minutes and seconds run "
+                                "to 59; write cue times as HH:MM:SS,mmm.")
     return int(hours or 0) * 3600 + int(minutes or 0) * 60 + int(seconds or 0) + int((fraction or "0").ljust(3, "0")) / 1000
 
 

@@ -81,6 +81,7 @@ class Server:
 
     def __init__(self, args: list[str], env: dict[str, str], cwd: Path = REPO, port: int | None = None) -> None:
         self.port = port or free_port()
+        self.data_dir = Path(env["GESTURE_DATA_DIR"]) if "GESTURE_DATA_DIR" in env else None
         self.url = f"http://127.0.0.1:{self.port}"
         full_env = {**os.environ, **env, "PYTHONPATH": str(REPO)}
         command = [a.replace("{port}", str(self.port)) for a in args]

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from tests.api.conftest import speech_wav
+from tests.api.conftest import Server, speech_wav
 from tests.api.test_errors import assert_problem
 
 GOOD = speech_wav(2.0)
@@ -147,6 +147,10 @@ MULTIPART: dict[str, dict[str, Any]] = {
     "broken-multipart": {"content": b"--b\r\nContent-Disposition: form-data; name=\"audio\"\r\n\r\nabc",
                          "headers": {"content-type": "multipart/form-data; boundary=b"}},
     "too-many-fields": {"files": {"audio": ("a.wav", GOOD)}, "data": {f"f{i}": "x" for i in range(10)}},
+    "boundary-of-257": {"content": b"--" + b"b" * 257 + b"\r\n", "headers": {
+        "content-type": "multipart/form-data; boundary=" + "b" * 257}},
+    "no-closing-boundary": {"content": b'--b\r\nContent-Disposition: form-data; name="audio"; filename="a.wav"\r\n\r\n'
+                            + GOOD, "headers": {"content-type": "multipart/form-data; boundary=b"}},
     "over-body-limit": {"files": {"audio": ("a.wav", b"RIFF" + b"\0" * (3 * 1024 * 1024 + 10))}},
 }
 
@@ -169,13 +173,44 @@ HTTP: dict[str, tuple[str, str, dict[str, Any]]] = {
     "job-bad-key": ("POST", "/v1/jobs", {"files": {"audio": ("a.wav", GOOD)}, "headers": {"Idempotency-Key": "a b"}}),
     "job-list-bad-status": ("GET", "/v1/jobs?status=done", {}),
     "job-list-bad-limit": ("GET", "/v1/jobs?limit=0", {}),
+    "job-part-never-closed": ("POST", "/v1/jobs", {"content": (
+        b'--b\r\nContent-Disposition: form-data; name="audio"; filename="a.wav"\r\n\r\n' + GOOD
+        + b'\r\n--b\r\nContent-Disposition: form-data; name="audio"; filename="b.wav"\r\n\r\n' + GOOD),
+        "headers": {"content-type": "multipart/form-data; boundary=b"}}),
+    "live-over-plain-http": ("GET", "/v1/live", {}),
+    "query-key-of-60-kb": ("GET", "/v1/jobs?" + "k" * 60_000 + "=1", {}),
 }
 
 
 @pytest.mark.parametrize("name", list(HTTP))
 def test_bad_http(http: httpx.Client, after: None, name: str) -> None:
     method, path, options = HTTP[name]
-    _check(http.request(method, path, **options))
+    response = http.request(method, path, **options)
+    _check(response)
+    assert len(response.content) < 4096  # what the client sent is not echoed back at length
+
+
+def test_media_types_are_case_insensitive(http: httpx.Client, wav_2s: bytes) -> None:
+    body, content_type = _form({"audio": ("a.wav", wav_2s)})
+    upper = content_type.replace("multipart/form-data", "Multipart/Form-Data")
+    assert http.post("/v1/gestures", content=body, headers={"content-type": upper}).status_code == 200
+    assert http.post("/v1/jobs", content=body, headers={"content-type": upper}).status_code == 202
+    body, content_type = _form({"transcript": ("w.tsv", b"0.1\t0.5\thello\n")})
+    upper = content_type.replace("multipart/form-data", "MULTIPART/FORM-DATA")
+    read = http.post("/v1/transcripts", content=body, headers={"content-type": upper})
+    assert read.status_code == 200 and read.json()["words"][0]["word"] == "hello"
+
+
+def _form(files: dict) -> tuple[bytes, str]:
+    request = httpx.Request("POST", "http://x/", files=files)
+    return request.read(), request.headers["content-type"]
+
+
+def test_every_log_line_is_json_after_malformed_bodies(server: Server, http: httpx.Client) -> None:
+    for name in ("broken-multipart", "no-boundary", "boundary-of-257", "no-closing-boundary"):
+        http.post("/v1/gestures", **MULTIPART[name])
+    for line in server.logs().splitlines():
+        json.loads(line)  # python-multipart's warnings included: no bare text on stderr
 
 
 def test_the_corpus_is_large() -> None:

@@ -230,8 +230,14 @@ def test_a_trickling_body_is_dropped_once_it_falls_under_the_minimum_rate(strict
     assert b"GESTURE_MIN_UPLOAD_BYTES_PER_SECOND" in reply and time.monotonic() - start < 6
 
 
-def test_a_request_head_over_the_size_limit_is_431(strict_server: Server) -> None:
-    sock = _raw(strict_server.port, b"GET /health/live HTTP/1.1\r\nHost: x\r\nX-Big: " + b"a" * 200_000)
+@pytest.mark.parametrize("request_head", [
+    b"GET /health/live HTTP/1.1\r\nHost: x\r\nX-Big: " + b"a" * 200_000,  # still arriving
+    b"GET /health/live HTTP/1.1\r\nHost: x\r\nX-Big: " + b"a" * 100_000 + b"\r\n\r\n",  # whole, in one send
+    b"GET /health/live HTTP/1.1\r\nHost: x\r\n" + b"".join(b"X-%d: %s\r\n" % (n, b"a" * 1000) for n in range(80))
+    + b"\r\n",  # many headers, each small
+])
+def test_a_request_head_over_the_size_limit_is_431(strict_server: Server, request_head: bytes) -> None:
+    sock = _raw(strict_server.port, request_head)
     sock.settimeout(5)
     reply = b""
     try:
@@ -242,6 +248,7 @@ def test_a_request_head_over_the_size_limit_is_431(strict_server: Server) -> Non
     sock.close()
     head, _, body = reply.partition(b"\r\n\r\n")
     assert head.startswith(b"HTTP/1.1 431") and json.loads(body)["code"] == "headers-too-large"
+    assert b"HTTP/1.1 200" not in reply
     assert httpx.get(strict_server.url + "/health/live", headers={"X-Fine": "a" * 8000}).status_code == 200
 
 

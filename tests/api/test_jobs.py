@@ -11,7 +11,7 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.api.conftest import AppFactory, speech_wav, words_json, words_tsv
+from tests.api.conftest import AppFactory, Server, speech_wav, words_json, words_tsv
 from tests.api.test_errors import assert_problem
 
 
@@ -64,6 +64,22 @@ def test_jobs_results_zip_holds_every_result_and_the_status(http: httpx.Client) 
     assert sorted(archive.namelist()) == ["a.bvh", "b.bvh", "job.json"]
     assert archive.read("a.bvh") == http.get(f"/v1/jobs/{job['id']}/items/a").content
     assert archive.read("a.bvh").startswith(b"HIERARCHY")
+
+
+def test_a_finished_jobs_zip_is_built_once_and_outlives_a_delete(server: Server, http: httpx.Client) -> None:
+    job = http.post("/v1/jobs", params={"format": "json", "seed": 2}, files=job_files()).json()
+    wait_for(http, job["id"])
+    url = f"/v1/jobs/{job['id']}/results.zip"
+    first = http.get(url)
+    assert first.headers["content-length"] == str(len(first.content))
+    assert first.headers["content-disposition"] == f'attachment; filename="job-{job["id"]}.zip"'
+    assert server.data_dir is not None
+    kept = [p for p in server.data_dir.rglob("results.zip") if job["id"] in str(p)]
+    assert len(kept) == 1 and kept[0].read_bytes() == first.content  # kept beside the results
+    with http.stream("GET", url) as download:  # open before the delete: the download still completes
+        assert http.delete(f"/v1/jobs/{job['id']}").status_code == 204
+        assert b"".join(download.iter_bytes()) == first.content
+    assert not kept[0].exists()
 
 
 def test_jobs_list_pages_and_filters(http: httpx.Client) -> None:

@@ -48,3 +48,16 @@ def test_the_viewer_its_assets_and_the_example_are_served(http: httpx.Client) ->
     assert wav.status_code == 200 and wav.content[:4] == b"RIFF"
     assert_problem(http.get("/examples/..%2fpyproject.toml"), 404, "not-found")
     assert_problem(http.get("/examples/secret.txt"), 404, "not-found")
+
+
+def test_range_requests_follow_rfc_9110(http: httpx.Client) -> None:
+    whole = http.get("/static/viewer/viewer.js").content
+    part = http.get("/static/viewer/viewer.js", headers={"Range": "bytes=0-9"})
+    assert part.status_code == 206 and part.content == whole[:10]
+    for malformed in ("bytes=5-1", "items=0-1", "bytes=", "garbage"):  # ignored: the whole file
+        response = http.get("/static/viewer/viewer.js", headers={"Range": malformed})
+        assert (response.status_code, response.content) == (200, whole), malformed
+    past = http.get("/examples/speech.wav", headers={"Range": "bytes=999999999-"})
+    problem = assert_problem(past, 416, "range-not-satisfiable")
+    size = len(http.get("/examples/speech.wav").content)
+    assert past.headers["content-range"] == f"bytes */{size}" and "Content-Range" in problem["detail"]

@@ -299,3 +299,9 @@ def test_ctm_with_tabs_is_ctm_and_a_tsv_with_numeric_columns_stays_tsv() -> None
     assert transcript.format == "ctm" and spans(transcript) == EXPECTED
     tsv = "".join(f"{a}\t{b}\t{w}\t0.5\t1\n" for w, a, b in EXPECTED)
     assert parse_transcript(tsv, duration=2.0).format == "genea-tsv"
+
+
+def test_subtitle_times_with_seconds_past_59_are_refused() -> None:
+    with pytest.raises(InvalidTranscript, match="minutes and seconds run to 59"):
+        parse_transcript("1\n00:00:99,999 --> 00:01:40,500\nhi\n")
+    assert spans(parse_transcript("1\n01:00:59,000 --> 01:00:59,500\nhi\n")) == [("hi", 3659.0, 3659.5)]

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from app.errors import InvalidAudio, InvalidBundle
-from app.speech.acoustic import audio_frames
+from app.speech.acoustic import AcousticFrames
 from app.speech.audio import FPS, Audio, frame_count
 from app.speech.text import TextEncoder, TextFrames
 from app.speech.transcripts import Transcript
@@ -24,7 +24,7 @@ class SpeechFeatures:
     """Normalised generator inputs for one utterance, all at the bundle's frame rate."""
 
     text: np.ndarray | TextFrames  # (frames, text_dim) float32, (x - mean) / std; TextFrames: computed as sliced
-    audio: np.ndarray  # (frames, audio_dim) float32, (x - mean) / std
+    audio: np.ndarray | AcousticFrames  # (frames, audio_dim) float32, (x - mean) / std; computed as sliced
     duration: float  # seconds of the original audio
 
     @property
@@ -88,9 +88,9 @@ class FeatureExtractor:
             )
         n = frame_count(audio.duration, self.fps)
         # Ablated streams are still graph inputs; zeros keep the call shape without extracting anything.
-        if self.use_audio:
-            acoustic = _fit(audio_frames(audio, self.audio_kind), n)
-            acoustic = self.audio_norm(acoustic)
+        if self.use_audio:  # the bundle's frame rate is the acoustic frames' (verify_bundle checks it)
+            # Lazy, as the text below: a block's spectra are computed when the speech encoder reaches it.
+            acoustic: np.ndarray | AcousticFrames = AcousticFrames(audio, self.audio_kind, transform=self.audio_norm)
         else:
             acoustic = np.zeros((n, self.audio_dim), np.float32)
         if self.use_text and self.encoder is not None:
@@ -100,13 +100,4 @@ class FeatureExtractor:
             text: np.ndarray | TextFrames = TextFrames(words, n, self.encoder, fps=self.fps, transform=self.text_norm)
         else:
             text = np.zeros((n, self.text_dim), np.float32)
-        return SpeechFeatures(text, np.ascontiguousarray(acoustic), float(audio.duration))
-
-
-def _fit(frames: np.ndarray, n: int) -> np.ndarray:
-    """Cut or edge-pad to exactly n frames (defensive: both extractors already give frame_count frames)."""
-    frames = np.asarray(frames, dtype=np.float32)
-    if frames.shape[0] >= n:
-        return frames[:n]
-    pad = np.repeat(frames[-1:] if frames.shape[0] else np.zeros((1, frames.shape[1]), np.float32), n - frames.shape[0], 0)
-    return np.concatenate([frames, pad])
+        return SpeechFeatures(text, acoustic, float(audio.duration))

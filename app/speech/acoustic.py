@@ -7,11 +7,13 @@ edges), so no trim-or-pad guesswork is needed and training and serving see ident
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import lru_cache
 
 import numpy as np
 
 from app.speech.audio import HOP, SAMPLE_RATE, Audio, frame_count
+from app.speech.lazy_frames import LazyFrames
 
 AUDIO_FEATURES: dict[str, int] = {"mfcc": 26, "mel": 64, "prosody": 2, "mfcc+prosody": 28, "mel+prosody": 66}
 
@@ -73,6 +75,22 @@ def audio_frames_at(samples: np.ndarray, kind: str, first: int, count: int) -> n
         else:
             parts.append(_prosody(samples, count, first))
     return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
+
+
+class AcousticFrames(LazyFrames):
+    """:func:`audio_frames` of ``audio`` computed block by block as rows are asked for, each block through
+    ``transform`` (the model's normalisation) once: the first frames of a long utterance wait only for the
+    spectra of its first block, not of the whole recording. Rows equal :func:`audio_frames`'s.
+    """
+
+    def __init__(self, audio: Audio, kind: str, transform: Callable[[np.ndarray], np.ndarray] = lambda rows: rows) -> None:
+        if kind not in AUDIO_FEATURES:
+            raise ValueError(f"unknown audio feature kind {kind!r}; expected one of {sorted(AUDIO_FEATURES)}")
+        super().__init__(frame_count(audio.duration), AUDIO_FEATURES[kind])
+        self._samples, self._kind, self._transform = _samples(audio), kind, transform
+
+    def _compute(self, start: int, stop: int, out: np.ndarray) -> None:
+        out[:] = self._transform(audio_frames_at(self._samples, self._kind, start, stop - start))
 
 
 def _prosody(samples: np.ndarray, n_frames: int, first: int = 0) -> np.ndarray:

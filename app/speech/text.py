@@ -17,7 +17,6 @@ import json
 import math
 import string
 from collections.abc import Callable, Sequence
-from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +24,7 @@ from tokenizers import Encoding, Tokenizer
 
 from app.errors import InvalidBundle
 from app.speech.audio import FPS
+from app.speech.lazy_frames import LazyFrames
 from app.speech.transcripts import Transcript, Word
 
 # Hesitations carry no meaning to encode. "like" is here because the design lists it: as a filler it is far
@@ -278,49 +278,27 @@ def frame_words(words: Sequence[Word], n_frames: int, fps: int = FPS) -> np.ndar
     return owner
 
 
-class TextFrames:
+class TextFrames(LazyFrames):
     """(n_frames, dim) float32 frame vectors (the word spoken at each frame centre, else silence), computed
     in frame order as rows are asked for, so the first frames of a long utterance need only its first words.
 
-    ``transform`` (the model's normalisation) is applied to each row once. Slicing ``frames[a:b]`` computes
-    up to ``b``; ``np.asarray(frames)`` computes everything.
+    ``transform`` (the model's normalisation) is applied to each row once.
     """
 
     def __init__(self, words: Sequence[Word], n_frames: int, encoder: TextEncoder, fps: int = FPS,
                  transform: Callable[[np.ndarray], np.ndarray] = lambda rows: rows) -> None:
-        self.shape = (n_frames, encoder.dim)
-        self.dtype = np.dtype(np.float32)
+        super().__init__(n_frames, encoder.dim)
         self._owner = frame_words(words, n_frames, fps)
         self._vectors = encoder.lazy_word_vectors([w.word for w in words]) if words else None
         self._silence = np.asarray(transform(encoder.silence_vector.astype(np.float32)[None]), np.float32)[0]
         self._transform = transform
-        self._rows = np.empty(self.shape, dtype=np.float32)
-        self._done = 0
 
-    def __len__(self) -> int:
-        return self.shape[0]
-
-    def _fill(self, stop: int) -> None:
-        stop = min(max(stop, 0), self.shape[0])
-        if stop <= self._done:
-            return
-        owner = self._owner[self._done : stop]
-        rows = self._rows[self._done : stop]
-        rows[:] = self._silence
+    def _compute(self, start: int, stop: int, out: np.ndarray) -> None:
+        owner = self._owner[start:stop]
+        out[:] = self._silence
         spoken = owner >= 0
         if spoken.any() and self._vectors is not None:
-            rows[spoken] = self._transform(self._vectors.get(owner[spoken]))
-        self._done = stop
-
-    def __getitem__(self, key: slice) -> np.ndarray:
-        if not isinstance(key, slice) or key.step not in (None, 1):
-            raise TypeError("TextFrames supports contiguous slices only")
-        self._fill(key.indices(self.shape[0])[1])
-        return self._rows[key]
-
-    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
-        self._fill(self.shape[0])
-        return self._rows if dtype is None else self._rows.astype(dtype)
+            out[spoken] = self._transform(self._vectors.get(owner[spoken]))
 
 
 def text_frames(transcript: Transcript | Sequence[Word], n_frames: int, encoder: TextEncoder, fps: int = FPS) -> np.ndarray:

@@ -223,3 +223,30 @@ def test_audio_frames_at_any_offset_equal_the_whole_utterance(kind: str) -> None
         first += count
     rows.append(audio_frames_at(audio.samples, kind, first, n - first))  # the end: zeros past the last sample
     np.testing.assert_allclose(np.concatenate(rows), whole, rtol=1e-5, atol=1e-5)  # FFT batch sizes round apart
+
+
+def test_acoustic_frames_are_computed_as_sliced_and_equal_the_whole_utterance() -> None:
+    from app.speech.acoustic import AcousticFrames, audio_frames
+    from app.speech.audio import Audio
+
+    samples = (0.3 * np.sin(np.arange(16000 * 4) * 0.05)).astype(np.float32)
+    audio = Audio(samples=samples, sample_rate=16000, duration=4.0)
+    blocks: list[int] = []
+
+    def normalise(rows: np.ndarray) -> np.ndarray:
+        blocks.append(len(rows))
+        return (rows - 1.0) / 2.0
+
+    frames = AcousticFrames(audio, "mfcc", transform=normalise)
+    assert frames.shape == (80, 26) and len(frames) == 80
+    first = frames[0:29].copy()
+    assert blocks == [29]  # the first block's rows only
+    middle = frames[20:60]
+    assert blocks == [29, 31]  # each row once, in order
+    whole = (audio_frames(audio, "mfcc") - 1.0) / 2.0
+    np.testing.assert_allclose(first, whole[:29], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(middle, whole[20:60], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(frames), whole, rtol=1e-5, atol=1e-5)
+    assert blocks == [29, 31, 20]
+    with pytest.raises(TypeError, match="contiguous slices"):
+        frames[::2]

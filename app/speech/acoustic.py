@@ -87,10 +87,14 @@ class AcousticFrames(LazyFrames):
         if kind not in AUDIO_FEATURES:
             raise ValueError(f"unknown audio feature kind {kind!r}; expected one of {sorted(AUDIO_FEATURES)}")
         super().__init__(frame_count(audio.duration), AUDIO_FEATURES[kind])
-        self._samples, self._kind, self._transform = _samples(audio), kind, transform
+        self._samples: np.ndarray | None = _samples(audio)
+        self._kind, self._transform = kind, transform
 
     def _compute(self, start: int, stop: int, out: np.ndarray) -> None:
+        assert self._samples is not None  # rows are computed once, in order
         out[:] = self._transform(audio_frames_at(self._samples, self._kind, start, stop - start))
+        if stop == self.shape[0]:
+            self._samples = None  # every row is in: the recording (19 MB for 5 minutes) can go
 
 
 def _prosody(samples: np.ndarray, n_frames: int, first: int = 0) -> np.ndarray:

@@ -58,7 +58,12 @@ class TimedHttpToolsProtocol(HttpToolsProtocol):
     def on_header(self, name: bytes, value: bytes) -> None:
         # A head that arrives in one packet is parsed whole before data_received can count it: count here.
         self._count_head(len(name) + len(value) + 4)
-        super().on_header(name, value)
+        if not self._refused:
+            super().on_header(name, value)
+
+    def handle_websocket_upgrade(self) -> None:
+        if not self._refused:  # a head refused with 431 is not upgraded either
+            super().handle_websocket_upgrade()
 
     def on_headers_complete(self) -> None:
         self._disarm()
@@ -75,11 +80,17 @@ class TimedHttpToolsProtocol(HttpToolsProtocol):
             super().on_message_complete()
 
     def _count_head(self, size: int) -> None:
+        if self._head_bytes is None:
+            return  # chunked trailers come after the head: the body's limits cover them
         self._parsed_head += size
         if self._parsed_head > MAX_HEAD_BYTES and not self._refused:
             self._refuse_head()
 
     def _refuse_head(self) -> None:
+        if self._request_in_flight():  # a pipelined head behind a response being sent: no answer can go between
+            self._refused = True
+            self.transport.close()
+            return
         self._refuse(431, "Request Header Fields Too Large", "headers-too-large", "The request head is too large",
                      f"The request line and headers are over {MAX_HEAD_BYTES} bytes; send fewer or shorter headers.")
 

@@ -123,7 +123,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.mount("/static", StaticFiles(directory=viewer.STATIC), name="static")
 
     # Last added = outermost: request context wraps CORS wraps the body limit wraps admission wraps HEAD-as-GET
-    # wraps the routes.
+    # wraps byte ranges wraps the routes.
     app.add_middleware(RangeMiddleware)
     app.add_middleware(HeadAsGetMiddleware)
     app.add_middleware(AdmissionMiddleware, pool=runtime.pool)

@@ -29,8 +29,9 @@ from app.api.deps import (
     multipart_problem,
     strict_query,
 )
+from app.api.multipart import MAX_BOUNDARY
 from app.api.schemas import JobList, JobView, multipart_body, problem_responses
-from app.errors import InvalidJob, OverLimit
+from app.errors import InvalidJob, JobNotFound, OverLimit, ServiceBusy
 from app.jobs.files import RESULT_SUFFIX
 from app.jobs.manager import JobManager, Part
 from app.jobs.models import STATUSES, Job
@@ -76,8 +77,9 @@ class _ClosingBoundary:
     """Watches a body as it streams in for the multipart close delimiter, ``--boundary--``."""
 
     def __init__(self, receive: Receive, boundary: bytes) -> None:
-        self._receive, self._delimiter = receive, b"--" + boundary + b"--"
-        self._tail = b""
+        # The close delimiter follows a line break (RFC 2046); the body's first chunk may start with it too.
+        self._receive, self._delimiter = receive, b"\r\n--" + boundary + b"--"
+        self._tail = b"\r\n"
         self.seen = False
 
     async def receive(self) -> Message:
@@ -95,7 +97,11 @@ async def _parts(request: Request, max_items: int) -> tuple[list[Part], Any]:
         raise HTTPException(415, "Send multipart/form-data with 'audio' file parts (and 'transcript' parts paired "
                                  f"by file name); got {content_type[:100] or 'no content type'}.")
     _, options = parse_options_header(request.headers.get("content-type", ""))
-    closing = _ClosingBoundary(request.receive, options.get(b"boundary", b""))
+    boundary = options.get(b"boundary", b"")
+    if len(boundary) > MAX_BOUNDARY:
+        raise HTTPException(400, multipart_problem(f"the boundary is {len(boundary)} characters; RFC 2046 allows at "
+                                                   f"most {MAX_BOUNDARY}"))
+    closing = _ClosingBoundary(request.receive, boundary)
     try:
         form = await Request(request.scope, closing.receive).form(max_files=2 * max_items + 2, max_fields=8)
     except (MultiPartException, HTTPException) as exc:  # Starlette turns the first into a 400 HTTPException
@@ -211,12 +217,33 @@ async def get_job_item(job_id: str, name: str, jobs: JobsDep, owner: OwnerDep) -
             response_class=Response,
             responses={200: {"description": "Every succeeded item's result and job.json (the job's status).",
                              "content": {"application/zip": {"schema": {"type": "string", "format": "binary"}}}},
-                       **problem_responses(401, 404)})
+                       **problem_responses(401, 404, 503)})
 async def get_job_results(job_id: str, jobs: JobsDep, owner: OwnerDep) -> Response:
-    archive = await asyncio.get_running_loop().run_in_executor(_ZIP_BUILDER, _zip, jobs, owner, job_id)
+    if _ZIPS.waiting >= MAX_WAITING_ZIPS:
+        raise ServiceBusy(f"{MAX_WAITING_ZIPS} result zips are waiting to be built; retry shortly.", retry_after=5)
+    _ZIPS.waiting += 1  # the event loop is one thread: no lock needed
+    try:
+        archive = await asyncio.get_running_loop().run_in_executor(_ZIPS.builder, _open_results_zip, jobs, owner,
+                                                                   job_id)
+    finally:
+        _ZIPS.waiting -= 1
     size = os.fstat(archive.fileno()).st_size
     return StreamingResponse(_chunks(archive), media_type="application/zip", headers={
         "Content-Disposition": f'attachment; filename="job-{job_id}.zip"', "Content-Length": str(size)})
+
+
+class _ZipBuilder:
+    """One zip is built at a time, on a thread of its own: downloads of big jobs queue here, not in the pool that
+    job status, submit and cancel run on; past MAX_WAITING_ZIPS the answer is 503."""
+
+    def __init__(self) -> None:
+        self.builder = ThreadPoolExecutor(1, thread_name_prefix="results-zip")
+        self.waiting = 0
+
+
+_ZIPS = _ZipBuilder()
+MAX_WAITING_ZIPS = 8
+RESULTS_ZIP = "results.zip"  # a finished job's zip, kept beside its results
 
 
 def _chunks(archive: BinaryIO) -> Iterator[bytes]:
@@ -231,22 +258,22 @@ _ZIP_BUILDER = ThreadPoolExecutor(1, thread_name_prefix="results-zip")
 RESULTS_ZIP = "results.zip"
 
 
-def _zip(jobs: JobManager, owner: str, job_id: str) -> BinaryIO:
+def _open_results_zip(jobs: JobManager, owner: str, job_id: str) -> BinaryIO:
     """The zip of every succeeded result and job.json, open for reading; built on disk, not in memory.
 
-    The file is open before anything can remove it, so a delete of the job meanwhile does not cut the download.
+    The file is open before anything can remove it, so a delete of the job meanwhile does not cut the download;
+    a delete during the build is the 404 it would have been a moment later.
     """
     job = jobs.get(owner, job_id)
     folder = jobs.files.folder(job.id)
     kept = folder / RESULTS_ZIP
     final = job.finished is not None  # no item will change any more
-    if final:
-        try:
+    try:
+        if final and kept.is_file():
             return open(kept, "rb")  # noqa: SIM115 (closed by _chunks)
-        except FileNotFoundError:
-            pass
-    folder.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=folder, prefix=f".{RESULTS_ZIP}.", suffix=".partial")
+        handle, temporary = tempfile.mkstemp(dir=folder, prefix=f".{RESULTS_ZIP}.", suffix=".partial")
+    except FileNotFoundError as exc:
+        raise JobNotFound(f"Job {job_id} was deleted meanwhile.") from exc
     try:
         with os.fdopen(handle, "wb") as out, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as archive:
             archive.writestr("job.json", json.dumps(job_view(job).model_dump(), indent=2))
@@ -258,5 +285,7 @@ def _zip(jobs: JobManager, owner: str, job_id: str) -> BinaryIO:
         if final:
             os.replace(temporary, kept)
         return result
+    except FileNotFoundError as exc:  # the job's folder went while the zip was being written
+        raise JobNotFound(f"Job {job_id} was deleted meanwhile.") from exc
     finally:
         Path(temporary).unlink(missing_ok=True)  # a running job's zip lives only as long as its download

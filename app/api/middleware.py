@@ -156,13 +156,19 @@ class RangeMiddleware:
         self.app = app
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        value = next((v for k, v in scope.get("headers", ()) if k == b"range"), None) if scope["type"] == "http" else None
-        if value is None:
+        ranges = [v for k, v in scope.get("headers", ()) if k == b"range"] if scope["type"] == "http" else []
+        if not ranges:
             await self.app(scope, receive, send)
             return
-        if not _parses_as_range(value.decode("latin-1")):
-            scope["headers"] = [(k, v) for k, v in scope["headers"] if k != b"range"]
-            await self.app(scope, receive, send)
+        value = ranges[0]
+        if len(ranges) > 1 or not _parses_as_range(value.decode("latin-1")):  # two Range headers are invalid too
+            inner = {**scope, "headers": [(k, v) for k, v in scope["headers"] if k != b"range"]}
+            try:
+                await self.app(inner, receive, send)
+            finally:  # what routing found, for the access log and the metrics' route label
+                for key in ("route", "endpoint", "path_params"):
+                    if key in inner:
+                        scope[key] = inner[key]
             return
         unsatisfiable = False
 

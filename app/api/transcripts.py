@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Request
+from fastapi import APIRouter, Depends, Query, Request
 from fastapi.exceptions import RequestValidationError
 from starlette.concurrency import run_in_threadpool
 
@@ -29,7 +29,7 @@ router = APIRouter(prefix="/v1", tags=["transcripts"], dependencies=[Authorized]
         "type": "string", "format": "binary",
         "description": "The transcript file as the body, in any format /v1/gestures reads, or multipart/form-data "
                        "with a 'transcript' part as /v1/gestures takes it."}}}}},
-    responses=problem_responses(400, 401, 413, 415, 422),
+    responses=problem_responses(400, 401, 413, 422),
     dependencies=[Depends(strict_query("duration"))],
 )
 async def read_transcript(
@@ -39,10 +39,6 @@ async def read_transcript(
                                                                       "words past it are refused as in /v1/gestures.")] = None,
 ) -> TranscriptWords:
     """The detected format, the words with their times, and notes on what was skipped."""
-    if media_type(request) == "application/x-www-form-urlencoded":
-        # What `curl -d @file` sends: curl has dropped the file's line breaks, which TSV, CTM and SRT need.
-        raise HTTPException(415, "The body is form-encoded, which is what `curl -d @file` sends after removing the "
-                                 "file's line breaks; send the file unchanged: `curl --data-binary @words.tsv`.")
     limit = runtime.settings.max_transcript_bytes
     body = bytearray()
     async for chunk in request.stream():
@@ -53,6 +49,9 @@ async def read_transcript(
         raise InvalidTranscript("The request body is empty: send the transcript file itself as the body "
                                 "(curl --data-binary @words.json).")
     content_type = request.headers.get("content-type", "")
+    if media_type(request) == "application/x-www-form-urlencoded" and _lines_stripped(body):
+        raise InvalidTranscript("The transcript has no line breaks but holds several lines' worth: `curl -d @file` "
+                                "removes them. Send the file unchanged with `curl --data-binary @words.tsv`.")
     transcript: bytes | str = bytes(body)
     if media_type(request) == "multipart/form-data":  # the form /v1/gestures takes, without the audio
         transcript = await run_in_threadpool(_transcript_part, transcript, content_type, limit)
@@ -60,6 +59,12 @@ async def read_transcript(
                                      max_words=runtime.settings.max_words)
     return TranscriptWords(format=parsed.format, skipped=list(parsed.skipped),
                            words=[{"word": w.word, "start": w.start, "end": w.end} for w in parsed.words])
+
+
+def _lines_stripped(body: bytearray) -> bool:
+    """A line-based transcript (TSV, CTM, SRT) run into one line, as curl's -d sends a file: several cue arrows,
+    or more tab-separated fields than any one line holds."""
+    return b"\n" not in body and b"\r" not in body and (body.count(b"-->") > 1 or body.count(b"\t") > 5)
 
 
 def _transcript_part(body: bytes, content_type: str, limit: int) -> bytes | str:

@@ -7,7 +7,7 @@ Conventions, used everywhere in app.motion:
 - Quaternions are (w, x, y, z).
 All functions are vectorised over any leading shape (frames, joints, ...). Written here rather than taken
 from scipy's Rotation: these few formulas are all the service needs, and scipy is a third of the serving
-install and a quarter of a second of start-up (the tests check every function against scipy).
+install and a quarter of a second of start-up (the tests check the conversions against scipy's).
 """
 
 from __future__ import annotations
@@ -60,6 +60,8 @@ def euler_to_quaternion(angles_deg: np.ndarray, order: str) -> np.ndarray:
 
 def _canonical(q: np.ndarray) -> np.ndarray:
     """Normalised, with w >= 0: each rotation has one such quaternion (up to w = 0, which keeps its sign)."""
+    if not np.isfinite(q).all():
+        raise InvalidMotion("quaternions must be finite numbers")
     norm = np.linalg.norm(q, axis=-1, keepdims=True)
     if not (norm > 0).all():
         raise InvalidMotion("quaternions must have a norm above zero")

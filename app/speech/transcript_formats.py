@@ -50,17 +50,14 @@ def _dicts(items: object, what: str) -> list[dict[str, Any]]:
 def read_json(document: object) -> Read:
     """Dispatch a parsed JSON document to its format by the keys it has.
 
-    A recogniser's result that holds text but not one timed word (word timestamps not asked for) is refused:
-    read as no words it would give the motion of silence, and nothing would say why.
+    A recogniser's result that holds text but not one timed word gets a note that says so: the motion then
+    follows the audio alone, and the client is told why (a hallucination on silence is not refused).
     """
     fmt, words, notes = _read_json_layout(document)
     text = _spoken_text(document) if not words and not notes else None
     if text:
-        raise InvalidTranscript(
-            f'The transcript ({fmt}) holds text ("{text[:40]}") but no word with its own times. Ask the '
-            "recogniser for word timestamps (Whisper: word_timestamps=True; Deepgram, AWS and AssemblyAI give "
-            "them by default), or send the words with their times in seconds."
-        )
+        notes = [f'the transcript holds text ("{text[:40]}") but no word with its own times, so none was used; '
+                 "ask the recogniser for word timestamps (Whisper: word_timestamps=True)"]
     return fmt, words, notes
 
 
@@ -71,7 +68,7 @@ def _spoken_text(document: object, depth: int = 0) -> str | None:
     if isinstance(document, dict):
         for key in ("text", "transcript"):
             value = document.get(key)
-            if isinstance(value, str) and value.strip():
+            if isinstance(value, str) and any(c.isalnum() for c in value):
                 return " ".join(value.split())
         children: Any = document.values()
     elif isinstance(document, list):
@@ -497,7 +494,7 @@ def _chronological_tiers(values: _Values) -> Tiers:
     order as ``tier xmin xmax "text"`` (a point tier's entries have one time)."""
     values.take(str)
     values.take(float), values.take(float)
-    declared = []
+    declared: list[tuple[bool, str, list[tuple[float, float, str]]]] = []
     for _ in range(values.count()):
         tier_class, name = values.take(str), values.take(str)
         values.take(float), values.take(float)

@@ -7,6 +7,7 @@ skipped, so a user sees what was left out. Shapes follow each service's document
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from app.errors import InvalidTranscript
@@ -18,6 +19,8 @@ Read = tuple[str, list[RawWord], list[str]]
 
 def most_words(channels: dict[str, tuple[list[RawWord], list[str]]]) -> tuple[list[RawWord], list[str]]:
     """The words and notes of the channel with the most words (the first of equals), and a note if there are several."""
+    if not channels:
+        return [], []
     channel = max(channels, key=lambda c: len(channels[c][0]))  # dicts keep order: the first of equals
     words, notes = channels[channel]
     if len(channels) > 1:
@@ -104,15 +107,16 @@ def read_deepgram(document: dict[str, Any]) -> Read:
     With multichannel each channel has its words: the one with the most is read, and a note says so.
     """
     channels = _list(document["results"]["channels"], '"results.channels"')
-    return "deepgram-json", *most_words({str(c): _deepgram_words(channel, c) for c, channel in enumerate(channels)})
+    return "deepgram-json", *most_words({str(index): _deepgram_words(channel, index)
+                                         for index, channel in enumerate(channels)})
 
 
-def _deepgram_words(channel: dict[str, Any], c: int) -> tuple[list[RawWord], list[str]]:
-    alternatives = _list(channel.get("alternatives", []), f'"alternatives" of channel {c}')
+def _deepgram_words(channel: dict[str, Any], index: int) -> tuple[list[RawWord], list[str]]:
+    alternatives = _list(channel.get("alternatives", []), f'"alternatives" of channel {index}')
     words: list[RawWord] = []
     for w, item in enumerate(_list(alternatives[0].get("words", []), '"words"') if alternatives else []):
         text = str(item.get("punctuated_word", item.get("word", ""))).strip()
-        where = f"word {w}" if c == 0 else f"channel {c} word {w}"
+        where = f"word {w}" if index == 0 else f"channel {index} word {w}"
         if not text:
             continue
         words.append(RawWord(text, _number(item.get("start"), f"start of {where}"), _number(item.get("end"), f"end of {where}"), where))
@@ -146,8 +150,7 @@ def read_assemblyai(document: dict[str, Any]) -> Read:
     The same layout with fractional times (0.2, 1.05) is another tool's, in seconds: read so, with a note.
     """
     items = _list(document["words"], '"words"')
-    times = [item.get(key) for item in items for key in ("start", "end")]
-    fractional = any(isinstance(t, float) and not t.is_integer() for t in times)
+    fractional = any(_fractional(item.get(key)) for item in items for key in ("start", "end"))
     scale = 1.0 if fractional else 1e-3
     words: list[RawWord] = []
     for w, item in enumerate(items):
@@ -160,6 +163,15 @@ def read_assemblyai(document: dict[str, Any]) -> Read:
         return "words-json", words, ["the word times have fractions, so they were read as seconds (AssemblyAI's "
                                      "whole numbers are read as milliseconds)"]
     return "assemblyai-json", words, []
+
+
+def _fractional(time: object) -> bool:
+    """0.25 or "0.25": a time with a fraction (a number or a numeric string, as ``seconds`` takes both)."""
+    try:
+        value = float(time) if isinstance(time, int | float | str) and not isinstance(time, bool) else 0.0
+    except (ValueError, OverflowError):  # "abc", or 10**400: the reader's seconds() says what is wrong
+        return False
+    return math.isfinite(value) and not value.is_integer()
 
 
 def read_elevenlabs(document: dict[str, Any]) -> Read:

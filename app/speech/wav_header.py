@@ -191,9 +191,9 @@ def normalise_wav(blob: bytes, *, canonical: bool = False) -> bytes:
             fmt = _Span(body, size)
             tag = _codec_tag(blob, fmt, endian)
             if tag not in _ACCEPTED_TAGS | {_EXTENSIBLE}:
-                name = _TAG_NAMES.get(tag, f"with format tag 0x{tag:04X}")
+                name = _TAG_NAMES.get(tag, f"0x{tag:04X}")
                 raise InvalidAudio(
-                    f"The WAV codec {name} is not supported (use PCM 8/16/24/32-bit, 32/64-bit float, µ-law or "
+                    f"The WAV codec {name if tag in _TAG_NAMES else 'with format tag ' + name} is not supported (use PCM 8/16/24/32-bit, 32/64-bit float, µ-law or "
                     "A-law); convert it to 16-bit PCM WAV, e.g. `ffmpeg -i in.wav -c:a pcm_s16le out.wav`.",
                     reason="unsupported-codec",
                     subtype=name,

@@ -149,6 +149,8 @@ MULTIPART: dict[str, dict[str, Any]] = {
     "too-many-fields": {"files": {"audio": ("a.wav", GOOD)}, "data": {f"f{i}": "x" for i in range(10)}},
     "boundary-of-257": {"content": b"--" + b"b" * 257 + b"\r\n", "headers": {
         "content-type": "multipart/form-data; boundary=" + "b" * 257}},
+    "boundary-of-71": {"content": b"--" + b"b" * 71 + b"\r\n", "headers": {
+        "content-type": "multipart/form-data; boundary=" + "b" * 71}},
     "no-closing-boundary": {"content": b'--b\r\nContent-Disposition: form-data; name="audio"; filename="a.wav"\r\n\r\n'
                             + GOOD, "headers": {"content-type": "multipart/form-data; boundary=b"}},
     "over-body-limit": {"files": {"audio": ("a.wav", b"RIFF" + b"\0" * (3 * 1024 * 1024 + 10))}},
@@ -178,6 +180,8 @@ HTTP: dict[str, tuple[str, str, dict[str, Any]]] = {
         + b'\r\n--b\r\nContent-Disposition: form-data; name="audio"; filename="b.wav"\r\n\r\n' + GOOD),
         "headers": {"content-type": "multipart/form-data; boundary=b"}}),
     "live-over-plain-http": ("GET", "/v1/live", {}),
+    "job-boundary-of-71": ("POST", "/v1/jobs", {"content": b"--" + b"b" * 71 + b"--\r\n", "headers": {
+        "content-type": "multipart/form-data; boundary=" + "b" * 71}}),
     "query-key-of-60-kb": ("GET", "/v1/jobs?" + "k" * 60_000 + "=1", {}),
 }
 
@@ -215,3 +219,10 @@ def test_every_log_line_is_json_after_malformed_bodies(server: Server, http: htt
 
 def test_the_corpus_is_large() -> None:
     assert len(WAVS) + len(TRANSCRIPTS) + len(QUERIES) + len(MULTIPART) + len(HTTP) >= 60
+
+
+@pytest.mark.parametrize("path", ["/v1/gestures", "/v1/jobs", "/v1/transcripts"])
+def test_a_boundary_longer_than_70_characters_is_named(http: httpx.Client, path: str) -> None:
+    headers = {"content-type": "multipart/form-data; boundary=" + "b" * 71}
+    body = assert_problem(http.post(path, content=b"--" + b"b" * 71 + b"--\r\n", headers=headers), 400, "bad-request")
+    assert "RFC 2046 allows at most 70" in body["detail"]

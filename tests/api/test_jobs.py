@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import shutil
 import time
 import zipfile
 from collections.abc import Iterator
@@ -66,7 +67,7 @@ def test_jobs_results_zip_holds_every_result_and_the_status(http: httpx.Client) 
     assert archive.read("a.bvh").startswith(b"HIERARCHY")
 
 
-def test_a_finished_jobs_zip_is_built_once_and_outlives_a_delete(server: Server, http: httpx.Client) -> None:
+def test_a_finished_jobs_zip_is_built_once_and_kept(server: Server, http: httpx.Client) -> None:
     job = http.post("/v1/jobs", params={"format": "json", "seed": 2}, files=job_files()).json()
     wait_for(http, job["id"])
     url = f"/v1/jobs/{job['id']}/results.zip"
@@ -76,10 +77,27 @@ def test_a_finished_jobs_zip_is_built_once_and_outlives_a_delete(server: Server,
     assert server.data_dir is not None
     kept = [p for p in server.data_dir.rglob("results.zip") if job["id"] in str(p)]
     assert len(kept) == 1 and kept[0].read_bytes() == first.content  # kept beside the results
-    with http.stream("GET", url) as download:  # open before the delete: the download still completes
-        assert http.delete(f"/v1/jobs/{job['id']}").status_code == 204
-        assert b"".join(download.iter_bytes()) == first.content
+    assert http.get(url).content == first.content
+    assert http.delete(f"/v1/jobs/{job['id']}").status_code == 204
     assert not kept[0].exists()
+
+
+def test_a_results_zip_opened_survives_a_delete_and_a_delete_first_is_404(make_client: AppFactory) -> None:
+    from app.api.jobs import _open_results_zip
+    from app.errors import JobNotFound
+
+    client = make_client()
+    jobs = client.app.state.runtime.jobs
+    ids = [client.post("/v1/jobs", params={"seed": n}, files=job_files()).json()["id"] for n in (1, 2)]
+    for job_id in ids:
+        wait_for(client, job_id)
+    running_zip = _open_results_zip(jobs, "", ids[0])  # the handle a download streams from
+    jobs.delete("", ids[0])
+    with running_zip, zipfile.ZipFile(running_zip) as archive:  # still whole after the delete
+        assert sorted(archive.namelist()) == ["a.bvh", "b.bvh", "job.json"]
+    shutil.rmtree(jobs.files.folder(ids[1]))  # the folder gone under a build (an expiry half-way)
+    with pytest.raises(JobNotFound):
+        _open_results_zip(jobs, "", ids[1])
 
 
 def test_jobs_list_pages_and_filters(http: httpx.Client) -> None:

@@ -29,9 +29,11 @@ def test_transcripts_are_read_as_the_gestures_endpoint_reads_them(http: httpx.Cl
     assert_problem(http.post("/v1/transcripts", content=b"\x00\x01 not a transcript"), 422, "invalid-transcript")
     assert "empty" in assert_problem(http.post("/v1/transcripts", content=b""), 422, "invalid-transcript")["detail"]
     # `curl -d @words.tsv` sends the file form-encoded, its line breaks gone: refused, with the option that keeps them.
-    flattened = words_tsv(3, 2.0).replace("\n", "")
-    form = http.post("/v1/transcripts", content=flattened, headers={"content-type": "application/x-www-form-urlencoded"})
-    assert "--data-binary" in assert_problem(form, 415, "unsupported-media-type")["detail"]
+    form = {"content-type": "application/x-www-form-urlencoded"}  # what curl sends for -d and --data-binary alike
+    flattened = http.post("/v1/transcripts", content=words_tsv(3, 2.0).replace("\n", ""), headers=form)
+    assert "--data-binary" in assert_problem(flattened, 422, "invalid-transcript")["detail"]
+    kept = http.post("/v1/transcripts", content=words_tsv(3, 2.0), headers=form)  # curl --data-binary @words.tsv
+    assert kept.status_code == 200 and len(kept.json()["words"]) == 3
 
 
 def test_the_viewer_its_assets_and_the_example_are_served(http: httpx.Client) -> None:

@@ -112,7 +112,7 @@ def test_every_conversion_matches_scipy(order: str) -> None:
     angles = rng.uniform(-180, 180, (300, 3))
     angles[:20, 1] = 90.0  # gimbal lock, both signs, and just off it
     angles[20:40, 1] = -90.0
-    angles[40:50, 1] = 90.0 - 1e-6
+    angles[40:50, 1] = 90.0 - 1e-6  # within GIMBAL_LOCK too: scipy's own angles are compared from row 50 on
     reference = Rotation.from_euler(order, angles, degrees=True)
     _same_quaternions(euler_to_quaternion(angles, order), reference.as_quat())
     np.testing.assert_allclose(euler_to_matrix(angles, order), reference.as_matrix(), atol=1e-12)
@@ -144,3 +144,5 @@ def test_rotation_vectors_match_scipy_at_small_and_half_turn_angles() -> None:
     np.testing.assert_allclose(expmap_to_matrix(quaternion_to_expmap(scaled)), reference.as_matrix(), atol=1e-12)
     with pytest.raises(InvalidMotion, match="norm above zero"):
         quaternion_to_expmap(np.zeros((2, 4)))
+    with pytest.raises(InvalidMotion, match="finite"):
+        quaternion_to_expmap(np.array([np.nan, 0.0, 0.0, 1.0]))

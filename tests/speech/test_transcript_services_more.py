@@ -236,6 +236,8 @@ def test_text_words_with_fractional_times_are_seconds_not_assemblyai_millisecond
     transcript = parse_transcript(json.dumps(doc), duration=2.0)
     assert spans(transcript) == EXPECTED and transcript.format == "words-json"
     assert "read as seconds" in transcript.skipped[0]
+    as_strings = {"words": [{"text": w, "start": str(a), "end": str(b)} for w, a, b in EXPECTED]}
+    assert spans(parse_transcript(json.dumps(as_strings), duration=2.0)) == EXPECTED
 
 
 @pytest.mark.parametrize("doc", [
@@ -244,14 +246,19 @@ def test_text_words_with_fractional_times_are_seconds_not_assemblyai_millisecond
     {"id": "x", "status": "completed", "text": "hello world", "words": []},  # AssemblyAI
     {"text": " hello world", "segments": [{"start": 0, "end": 1, "text": " hello world", "words": []}]},  # Whisper
 ])
-def test_a_result_with_text_but_no_timed_word_is_refused(doc: dict) -> None:
-    with pytest.raises(InvalidTranscript, match=r'holds text \("hello world"\) but no word with its own times'):
-        parse_transcript(json.dumps(doc), duration=2.0)
+def test_a_result_with_text_but_no_timed_word_says_so(doc: dict) -> None:
+    transcript = parse_transcript(json.dumps(doc), duration=2.0)
+    assert transcript.words == ()
+    assert transcript.skipped == ('the transcript holds text ("hello world") but no word with its own times, so none '
+                                  "was used; ask the recogniser for word timestamps (Whisper: word_timestamps=True)",)
 
 
-def test_silence_transcribed_as_silence_is_no_words_and_no_error() -> None:
-    for doc in ({"text": "", "segments": []}, [{"text": "", "result": []}] * 2, []):
-        assert parse_transcript(json.dumps(doc), duration=2.0).words == ()
+def test_silence_transcribed_as_silence_is_no_words_and_no_note() -> None:
+    for doc in ({"text": "", "segments": []}, [{"text": "", "result": []}] * 2, [],
+                {"text": " ...", "segments": [{"start": 0, "end": 1, "text": " ...", "words": []}]},
+                {"results": {"channels": []}}):
+        transcript = parse_transcript(json.dumps(doc), duration=2.0)
+        assert (transcript.words, transcript.skipped) == ((), ()), doc
 
 
 def test_deepgram_multichannel_reads_the_channel_with_words() -> None:

@@ -156,6 +156,7 @@ def test_codecs_outside_the_accepted_ones_are_refused_from_the_header_alone(
     with pytest.raises(InvalidAudio, match=f"codec {named} is not supported") as caught:
         probe_wav(riff(fmt + chunk(b"data", bytes(4180))))
     assert caught.value.extra["reason"] == "unsupported-codec" and "pcm_s16le" in caught.value.detail
+    assert caught.value.extra["subtype"] == named.removeprefix("with format tag ")
 
 
 def test_an_extensible_pcm_header_is_still_read() -> None:

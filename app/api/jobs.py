@@ -252,12 +252,6 @@ def _chunks(archive: BinaryIO) -> Iterator[bytes]:
             yield chunk
 
 
-# One zip is built at a time, on a thread of its own: downloads of big jobs queue here, not in the pool that
-# job status, submit and cancel run on. A finished job's zip is built once and kept beside its results.
-_ZIP_BUILDER = ThreadPoolExecutor(1, thread_name_prefix="results-zip")
-RESULTS_ZIP = "results.zip"
-
-
 def _open_results_zip(jobs: JobManager, owner: str, job_id: str) -> BinaryIO:
     """The zip of every succeeded result and job.json, open for reading; built on disk, not in memory.
 

@@ -105,6 +105,14 @@ class RequestContextMiddleware:
             request_id_var.reset(token)
 
 
+def _copy_routing(inner: Scope, scope: Scope) -> None:
+    """What routing found in a middleware's copy of the scope, back into the server's own: the access log and
+    the metrics' route label read it there."""
+    for key in ("route", "endpoint", "path_params"):
+        if key in inner:
+            scope[key] = inner[key]
+
+
 class HeadAsGetMiddleware:
     """HEAD answered as GET without the body (RFC 9110 §9.3.2): the routes declare GET only."""
 
@@ -125,9 +133,7 @@ class HeadAsGetMiddleware:
         try:
             await self.app(inner, receive, without_body)
         finally:
-            for key in ("route", "endpoint", "path_params"):
-                if key in inner:
-                    scope[key] = inner[key]
+            _copy_routing(inner, scope)
 
 
 _BYTE_RANGE = re.compile(r"\s*(?:(\d{1,18})-(\d{0,18})|-\d{1,18})\s*")
@@ -165,10 +171,8 @@ class RangeMiddleware:
             inner = {**scope, "headers": [(k, v) for k, v in scope["headers"] if k != b"range"]}
             try:
                 await self.app(inner, receive, send)
-            finally:  # what routing found, for the access log and the metrics' route label
-                for key in ("route", "endpoint", "path_params"):
-                    if key in inner:
-                        scope[key] = inner[key]
+            finally:
+                _copy_routing(inner, scope)
             return
         unsatisfiable = False
 

@@ -14,9 +14,46 @@ from collections.abc import Callable
 import soundfile as sf
 import soxr
 
-from app.speech.acoustic import all_audio_frames, audio_frames, mel_frames, mfcc_frames, prosody_frames
+import numpy as np
+
+from app.speech.acoustic import (
+    N_FFT,
+    AcousticFrames,
+    all_audio_frames,
+    audio_frames,
+    mel_frames,
+    mfcc_frames,
+    prosody_frames,
+)
 from app.speech.audio import SAMPLE_RATE, decode_wav, probe_wav
 from benchmarks.timing import print_steps, speechlike
+
+BLOCK_ROWS = 120  # about one encoder block of the service (100 frames and the halo of 29)
+
+
+def in_blocks(audio: object) -> None:
+    """MFCC as a request computes them: AcousticFrames sliced block by block, as the speech encoder reads it."""
+    frames = AcousticFrames(audio, "mfcc")  # type: ignore[arg-type]
+    for start in range(0, len(frames), BLOCK_ROWS):
+        frames[start : start + BLOCK_ROWS]
+
+
+def fft_steps(n_frames: int) -> dict[str, Callable[[], object]]:
+    """The service's FFT (numpy) over the frames in blocks, and scipy's for comparison where it is installed
+    (a test dependency, not the service's)."""
+    windows = np.random.default_rng(0).standard_normal((n_frames, N_FFT)).astype(np.float32)
+
+    def blocks(rfft: Callable[..., np.ndarray]) -> None:
+        for start in range(0, n_frames, BLOCK_ROWS):
+            rfft(windows[start : start + BLOCK_ROWS], axis=1)
+
+    steps: dict[str, Callable[[], object]] = {"  of which numpy rfft, float32, in blocks": lambda: blocks(np.fft.rfft)}
+    try:
+        import scipy.fft
+    except ImportError:
+        return steps
+    steps["  (scipy rfft, for comparison)"] = lambda: blocks(scipy.fft.rfft)
+    return steps
 
 
 def main() -> None:
@@ -40,6 +77,8 @@ def main() -> None:
         "  of which soxr HQ 44.1k->16k (mono)": lambda: soxr.resample(mono44, 44100, SAMPLE_RATE, quality="HQ"),
         "  (soxr VHQ, for comparison)": lambda: soxr.resample(mono44, 44100, SAMPLE_RATE, quality="VHQ"),
         "mfcc_frames (26)": lambda: mfcc_frames(audio),
+        f"mfcc in {BLOCK_ROWS}-row blocks (AcousticFrames, as a request)": lambda: in_blocks(audio),
+        **fft_steps(len(mfcc_frames(audio))),
         "mel_frames (64)": lambda: mel_frames(audio),
         "prosody_frames (pitch, energy)": lambda: prosody_frames(audio),
         "audio_frames('mfcc+prosody')": lambda: audio_frames(audio, "mfcc+prosody"),

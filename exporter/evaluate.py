@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from app.errors import GestureError
-from app.inference.bundle import MANIFEST, write_manifest
+from app.inference.bundle import read_manifest, write_manifest
 from app.inference.features import SpeechFeatures
 from app.inference.generator import GestureModel
 from app.motion.bvh import read_bvh
@@ -198,6 +198,6 @@ def run(args: argparse.Namespace) -> int:
 def record_metrics(bundle: Path, entries: dict[str, Any]) -> None:
     """Store ``entries`` under the bundle's manifest ``metrics``, keeping the others there. manifest.json is
     not among the hashed files, so recording keeps the bundle valid."""
-    manifest = json.loads((bundle / MANIFEST).read_text(encoding="utf-8"))
+    manifest = read_manifest(bundle)
     manifest["metrics"] = manifest.get("metrics", {}) | entries
     write_manifest(bundle, manifest)

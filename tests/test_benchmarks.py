@@ -45,3 +45,11 @@ def test_encoder_flop_count_matches_torchs_own_count_of_the_model() -> None:
         with torch.no_grad(), FlopCounterMode(display=False) as counter:
             generator.encode_speech(*inputs)
         assert encoder_flops(config.to_dict(), frames) == counter.get_total_flops()
+
+
+def test_audio_features_benchmark_prints_the_block_and_fft_steps() -> None:
+    run = subprocess.run([sys.executable, "-m", "benchmarks.audio_features", "--seconds", "2", "--repeats", "1"],
+                         cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    for step in ("mfcc in 120-row blocks", "numpy rfft, float32, in blocks", "scipy rfft, for comparison"):
+        assert step in run.stdout

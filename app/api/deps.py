@@ -169,9 +169,7 @@ async def gesture_options(
         description="nao or pepper: each frame holds the robot's joint angles (radians) inside its joint and "
                     "speed limits, instead of the skeleton's rotations; json, jsonl and sse only.")] = None,
 ) -> GestureOptions:
-    problems = query_problems(request.query_params)
-    if problems:
-        raise RequestValidationError(problems)
+    strict_query(*OPTION_NAMES)(request)
     return GestureOptions(format=format, seed=seed, model=model, fps=int(fps), rotation=rotation or "euler",
                           positions=positions, robot=robot).check(rotation_given=rotation is not None)
 

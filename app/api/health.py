@@ -6,8 +6,7 @@ for the log and the authenticated /v1/models). GET and HEAD both answer, for pro
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any
 
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
@@ -18,17 +17,6 @@ from app.api.schemas import Liveness, OipLive, OipModelReady, OipReady, Readines
 
 router = APIRouter(tags=["health"])
 _NOT_READY = problem_responses(503)
-F = TypeVar("F", bound=Callable[..., Any])
-
-
-def probe(path: str, **options: Any) -> Callable[[F], F]:
-    """GET as documented (HEAD is answered for every GET route by app.api.middleware.HeadAsGetMiddleware)."""
-
-    def register(endpoint: F) -> F:
-        router.get(path, **options)(endpoint)
-        return endpoint
-
-    return register
 
 
 def _public_models(runtime: RuntimeDep) -> list[dict[str, Any]]:
@@ -41,14 +29,14 @@ def _not_ready(request: Request, runtime: RuntimeDep, why: str, **extra: Any) ->
     return problem_response(request, 503, "not-ready", "The service is not ready", why, headers, **extra)
 
 
-@probe("/health/live", operation_id="getLiveness", summary="Liveness",
+@router.get("/health/live", operation_id="getLiveness", summary="Liveness",
                   response_model=Liveness)
 async def live() -> Liveness:
     """The process answers (it does not look at models)."""
     return Liveness()
 
 
-@probe("/health/ready", operation_id="getReadiness", summary="Readiness",
+@router.get("/health/ready", operation_id="getReadiness", summary="Readiness",
                   response_model=Readiness, responses=_NOT_READY)
 async def ready(request: Request, runtime: RuntimeDep) -> Readiness | JSONResponse:
     """Ready when the default model is loaded; otherwise 503 saying why (and each bundle's state)."""
@@ -61,13 +49,13 @@ async def ready(request: Request, runtime: RuntimeDep) -> Readiness | JSONRespon
                      capacity=pool.capacity, admitted=pool.admitted)
 
 
-@probe("/v2/health/live", operation_id="getOipLiveness",
+@router.get("/v2/health/live", operation_id="getOipLiveness",
                   summary="Liveness (Open Inference Protocol)", response_model=OipLive)
 async def oip_live() -> OipLive:
     return OipLive(live=True)
 
 
-@probe("/v2/health/ready", operation_id="getOipReadiness",
+@router.get("/v2/health/ready", operation_id="getOipReadiness",
                   summary="Readiness (Open Inference Protocol)", response_model=OipReady, responses=_NOT_READY)
 async def oip_ready(request: Request, runtime: RuntimeDep) -> OipReady | JSONResponse:
     ok, why = runtime.store.readiness()
@@ -76,7 +64,7 @@ async def oip_ready(request: Request, runtime: RuntimeDep) -> OipReady | JSONRes
     return OipReady(ready=True)
 
 
-@probe("/v2/models/{name}/ready", operation_id="getOipModelReady",
+@router.get("/v2/models/{name}/ready", operation_id="getOipModelReady",
                   summary="One model's readiness (Open Inference Protocol)", response_model=OipModelReady,
                   responses=problem_responses(404, 503))
 async def oip_model_ready(name: str, request: Request, runtime: RuntimeDep) -> OipModelReady | JSONResponse:

@@ -85,9 +85,10 @@ class _ClosingBoundary:
     async def receive(self) -> Message:
         message = await self._receive()
         if message["type"] == "http.request" and not self.seen:
-            window = self._tail + message.get("body", b"")  # the delimiter may straddle two chunks
-            self.seen = self._delimiter in window
-            self._tail = window[-len(self._delimiter):]
+            body, width = message.get("body", b""), len(self._delimiter)
+            # In the chunk, or straddling it and the one before: only the seam is copied, not the chunk.
+            self.seen = self._delimiter in body or self._delimiter in self._tail + body[: width - 1]
+            self._tail = (self._tail + body)[-width:] if len(body) < width else body[-width:]
         return message
 
 

@@ -61,7 +61,6 @@ class Metrics:
 router = APIRouter(tags=["operations"])
 
 
-@router.head("/metrics", include_in_schema=False)
 @router.get(
     "/metrics",
     operation_id="getMetrics",

@@ -7,7 +7,7 @@ Conventions, used everywhere in app.motion:
 - Quaternions are (w, x, y, z).
 All functions are vectorised over any leading shape (frames, joints, ...). Written here rather than taken
 from scipy's Rotation: these few formulas are all the service needs, and scipy is a third of the serving
-install and a quarter of a second of start-up (the tests check the conversions against scipy's).
+install and slows start-up (README, Performance; the tests check the conversions against scipy's).
 """
 
 from __future__ import annotations

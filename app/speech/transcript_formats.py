@@ -57,8 +57,14 @@ def read_json(document: object) -> Read:
     text = _spoken_text(document) if not words and not notes else None
     if text:
         notes = [f'the transcript holds text ("{text[:40]}") but no word with its own times, so none was used; '
-                 "ask the recogniser for word timestamps (Whisper: word_timestamps=True)"]
+                 f"ask the recogniser for word timestamps{_WORD_TIMES_HINT.get(fmt, '')}"]
     return fmt, words, notes
+
+
+# How each recogniser is asked for word times, where a result with text and an empty word list could be that.
+# A result with no word list at all (Google, Azure, Whisper without "words") is refused by its reader instead.
+_WORD_TIMES_HINT = {"whisper-json": " (Whisper: word_timestamps=True)",
+                    "azure-speech-json": ' ("wordLevelTimestampsEnabled")'}
 
 
 def _spoken_text(document: object, depth: int = 0) -> str | None:

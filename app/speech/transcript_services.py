@@ -258,7 +258,7 @@ def read_azure_fast(document: dict[str, Any]) -> Read:
                 start = _number(item.get("offsetMilliseconds"), f"offsetMilliseconds of {where}", 1e-3)
                 words.append(RawWord(text, start, start + _number(item.get("durationMilliseconds"),
                                                                   f"durationMilliseconds of {where}", 1e-3), where))
-    words, notes = most_words(by_channel) if by_channel else ([], [])
+    words, notes = most_words(by_channel)
     if not words and any(str(p.get("text", "")).strip() for p in phrases):
         raise InvalidTranscript('The Azure fast transcription has no word times; ask for them ("wordLevelTimestampsEnabled").')
     return "azure-speech-json", words, notes
@@ -324,6 +324,4 @@ def read_azure(document: dict[str, Any]) -> Read:
                 continue
             start = _number(offset, f"offset of {where}", TICK)
             words.append(RawWord(text, start, start + _number(duration, f"duration of {where}", TICK), where))
-    if not by_channel:
-        return "azure-speech-json", [], []
     return "azure-speech-json", *most_words(by_channel)

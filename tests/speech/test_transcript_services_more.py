@@ -249,8 +249,9 @@ def test_text_words_with_fractional_times_are_seconds_not_assemblyai_millisecond
 def test_a_result_with_text_but_no_timed_word_says_so(doc: dict) -> None:
     transcript = parse_transcript(json.dumps(doc), duration=2.0)
     assert transcript.words == ()
+    hint = " (Whisper: word_timestamps=True)" if transcript.format == "whisper-json" else ""
     assert transcript.skipped == ('the transcript holds text ("hello world") but no word with its own times, so none '
-                                  "was used; ask the recogniser for word timestamps (Whisper: word_timestamps=True)",)
+                                  f"was used; ask the recogniser for word timestamps{hint}",)
 
 
 def test_silence_transcribed_as_silence_is_no_words_and_no_note() -> None:

@@ -73,6 +73,14 @@ class Unauthorized(GestureError):
     title = "Authentication required"
 
 
+class OriginNotAllowed(GestureError):
+    """A page of another site opened a WebSocket: browsers apply no CORS to WebSockets, so the service checks."""
+
+    status = 403
+    code = "origin-not-allowed"
+    title = "The page's origin is not allowed"
+
+
 class ServiceBusy(GestureError):
     """Every worker is busy and the queue is full; the client should retry after a pause."""
 

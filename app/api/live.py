@@ -13,6 +13,7 @@ import json
 import logging
 import secrets
 from typing import Any, get_args
+from urllib.parse import urlsplit
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, WebSocket, WebSocketDisconnect
@@ -20,7 +21,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import FrameRate, Runtime, query_problems
 from app.encoding import FrameEncoder, event_json, output_fields
-from app.errors import GestureError, InvalidTranscript, OverLimit, ServiceBusy, Unauthorized
+from app.errors import GestureError, InvalidTranscript, OriginNotAllowed, OverLimit, ServiceBusy, Unauthorized
 from app.inference.live import LiveGenerator
 from app.service import SEED_LIMIT, GestureOptions, RobotName, Rotation
 from app.speech.transcripts import END_OVERRUN_TOLERANCE, Word, seconds
@@ -102,6 +103,21 @@ def _describe(allowed: range | tuple[int, ...]) -> str:
     return f"{allowed.start}..{allowed.stop - 1}" if isinstance(allowed, range) else ", ".join(map(str, allowed))
 
 
+def check_origin(headers: Any, allowed: list[str]) -> None:
+    """Only the service's own pages and GESTURE_CORS_ORIGINS may open a session from a browser.
+
+    Browsers send Origin with every WebSocket but apply no CORS to it, so without this check any site a
+    visitor opens could drive the service from their browser. Clients that are not browsers send no Origin.
+    """
+    origin = headers.get("origin")
+    if origin is None or "*" in allowed or origin in allowed:
+        return
+    if urlsplit(origin).netloc.lower() == headers.get("host", "").lower():  # same origin: the viewer
+        return
+    raise OriginNotAllowed(f"pages of {origin[:100]!r} may not open live sessions; add that origin to "
+                           "GESTURE_CORS_ORIGINS, or connect from a client that sends no Origin.")
+
+
 def parse_words(message: dict[str, Any], max_seconds: float) -> list[Word]:
     """A words message's words; a word past the session's longest audio is refused (its frames could never come,
     and the text rows up to it would be made at once)."""
@@ -161,6 +177,7 @@ class LiveSession:
         self.holds_place = True
 
     async def serve(self) -> None:
+        check_origin(self.ws.headers, self.settings.cors_origins)
         options = options_from_query(self.ws.query_params)
         try:
             start = await asyncio.wait_for(self.message(), START_TIMEOUT_SECONDS)

@@ -170,6 +170,31 @@ def test_api_key_by_header_or_start_message(make_client) -> None:  # noqa: ANN00
             assert messages[-1] == {"type": "end", "frame_count": 20, "words": 0}
 
 
+def test_pages_of_other_sites_may_not_open_sessions(make_client) -> None:  # noqa: ANN001
+    def opens(client: TestClient, headers: dict[str, str]) -> bool:
+        with client.websocket_connect("/v1/live", headers=headers) as ws:
+            ws.send_text(json.dumps(START))
+            message = json.loads(ws.receive_text())
+            if message["type"] == "header":
+                return True
+            assert message["status"] == 403 and "GESTURE_CORS_ORIGINS" in message["detail"], message
+            with pytest.raises(WebSocketDisconnect) as closed:
+                ws.receive_text()
+            assert closed.value.code == 1008
+            return False
+
+    closed_to_others: TestClient = make_client()
+    assert not opens(closed_to_others, {"Origin": "https://evil.example"})
+    assert not opens(closed_to_others, {"Origin": "null"})  # a sandboxed frame or a file:// page
+    assert "\ngesture_live_sessions 0.0\n" in closed_to_others.get("/metrics").text  # refused ones took no place
+    assert opens(closed_to_others, {"Origin": "http://testserver"})  # the service's own viewer (Host: testserver)
+    assert opens(closed_to_others, {})  # not a browser
+    listed: TestClient = make_client(cors_origins=["https://app.example"])
+    assert opens(listed, {"Origin": "https://app.example"})
+    assert not opens(listed, {"Origin": "https://evil.example"})
+    assert opens(make_client(cors_origins=["*"]), {"Origin": "https://any.example"})
+
+
 def test_sessions_beyond_the_limit_are_refused_and_counted(make_client) -> None:  # noqa: ANN001
     client: TestClient = make_client(max_live_sessions=1)
     with client.websocket_connect("/v1/live") as first:

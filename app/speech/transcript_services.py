@@ -11,10 +11,8 @@ import math
 from typing import Any
 
 from app.errors import InvalidTranscript
-from app.speech.transcripts import RawWord
+from app.speech.transcripts import RawWord, Read
 from app.speech.transcripts import seconds as _number
-
-Read = tuple[str, list[RawWord], list[str]]
 
 
 def most_words(channels: dict[str, tuple[list[RawWord], list[str]]]) -> tuple[list[RawWord], list[str]]:

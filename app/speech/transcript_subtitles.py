@@ -12,9 +12,7 @@ import html
 import re
 
 from app.errors import InvalidTranscript
-from app.speech.transcripts import RawWord
-
-Read = tuple[str, list[RawWord], list[str]]
+from app.speech.transcripts import RawWord, Read
 
 _TIME = r"(?:(\d+):)?(\d{1,2}):(\d{2})[,.](\d{1,3})"
 _CUE = re.compile(rf"^\s*{_TIME}\s*-->\s*{_TIME}")

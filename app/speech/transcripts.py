@@ -3,8 +3,11 @@
 Formats are detected from the content, not from a file name, because the API receives a form field:
 the service's JSON ``[{"word","start","end"}]``, GENEA 2020 / Google ASR JSON, GENEA 2022/23 TSV, Gentle
 JSON, Whisper / WhisperX JSON, Praat TextGrid (Montreal Forced Aligner), the JSON of AWS Transcribe, Rev.ai,
-Deepgram and AssemblyAI, and word-level SRT / WebVTT. The readers of each format live in
-:mod:`app.speech.transcript_formats`; this module decodes, detects and validates.
+Deepgram and AssemblyAI, and word-level SRT / WebVTT. The readers live beside it: JSON in
+:mod:`app.speech.transcript_formats` (recognisers' own layouts in :mod:`~app.speech.transcript_services`),
+TextGrid and aligner tiers in :mod:`~app.speech.transcript_tiers`, TSV and CTM in
+:mod:`~app.speech.transcript_tables`, SRT and WebVTT in :mod:`~app.speech.transcript_subtitles`; this module
+decodes, detects and validates.
 
 Ordering rule: words may arrive unsorted (ASR results concatenated in any order), so they are sorted by
 start time; but two words that overlap by more than :data:`OVERLAP_TOLERANCE` after sorting are an error,
@@ -53,6 +56,33 @@ class RawWord:
     start: float
     end: float
     where: str
+
+
+# What every reader returns: (format name, words, notes on what was skipped and why).
+Read = tuple[str, list[RawWord], list[str]]
+
+SUPPORTED = (
+    'the service JSON [{"word", "start", "end"}], Google ASR / GENEA 2020 JSON (alternatives[].words[]), '
+    "GENEA 2022/23 TSV (start<TAB>end<TAB>word), Gentle JSON, Whisper / WhisperX / faster-whisper JSON, AWS "
+    "Transcribe, Azure Speech, Rev.ai, Deepgram, AssemblyAI, ElevenLabs, Speechmatics, IBM Watson, Vosk or "
+    "whisper.cpp JSON, a Praat TextGrid (text format) or Montreal "
+    "Forced Aligner JSON, a CTM file (Kaldi, NeMo), or SRT/WebVTT with one word per cue"
+)
+# Interval labels that aligners write for silence rather than for a word.
+# Silence and the aligners' and recognisers' tokens for unknown speech or noise: none is a word the text encoder
+# could read (MFA's "spn", Kaldi's "<unk>", "[noise]").
+SILENCE_LABELS = frozenset({"", "sil", "sp", "<sil>", "<eps>", "<p:>", "#", "spn", "<unk>", "<spn>", "[unk]",
+                             "<noise>", "[noise]", "[laughter]", "<v-noise>"})
+# A plain decimal time: no underscores, hex, "inf" or "nan", which float() would also take. Each digit can be
+# matched one way only (no "\d+\.?\d*"), so a long run of digits costs linear time, not quadratic.
+DECIMAL = re.compile(r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?")
+
+
+def word_text(value: object, what: str) -> str:
+    """A word's text as a reader found it, stripped (Whisper writes " word" with its leading space)."""
+    if not isinstance(value, str):
+        raise InvalidTranscript(f"{what} is {value!r}; the word must be a string.")
+    return value.strip()
 
 
 # Fast speech is 4–6 words a second; twice the fastest, plus a few for fillers, is no real transcript.
@@ -179,11 +209,13 @@ def _read(stripped: str, text: str) -> tuple[str, list[RawWord], list[str]]:
     """(format, words, notes) from the reader the text's first characters and keys point to."""
     from app.speech import transcript_formats as formats
     from app.speech import transcript_subtitles as subtitles
+    from app.speech import transcript_tables as tables
+    from app.speech import transcript_tiers as tiers
 
     if stripped[0] in "[{":
         fmt, raw, skipped = formats.read_json(_load_json(stripped))
-    elif formats.is_textgrid(stripped):
-        fmt, raw, skipped = formats.read_textgrid(stripped)
+    elif tiers.is_textgrid(stripped):
+        fmt, raw, skipped = tiers.read_textgrid(stripped)
     elif stripped.startswith("ooBinaryFile"):
         raise InvalidTranscript(
             "The TextGrid is in Praat's binary format; save it as text (Praat: Save as text file…, or "
@@ -192,7 +224,7 @@ def _read(stripped: str, text: str) -> tuple[str, list[RawWord], list[str]]:
     elif subtitles.is_subtitles(stripped):
         fmt, raw, skipped = subtitles.read_subtitles(stripped)
     else:
-        fmt, raw, skipped = formats.read_tsv(text)
+        fmt, raw, skipped = tables.read_tsv(text)
     return fmt, raw, skipped
 
 

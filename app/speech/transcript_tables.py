@@ -1,0 +1,130 @@
+"""Line-per-word tables: GENEA 2022/23 TSV, Audacity label tracks and CTM (Kaldi, NeMo)."""
+
+from __future__ import annotations
+
+import re
+
+from app.errors import InvalidTranscript
+from app.speech.transcripts import DECIMAL, SILENCE_LABELS, SUPPORTED, RawWord, Read
+from app.speech.transcripts import seconds as _seconds
+
+_COMMA_DECIMAL = re.compile(r"\d+,\d+")
+
+
+def read_tsv(text: str) -> Read:
+    """GENEA 2022/23 TSV: ``start<TAB>end<TAB>word`` per line; a header line and blank lines are tolerated.
+
+    Also read: Audacity label tracks (their spectral-selection lines start with a backslash) and CTM
+    (``recording channel start duration word [confidence ...]``, Kaldi and NeMo), told apart by their first
+    line. Whisper's own TSV (``start end text`` in milliseconds, one phrase a line) is refused: it has no word times.
+    """
+    lines = [(n, line) for n, line in enumerate(text.splitlines(), start=1) if line.strip()]
+    content = [line for _, line in lines if not line.startswith(";;")]
+    if content and _is_whisper_tsv(content):
+        raise InvalidTranscript(
+            "This is Whisper's TSV output: one phrase a line with times in milliseconds, so the words' times are "
+            "unknown. Send Whisper's JSON with word times instead (whisper --word_timestamps True --output_format "
+            "json), or WhisperX JSON.")
+    if content and _is_ctm(content[0]):
+        return _read_ctm(lines)
+    words: list[RawWord] = []
+    notes: list[str] = []
+    seen_content = extra_noted = False
+    for number, line in lines:
+        if line.startswith("\\"):
+            continue  # an Audacity label's spectral selection (low and high frequency), not a word
+        fields = [f.strip() for f in line.rstrip("\t\r\n ").split("\t")] if "\t" in line else line.split(None, 2)
+        if len(fields) >= 2 and all(_COMMA_DECIMAL.fullmatch(f) for f in fields[:2]):
+            raise InvalidTranscript(
+                f'Line {number} of the TSV transcript writes times with a decimal comma ("{fields[0]}"); '
+                "write them with a decimal point, e.g. 1.25."
+            )
+        if len(fields) < 2 or not all(DECIMAL.fullmatch(f) for f in fields[:2]):
+            if (not seen_content and not any(c.isdigit() for c in line) and not _is_float(fields[0])
+                    and ("\t" in line or "start" in line.lower())):
+                seen_content = True  # a header such as "start\tend\tword" (not "nan\tinf\tword")
+                continue
+            if not seen_content and not ("\t" in line and (any(c.isdigit() for c in fields[0]) or _is_float(fields[0]))):
+                raise InvalidTranscript(f"The transcript is not in a known format; send {SUPPORTED}.")
+            raise InvalidTranscript(
+                f'Line {number} of the TSV transcript ("{line.strip()[:60]}") does not start with two times; '
+                f"write start<TAB>end<TAB>word with times in seconds, or send one of {SUPPORTED}."
+            )
+        start, end = (_seconds(f, f"the {which} time on line {number}") for f, which in zip(fields, ("start", "end")))
+        seen_content = True
+        # A tab-separated file's third column is the word; further columns (speaker, confidence) are not.
+        word = (fields[2] if "\t" in line else " ".join(fields[2:])).strip() if len(fields) > 2 else ""
+        rest = word.split()
+        if "\t" not in line and len(rest) == 2 and DECIMAL.fullmatch(rest[1]):  # "start end word confidence"
+            word = rest[0]
+            if not extra_noted:
+                notes.append(f"line {number} ends with a number after the word: read as a confidence and ignored")
+                extra_noted = True
+        if "\t" in line and len(fields) > 3 and not extra_noted:
+            notes.append(f"line {number} has {len(fields)} columns: the word was read from the third, the rest ignored")
+            extra_noted = True
+        if not word:
+            notes.append(f"line {number} has no word and was skipped")
+            continue
+        words.append(RawWord(word, start, end, f"line {number}"))
+    return "genea-tsv", words, notes
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _is_whisper_tsv(lines: list[str]) -> bool:
+    """``start end text`` header, then integer milliseconds and a phrase: ``whisper --output_format tsv``."""
+    if lines[0].strip().lower().split() != ["start", "end", "text"] or len(lines) < 2:
+        return False
+    fields = [f.strip() for f in lines[1].split("\t")]
+    # Integer milliseconds (a phrase, or a time past 100 that seconds would hardly be in a word's first line).
+    return (len(fields) >= 3 and fields[0].isdigit() and fields[1].isdigit()
+            and (" " in fields[2] or int(fields[1]) >= 100))
+
+
+def _is_ctm(line: str) -> bool:
+    """``recording channel start duration word ...``: the third and fourth fields are times, the fifth a word."""
+    fields = line.split()
+    # The recording id is a name (a TSV or label track starts with a time), so the word may be a numeral: "2024".
+    # Some writers separate the fields with tabs; a tab-separated line that starts with a time is a TSV.
+    return (len(fields) >= 5 and bool(DECIMAL.fullmatch(fields[2])) and bool(DECIMAL.fullmatch(fields[3]))
+            and not (DECIMAL.fullmatch(fields[0]) and ("\t" in line or DECIMAL.fullmatch(fields[4]))))
+
+
+def _read_ctm(lines: list[tuple[int, str]]) -> Read:
+    """CTM: one word a line with its start and duration; ``;;`` comment lines are skipped.
+
+    A CTM may hold several recordings or channels (two speakers of a call); the words of the first are read, as
+    one recording's motion is made from one voice, and the others are named in a note.
+    """
+    words: list[RawWord] = []
+    sources: dict[tuple[str, str], int] = {}
+    for number, line in lines:
+        if line.startswith(";;"):
+            continue
+        fields = line.split()
+        if len(fields) < 5:
+            raise InvalidTranscript(f'Line {number} of the CTM file ("{line.strip()[:60]}") does not have the '
+                                    "fields recording, channel, start, duration and word.")
+        for value, what in ((fields[2], "start"), (fields[3], "duration")):
+            if not DECIMAL.fullmatch(value):
+                raise InvalidTranscript(f'The {what} on line {number} of the CTM file is "{value[:40]}"; CTM times '
+                                        "are seconds written with a decimal point, e.g. 1.25.")
+        source = (fields[0], fields[1])
+        sources[source] = sources.get(source, 0) + 1
+        if source != next(iter(sources)):
+            continue
+        where = f"line {number}"
+        start = _seconds(fields[2], f"the start on {where}")
+        if fields[4].lower() not in SILENCE_LABELS:
+            words.append(RawWord(fields[4], start, start + _seconds(fields[3], f"the duration on {where}"), where))
+    first, *others = sources
+    notes = [f"the CTM holds {len(sources)} recordings or channels: words were read from {' '.join(first)}; "
+             + ", ".join(f"{' '.join(o)} ({sources[o]} words)" for o in others[:5]) + " were not"] if others else []
+    return "ctm", words, notes

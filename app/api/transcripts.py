@@ -6,6 +6,7 @@ before it uploads audio; the reader is the one /v1/gestures uses.
 
 from __future__ import annotations
 
+import re
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, Query, Request
@@ -61,10 +62,18 @@ async def read_transcript(
                            words=[{"word": w.word, "start": w.start, "end": w.end} for w in parsed.words])
 
 
+_TIME = re.compile(rb"(?<![\w.])\d+\.\d+(?![\w.])")  # a decimal time standing alone, as TSV and CTM write them
+
+
 def _lines_stripped(body: bytearray) -> bool:
     """A line-based transcript (TSV, CTM, SRT) run into one line, as curl's -d sends a file: several cue arrows,
-    or more tab-separated fields than any one line holds."""
-    return b"\n" not in body and b"\r" not in body and (body.count(b"-->") > 1 or body.count(b"\t") > 5)
+    more tab-separated fields or more times than any one line holds. JSON and TextGrids need no line breaks."""
+    if b"\n" in body or b"\r" in body:
+        return False
+    if body.count(b"-->") > 1 or body.count(b"\t") > 5:
+        return True
+    head = bytes(body[:200]).lstrip()
+    return not head.startswith((b"[", b"{")) and b"ooTextFile" not in head and len(_TIME.findall(body)) > 4
 
 
 def _transcript_part(body: bytes, content_type: str, limit: int) -> bytes | str:

@@ -11,7 +11,7 @@ from typing import Any
 
 from app.errors import InvalidTranscript
 from app.speech import transcript_services as services
-from app.speech.transcript_tiers import read_mfa_json
+from app.speech.transcript_tiers import holds_phrases, read_mfa_json
 from app.speech.transcripts import SILENCE_LABELS, SUPPORTED, RawWord, Read, word_text
 from app.speech.transcripts import seconds as _seconds
 
@@ -72,6 +72,8 @@ def _read_json_layout(document: object) -> Read:
         if not document:
             return "service-json", [], []
         items = _dicts(document, "The top-level list")
+        if all(_vosk_words(item) is not None for item in items):  # Vosk: a result per utterance
+            return _read_vosk([word for item in items for word in _vosk_words(item) or []])
         if all("alternatives" in item for item in items):
             return _read_google(items)
         if all("word" in item for item in items):
@@ -80,9 +82,6 @@ def _read_json_layout(document: object) -> Read:
             return _read_whisper({"segments": items})
         if all("NBest" in item for item in items):  # Azure Speech SDK: one detailed result per utterance
             return services.read_azure({"recognizedPhrases": items})
-        if any(isinstance(item.get("result"), list) for item in items) and all(  # Vosk: a result per utterance,
-                isinstance(item.get("result"), list) or item.get("text") == "" for item in items):  # none if silent
-            return _read_vosk([word for item in items for word in item.get("result", [])])
     elif isinstance(document, dict):
         if isinstance(document.get("response"), dict):  # a long-running recognize operation
             document = document["response"]
@@ -94,8 +93,21 @@ def _read_json_layout(document: object) -> Read:
                            (services.is_whisper_cpp, services.read_whisper_cpp)):
             if test(document):
                 return read(document)
-        if isinstance(document.get("result"), list):  # Vosk / Kaldi recognizer with SetWords(True)
-            return _read_vosk(document["result"])
+        if (vosk := _vosk_words(document)) is not None:  # Vosk / Kaldi recognizer, SetWords(True)
+            return _read_vosk(vosk)
+        if document and set(document) <= {"text", "partial"}:  # text with no times at all
+            raise InvalidTranscript(
+                "The JSON holds only text, no word times. Ask the recogniser for word times (Vosk: SetWords(True); "
+                "Whisper: word_timestamps=True) or align the text to the audio (Montreal Forced Aligner, Gentle, "
+                "WhisperX).")
+        if isinstance(document.get("chunks"), list):  # Hugging Face transformers' speech-recognition pipeline
+            return _read_pipeline_chunks(_dicts(document["chunks"], '"chunks"'))
+        if isinstance(document.get("fragments"), list):  # aeneas sync map
+            return _read_aeneas(_dicts(document["fragments"], '"fragments"'))
+        if "DisplayText" in document and "RecognitionStatus" in document:  # Azure SDK, simple output format
+            raise InvalidTranscript("The Azure Speech result has the text but no word times; ask for the detailed "
+                                    "format with word times (SDK: speech_config.request_word_level_timestamps(); "
+                                    "REST: format=detailed&wordLevelTimestamps=true).")
         if isinstance(document.get("tiers"), dict):
             return read_mfa_json(document["tiers"])
         if isinstance(document.get("results"), dict):  # Google v2 batchRecognize: results by audio URI
@@ -138,6 +150,55 @@ def _read_vosk(items: object) -> Read:
     return "vosk-json", known, notes
 
 
+def _vosk_words(item: dict[str, Any]) -> list[Any] | None:
+    """The words of one Vosk result: "result" (SetWords), that of the best alternative (SetMaxAlternatives), none
+    for silence ({"text": ""}); None if the item is not Vosk's."""
+    if isinstance(item.get("result"), list):
+        return item["result"]
+    alternatives = item.get("alternatives")
+    if isinstance(alternatives, list) and alternatives and isinstance(alternatives[0], dict):
+        result = alternatives[0].get("result")
+        return result if isinstance(result, list) else None
+    text = item.get("text", item.get("partial"))
+    return [] if item and set(item) <= {"text", "partial"} and isinstance(text, str) and not text.strip() else None
+
+
+def _read_pipeline_chunks(chunks: list[dict[str, Any]]) -> Read:
+    """transformers' pipeline("automatic-speech-recognition", return_timestamps="word"): chunks[] of
+    {"text", "timestamp": [start, end]}; the end of the last chunk may be null."""
+    words: list[RawWord] = []
+    notes: list[str] = []
+    for c, chunk in enumerate(chunks):
+        where = f"chunk {c}"
+        text, span = word_text(chunk.get("text", ""), f'"text" of {where}'), chunk.get("timestamp")
+        if not (isinstance(span, list) and len(span) == 2):
+            raise InvalidTranscript(f'{where} of the pipeline output has no "timestamp": [start, end]; run the '
+                                    'pipeline with return_timestamps="word".')
+        if _untimed(span[0]) or _untimed(span[1]):
+            notes.append(f'"{text[:40]}" ({where}) has no end time and was skipped')
+        elif text:
+            words.append(RawWord(text, _seconds(span[0], f"start of {where}"), _seconds(span[1], f"end of {where}"), where))
+    if holds_phrases([(w.start, w.end, w.word) for w in words]):
+        raise InvalidTranscript('The pipeline output times phrases, not words; run it with return_timestamps="word".')
+    return "transformers-chunks", words, notes
+
+
+def _read_aeneas(fragments: list[dict[str, Any]]) -> Read:
+    """aeneas sync map: fragments[] of {"begin", "end", "lines": [text]} (times as strings of seconds)."""
+    words = []
+    for f, fragment in enumerate(fragments):
+        where = f"fragment {f}"
+        lines = fragment.get("lines", [])
+        text = " ".join(word_text(line, f"a line of {where}") for line in lines) if isinstance(lines, list) else ""
+        if text:
+            words.append(RawWord(text, _seconds(fragment.get("begin"), f"begin of {where}"),
+                                 _seconds(fragment.get("end"), f"end of {where}"), where))
+    if holds_phrases([(w.start, w.end, w.word) for w in words]):
+        raise InvalidTranscript("The aeneas sync map times phrases, not words; synchronise one word a line "
+                                "(aeneas's word-level task: one word per line of the text file).")
+    return "aeneas-json", words, []
+
+
 def _read_google(results: list[dict[str, Any]]) -> Read:
     notes: list[str] = []
     if not results:
@@ -150,8 +211,11 @@ def _read_google(results: list[dict[str, Any]]) -> Read:
         # With diarisation Google repeats every word, with speaker tags, in the final result.
         chosen = results[-1:]
         notes.append("speaker diarisation found: only the final result, which repeats all words, was used")
-    words: list[RawWord] = []
+    by_channel: dict[str, tuple[list[RawWord], list[str]]] = {}
+    timed = False
     for r, result in enumerate(chosen):
+        # Each channel of a multichannel recording (enableSeparateRecognitionPerChannel) has its own results.
+        words, channel_notes = by_channel.setdefault(str(result.get("channelTag", 1)), ([], []))
         alternatives = _dicts(result.get("alternatives", []), f'"alternatives" of result {r}')
         if not alternatives:
             continue
@@ -159,18 +223,21 @@ def _read_google(results: list[dict[str, Any]]) -> Read:
         for w, item in enumerate(_dicts(alternatives[0].get("words", []), f'"words" of result {r}')):
             where = f"result {r} word {w}"
             word = word_text(item.get("word", ""), f'"word" of {where}')
-            # Protobuf JSON leaves out fields equal to zero, so a missing time is 0 s.
+            # Protobuf JSON leaves out fields equal to zero, so a missing time is 0 s; a result in which no
+            # word has either time was made without word times (only "confidence", say).
+            timed = timed or any(k in item for k in _GOOGLE_START + _GOOGLE_END)
             start = _seconds(next((item[k] for k in _GOOGLE_START if k in item), 0.0), f"start of {where}")
             end = _seconds(next((item[k] for k in _GOOGLE_END if k in item), 0.0), f"end of {where}")
             if not word:
-                notes.append(f"{where} is empty and was skipped")
+                channel_notes.append(f"{where} is empty and was skipped")
                 continue
             words.append(RawWord(word, start, end, where))
-    if not words and any(isinstance(a, dict) and str(a.get("transcript", "")).strip()
-                         for result in chosen for a in result.get("alternatives", []) or []):
+    words, channel_notes = services.most_words(by_channel)
+    if not timed and (words or any(isinstance(a, dict) and str(a.get("transcript", "")).strip()
+                                   for result in chosen for a in result.get("alternatives", []) or [])):
         raise InvalidTranscript("The Google Speech-to-Text result has the text but no word times; ask for them "
                                 '(v1: "enableWordTimeOffsets": true in the config; v2: features.enableWordTimeOffsets).')
-    return "google-asr-json", words, notes
+    return "google-asr-json", words, notes + channel_notes
 
 
 def _google_v2_results(files: dict[str, Any]) -> list[dict[str, Any]]:

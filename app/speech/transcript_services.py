@@ -11,18 +11,20 @@ import math
 from typing import Any
 
 from app.errors import InvalidTranscript
-from app.speech.transcripts import RawWord, Read
+from app.speech.transcripts import RawWord, Read, is_phrase
 from app.speech.transcripts import seconds as _number
 
 
-def most_words(channels: dict[str, tuple[list[RawWord], list[str]]]) -> tuple[list[RawWord], list[str]]:
-    """The words and notes of the channel with the most words (the first of equals), and a note if there are several."""
+def most_words(channels: dict[str, tuple[list[RawWord], list[str]]],
+               kind: str = "channel") -> tuple[list[RawWord], list[str]]:
+    """The words and notes of the channel (or speaker: `kind`) with the most words (the first of equals), and a
+    note if there are several."""
     if not channels:
         return [], []
     channel = max(channels, key=lambda c: len(channels[c][0]))  # dicts keep order: the first of equals
     words, notes = channels[channel]
     if len(channels) > 1:
-        notes = [f"{len(channels)} channels found: words were read from channel {channel[:20]}, the one with the "
+        notes = [f"{len(channels)} {kind}s found: words were read from {kind} {channel[:20]}, the one with the "
                  "most words", *notes]
     return words, notes
 
@@ -275,7 +277,7 @@ def read_whisper_cpp(document: dict[str, Any]) -> Read:
         text, offsets, where = str(segment.get("text", "")).strip(), segment.get("offsets"), f"segment {s}"
         if not text:
             continue
-        if len(text.split()) > 1:
+        if is_phrase(text):
             raise InvalidTranscript(f'whisper.cpp segment {s} ("{text[:40]}") times a phrase, not a word; run whisper.cpp '
                                     "with --max-len 1 --split-on-word (-ml 1 -sow) so each segment is one word.")
         if not isinstance(offsets, dict):

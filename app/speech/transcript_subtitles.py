@@ -12,7 +12,7 @@ import html
 import re
 
 from app.errors import InvalidTranscript
-from app.speech.transcripts import RawWord, Read
+from app.speech.transcripts import RawWord, Read, is_phrase
 
 _TIME = r"(?:(\d+):)?(\d{1,2}):(\d{2})[,.](\d{1,3})"
 _CUE = re.compile(rf"^\s*{_TIME}\s*-->\s*{_TIME}")
@@ -72,6 +72,7 @@ def read_subtitles(text: str) -> Read:
     highlight = not karaoke and text.count("<u>") * 2 > text.count("-->") > 0
     words: list[RawWord] = []
     repeats = sounds = blanks = 0
+    shown: set[str] = set()  # the lines of the last karaoke cue with text
     for number, line in enumerate(lines, start=1):
         match = _CUE.match(line)
         if not match:
@@ -90,10 +91,16 @@ def read_subtitles(text: str) -> Read:
             body.append(following)
         if karaoke:
             timed = [part for part in body if _INLINE_TIME.search(part)]
+            # A new line of one word has no inline time: it is said from the cue's start to its end. A line
+            # that the cue before showed is a repeat.
+            single = [plain for part in body if not _INLINE_TIME.search(part) and (plain := _plain(part))
+                      and plain not in shown and not is_phrase(plain)]
             if timed:
                 words += _karaoke_words(" ".join(timed), start, end, number)
-            elif _plain(" ".join(body)):
+            words += [RawWord(word, start, end, f"cue at line {number}") for word in single]
+            if not (timed or single) and _plain(" ".join(body)):
                 repeats += 1
+            shown = {plain for part in body if (plain := _plain(part))} or shown
             continue
         raw = " ".join(body)
         underlined = _UNDERLINED.search(raw) if highlight else None
@@ -107,7 +114,7 @@ def read_subtitles(text: str) -> Read:
         if _SOUND.fullmatch(cue_text):
             sounds += 1
             continue
-        if len(cue_text.split()) > 1:
+        if is_phrase(cue_text):
             if highlight and not underlined:
                 repeats += 1  # a gap between two highlighted words: the line again, nothing underlined
                 continue

@@ -1,12 +1,20 @@
-"""Line-per-word tables: GENEA 2022/23 TSV, Audacity label tracks and CTM (Kaldi, NeMo)."""
+"""Line-per-word tables: GENEA 2022/23 TSV, Audacity label tracks, CTM (Kaldi, NeMo) and Montreal Forced
+Aligner's CSV. Tables that time phrases, ids or nothing at all are refused with what to send instead."""
 
 from __future__ import annotations
 
+import csv
 import re
 
 from app.errors import InvalidTranscript
-from app.speech.transcripts import DECIMAL, SILENCE_LABELS, SUPPORTED, RawWord, Read
+from app.speech.transcript_services import most_words
+from app.speech.transcript_tiers import holds_phrases
+from app.speech.transcripts import DECIMAL, SILENCE_LABELS, SUPPORTED, RawWord, Read, is_phrase
 from app.speech.transcripts import seconds as _seconds
+
+# aeneas's plain TSV names each fragment by an id ("f000001") where a word would be.
+_FRAGMENT_ID = re.compile(r"f\d{6}")
+_TIMEISH = re.compile(r"\d[.:,]\d")  # 1.25, 00:01, 1,25: a line with none of these holds no time
 
 _COMMA_DECIMAL = re.compile(r"\d+,\d+")
 
@@ -25,8 +33,20 @@ def read_tsv(text: str) -> Read:
             "This is Whisper's TSV output: one phrase a line with times in milliseconds, so the words' times are "
             "unknown. Send Whisper's JSON with word times instead (whisper --word_timestamps True --output_format "
             "json), or WhisperX JSON.")
+    if content and content[0].replace(" ", "").lower().startswith("begin,end,label"):
+        return _read_mfa_csv(content)
     if content and _is_ctm(content[0]):
         return _read_ctm(lines)
+    if content and _is_elan(content[0]):
+        raise InvalidTranscript(
+            "This looks like ELAN's tab-delimited export, with a tier name before the times. Export the word tier "
+            "with only its begin time, end time and annotation, times in ss.msec (File > Export As > Tab-delimited "
+            "Text), and send that: start<TAB>end<TAB>word.")
+    if content and not any("\t" in line or _TIMEISH.search(line) for line in content):
+        raise InvalidTranscript(
+            f'The transcript is text without times ("{content[0].strip()[:40]}"). The words\' times are needed: '
+            "align the text to the audio (Montreal Forced Aligner, Gentle, WhisperX) or ask the recogniser for "
+            f"word timestamps, and send the result: {SUPPORTED}.")
     words: list[RawWord] = []
     notes: list[str] = []
     seen_content = extra_noted = False
@@ -67,6 +87,14 @@ def read_tsv(text: str) -> Read:
             notes.append(f"line {number} has no word and was skipped")
             continue
         words.append(RawWord(word, start, end, f"line {number}"))
+    if words and all(_FRAGMENT_ID.fullmatch(w.word) for w in words):
+        raise InvalidTranscript("The third column holds aeneas's fragment ids (f000001), not words; send aeneas's "
+                                "JSON sync map (os_task_file_format=json), which holds each fragment's text.")
+    if holds_phrases([(w.start, w.end, w.word) for w in words]):
+        example = next(w.word for w in words if is_phrase(w.word))
+        raise InvalidTranscript(f'The lines of the transcript time whole phrases ("{example[:40]}"), not single '
+                                "words, so the words' times are unknown. Align the audio for word times (Montreal "
+                                "Forced Aligner, WebMAUS, Gentle) and send one word a line.")
     return "genea-tsv", words, notes
 
 
@@ -94,7 +122,38 @@ def _is_ctm(line: str) -> bool:
     # The recording id is a name (a TSV or label track starts with a time), so the word may be a numeral: "2024".
     # Some writers separate the fields with tabs; a tab-separated line that starts with a time is a TSV.
     return (len(fields) >= 5 and bool(DECIMAL.fullmatch(fields[2])) and bool(DECIMAL.fullmatch(fields[3]))
+            and not re.fullmatch(r"\d*\.\d+", fields[1])  # a channel is 1, A...; a time here is ELAN's begin
             and not (DECIMAL.fullmatch(fields[0]) and ("\t" in line or DECIMAL.fullmatch(fields[4]))))
+
+
+def _is_elan(line: str) -> bool:
+    """``tier<TAB>[participant<TAB>]begin<TAB>end<TAB>...``: a name first, then times (ELAN's export)."""
+    fields = [f.strip() for f in line.split("\t")]
+    return len(fields) >= 4 and not DECIMAL.fullmatch(fields[0]) and sum(bool(DECIMAL.fullmatch(f)) for f in fields[1:]) >= 2
+
+
+def _read_mfa_csv(lines: list[str]) -> Read:
+    """Montreal Forced Aligner's ``--output_format csv``: Begin,End,Label,Type,Speaker; the rows of type words,
+    of the speaker with the most words."""
+    rows = list(csv.reader(lines))
+    header = [name.strip().lower() for name in rows[0]]
+    column = {name: header.index(name) for name in ("begin", "end", "label", "type", "speaker") if name in header}
+    by_speaker: dict[str, tuple[list[RawWord], list[str]]] = {}
+    for number, row in enumerate(rows[1:], start=2):
+        if len(row) < len(header):
+            raise InvalidTranscript(f"Line {number} of the aligner's CSV has {len(row)} fields, fewer than its header's "
+                                    f"{len(header)}; send the file as the aligner wrote it.")
+        if "type" in column and row[column["type"]].strip().lower() not in ("words", "word"):
+            continue
+        label = row[column["label"]].strip()
+        if label.lower() in SILENCE_LABELS:
+            continue
+        where = f"line {number}"
+        speaker = row[column["speaker"]].strip() if "speaker" in column else ""
+        by_speaker.setdefault(speaker, ([], []))[0].append(RawWord(
+            label, _seconds(row[column["begin"]].strip(), f"the begin on {where}"),
+            _seconds(row[column["end"]].strip(), f"the end on {where}"), where))
+    return "mfa-csv", *most_words(by_speaker, "speaker")
 
 
 def _read_ctm(lines: list[tuple[int, str]]) -> Read:

@@ -9,7 +9,7 @@ import re
 from typing import Any
 
 from app.errors import InvalidTranscript
-from app.speech.transcripts import DECIMAL, SILENCE_LABELS, RawWord, Read, word_text
+from app.speech.transcripts import DECIMAL, SILENCE_LABELS, RawWord, Read, is_phrase, word_text
 from app.speech.transcripts import seconds as _seconds
 
 
@@ -56,7 +56,7 @@ def word_tier(tiers: list[tuple[str, Any]]) -> tuple[str, Any]:
 def holds_phrases(intervals: list[tuple[float, float, str]]) -> bool:
     """Most labelled intervals hold several words (a word tier may have the odd "New York")."""
     labels = [label for _, _, label in intervals if label.strip().lower() not in SILENCE_LABELS]
-    return bool(labels) and sum(len(label.split()) > 1 for label in labels) * 2 > len(labels)
+    return bool(labels) and sum(is_phrase(label) for label in labels) * 2 > len(labels)
 
 
 def is_textgrid(text: str) -> bool:
@@ -160,7 +160,7 @@ def read_textgrid(text: str) -> Read:
         single = [(n, i) for n, i in tiers if not holds_phrases(i) and not is_phone_tier(n) and
                   any(label.strip().lower() not in SILENCE_LABELS for _, _, label in i)]
         if not single:
-            example = next(label.strip() for _, _, label in intervals if len(label.split()) > 1)
+            example = next(label.strip() for _, _, label in intervals if is_phrase(label))
             raise InvalidTranscript(
                 f'Tier "{name}" of the TextGrid times whole phrases ("{example[:40]}"), not single words, so the words\' '
                 "times are unknown. Align the audio for a word tier (Montreal Forced Aligner, WebMAUS, Gentle).")
@@ -177,4 +177,6 @@ def read_textgrid(text: str) -> Read:
                      for xmin, _, label in intervals)
     if unreadable:
         notes.append(f"{unreadable} intervals of tier \"{name}\" start at a time too large to read and were skipped")
+    elif not words:
+        notes.append(f'tier "{name}" holds no word, so the motion follows the audio alone')
     return "textgrid", words, notes

@@ -65,8 +65,9 @@ SUPPORTED = (
     'the service JSON [{"word", "start", "end"}], Google ASR / GENEA 2020 JSON (alternatives[].words[]), '
     "GENEA 2022/23 TSV (start<TAB>end<TAB>word), Gentle JSON, Whisper / WhisperX / faster-whisper JSON, AWS "
     "Transcribe, Azure Speech, Rev.ai, Deepgram, AssemblyAI, ElevenLabs, Speechmatics, IBM Watson, Vosk or "
-    "whisper.cpp JSON, a Praat TextGrid (text format) or Montreal "
-    "Forced Aligner JSON, a CTM file (Kaldi, NeMo), or SRT/WebVTT with one word per cue"
+    "whisper.cpp JSON, the chunks of a transformers speech-recognition pipeline (return_timestamps=\"word\"), an "
+    "aeneas sync map, a Praat TextGrid (text format) or Montreal Forced Aligner JSON or CSV, a CTM file (Kaldi, "
+    "NeMo), or SRT/WebVTT with one word per cue"
 )
 # Interval labels that aligners write for silence rather than for a word.
 # Silence and the aligners' and recognisers' tokens for unknown speech or noise: none is a word the text encoder
@@ -83,6 +84,17 @@ def word_text(value: object, what: str) -> str:
     if not isinstance(value, str):
         raise InvalidTranscript(f"{what} is {value!r}; the word must be a string.")
     return value.strip()
+
+
+# Chinese and Japanese write no spaces between words, and their words are one to a few characters long (a
+# katakana loanword may take seven), so a label of more is a phrase.
+_UNSPACED = re.compile(r"[\u3040-\u30ff\u3400-\u4dbf\u4e00-\u9fff\uf900-\ufaff]")
+MAX_UNSPACED_WORD = 8
+
+
+def is_phrase(label: str) -> bool:
+    """Several words under one time span: spaces between them, or a run of Chinese or Japanese too long for one."""
+    return len(label.split()) > 1 or len(_UNSPACED.findall(label)) > MAX_UNSPACED_WORD
 
 
 # Fast speech is 4–6 words a second; twice the fastest, plus a few for fillers, is no real transcript.
@@ -216,6 +228,12 @@ def _read(stripped: str, text: str) -> tuple[str, list[RawWord], list[str]]:
         fmt, raw, skipped = formats.read_json(_load_json(stripped))
     elif tiers.is_textgrid(stripped):
         fmt, raw, skipped = tiers.read_textgrid(stripped)
+    elif stripped.startswith("<"):
+        elan = "ANNOTATION_DOCUMENT" in stripped[:1000]
+        raise InvalidTranscript(
+            "This is an ELAN .eaf file; export its word tier as tab-delimited text with only the begin time, end "
+            "time and annotation, times in ss.msec (File > Export As > Tab-delimited Text), and send that."
+            if elan else f"The transcript is XML, which is not one of the formats read; send {SUPPORTED}.")
     elif stripped.startswith("ooBinaryFile"):
         raise InvalidTranscript(
             "The TextGrid is in Praat's binary format; save it as text (Praat: Save as text file…, or "

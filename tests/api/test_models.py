@@ -3,6 +3,7 @@ viewer's page, assets and example."""
 
 from __future__ import annotations
 
+import json
 import httpx
 
 from app.motion.bvh import read_bvh
@@ -34,6 +35,14 @@ def test_transcripts_are_read_as_the_gestures_endpoint_reads_them(http: httpx.Cl
     assert "--data-binary" in assert_problem(flattened, 422, "invalid-transcript")["detail"]
     kept = http.post("/v1/transcripts", content=words_tsv(3, 2.0), headers=form)  # curl --data-binary @words.tsv
     assert kept.status_code == 200 and len(kept.json()["words"]) == 3
+    ctm = "".join(f"utt1 A {0.3 + 0.5 * i:.2f} 0.40 w{i}\n" for i in range(4))  # spaces, not tabs, between fields
+    spaced = "".join(f"{0.3 + 0.5 * i:.2f} {0.7 + 0.5 * i:.2f} w{i}\n" for i in range(4))
+    for lines in (ctm, spaced):
+        flattened = http.post("/v1/transcripts", content=lines.replace("\n", ""), headers=form)
+        assert "--data-binary" in assert_problem(flattened, 422, "invalid-transcript")["detail"]
+        assert len(http.post("/v1/transcripts", content=lines, headers=form).json()["words"]) == 4
+    one_line_json = json.dumps([{"word": f"w{i}", "start": 0.5 * i, "end": 0.5 * i + 0.4} for i in range(4)])
+    assert len(http.post("/v1/transcripts", content=one_line_json, headers=form).json()["words"]) == 4
 
 
 def test_the_viewer_its_assets_and_the_example_are_served(http: httpx.Client) -> None:

@@ -120,8 +120,10 @@ def test_tsv_bad_line_names_its_number() -> None:
 
 
 def test_tsv_plain_prose_is_not_a_transcript() -> None:
-    with pytest.raises(InvalidTranscript, match="not in a known format"):
+    with pytest.raises(InvalidTranscript, match=r'text without times \("hello this is just text"\).*align the text'):
         parse_transcript("hello this is just text")
+    with pytest.raises(InvalidTranscript, match="not in a known format"):  # a time somewhere: not plain text
+        parse_transcript("hello at 1.5 seconds")
 
 
 def test_tsv_line_without_word_is_skipped_with_note() -> None:

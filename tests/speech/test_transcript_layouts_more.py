@@ -1,0 +1,171 @@
+"""Layouts real tools write that were read wrongly or refused without saying why: Google without word times and
+with channels, Vosk with alternatives and on silence, transformers' pipeline chunks, aeneas, MFA's CSV, ELAN
+exports, YouTube's one-word caption lines, phrases in tables and in Chinese, plain text, and XML."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from app.errors import InvalidTranscript
+from app.speech.transcripts import Transcript, is_phrase, parse_transcript
+
+EXPECTED = [("hello", 0.3, 0.756), ("and", 0.817, 1.182), ("welcome", 1.242, 1.793)]
+
+
+def spans(transcript: Transcript) -> list[tuple[str, float, float]]:
+    return [(w.word, round(w.start, 6), round(w.end, 6)) for w in transcript.words]
+
+
+def google_words(channel: int | None = None, timed: bool = True) -> dict[str, object]:
+    words = [{"word": w, **({"startTime": f"{s}s", "endTime": f"{e}s"} if timed else {}), "confidence": 0.9}
+             for w, s, e in EXPECTED]
+    result: dict[str, object] = {"alternatives": [{"transcript": "hello and welcome", "words": words}]}
+    return result | ({"channelTag": channel} if channel is not None else {})
+
+
+def test_google_words_without_any_time_are_refused_not_put_at_zero() -> None:
+    with pytest.raises(InvalidTranscript, match="enableWordTimeOffsets"):
+        parse_transcript(json.dumps({"results": [google_words(timed=False)]}), duration=2.0)
+    first_at_zero = {"results": [{"alternatives": [{"words": [{"word": "so", "endTime": "0.2s"}]}]}]}
+    assert spans(parse_transcript(json.dumps(first_at_zero), duration=2.0)) == [("so", 0.0, 0.2)]  # protobuf's 0
+
+
+def test_google_channels_are_read_from_the_one_with_most_words() -> None:
+    quiet = {"alternatives": [{"words": [{"word": "mm", "startTime": "0.4s", "endTime": "0.6s"}]}], "channelTag": 2}
+    transcript = parse_transcript(json.dumps({"results": [google_words(1), quiet]}), duration=2.0)
+    assert spans(transcript) == EXPECTED
+    assert transcript.skipped == ("2 channels found: words were read from channel 1, the one with the most words",)
+
+
+def test_vosk_alternatives_silence_and_text_alone() -> None:
+    result = [{"word": w, "start": s, "end": e, "conf": 1.0} for w, s, e in EXPECTED]
+    best = {"alternatives": [{"confidence": 300.1, "result": result, "text": "hello and welcome"},
+                             {"confidence": 290.0, "result": result[:1], "text": "hello"}]}
+    for doc in (best, [best, {"text": ""}]):
+        transcript = parse_transcript(json.dumps(doc), duration=2.0)
+        assert transcript.format == "vosk-json" and spans(transcript) == EXPECTED
+    silence = parse_transcript(json.dumps({"text": ""}), duration=2.0)
+    assert (silence.format, silence.words, silence.skipped) == ("vosk-json", (), ())
+    assert parse_transcript(json.dumps([{"text": ""}, {"text": ""}]), duration=2.0).words == ()
+    with pytest.raises(InvalidTranscript, match=r"only text, no word times.*SetWords\(True\)"):
+        parse_transcript(json.dumps({"text": "hello and welcome"}), duration=2.0)
+
+
+def test_transformers_pipeline_chunks() -> None:
+    chunks = [{"text": f" {w}", "timestamp": [s, e]} for w, s, e in EXPECTED]
+    doc = {"text": " hello and welcome", "chunks": [*chunks, {"text": " again", "timestamp": [1.8, None]}]}
+    transcript = parse_transcript(json.dumps(doc), duration=2.0)
+    assert transcript.format == "transformers-chunks" and spans(transcript) == EXPECTED
+    assert transcript.skipped == ('"again" (chunk 3) has no end time and was skipped',)
+    phrases = {"chunks": [{"text": " hello and welcome", "timestamp": [0.3, 1.8]}]}  # return_timestamps=True
+    with pytest.raises(InvalidTranscript, match='return_timestamps="word"'):
+        parse_transcript(json.dumps(phrases), duration=2.0)
+
+
+def test_aeneas_sync_map_and_its_tsv_of_ids() -> None:
+    fragments = [{"begin": f"{s:.3f}", "end": f"{e:.3f}", "id": f"f{i:06d}", "language": "eng", "lines": [w],
+                  "children": []} for i, (w, s, e) in enumerate(EXPECTED)]
+    transcript = parse_transcript(json.dumps({"fragments": fragments}), duration=2.0)
+    assert transcript.format == "aeneas-json" and spans(transcript) == EXPECTED
+    with pytest.raises(InvalidTranscript, match="aeneas's fragment ids"):
+        parse_transcript("".join(f"{s:.3f}\t{e:.3f}\tf{i:06d}\n" for i, (_, s, e) in enumerate(EXPECTED)))
+    sentences = [{"begin": "0.300", "end": "1.793", "lines": ["hello and welcome"]}]
+    with pytest.raises(InvalidTranscript, match="times phrases"):
+        parse_transcript(json.dumps({"fragments": sentences}), duration=2.0)
+
+
+def test_mfa_csv_reads_the_words_of_the_speaker_with_most() -> None:
+    rows = [f"{s},{e},{w},words,anna" for w, s, e in EXPECTED] + ["0.3,0.4,HH,phones,anna", "1.9,1.95,oh,words,ben",
+                                                                   "1.8,1.9,,words,anna"]
+    transcript = parse_transcript("Begin,End,Label,Type,Speaker\r\n" + "\r\n".join(rows) + "\r\n", duration=2.0)
+    assert transcript.format == "mfa-csv" and spans(transcript) == EXPECTED
+    assert transcript.skipped == ("2 speakers found: words were read from speaker anna, the one with the most words",)
+
+
+@pytest.mark.parametrize("line", ["words\t{s}\t{e}\t0.456\t{w}", "words\t\t{s}\t{e}\t{w}", "words\t{s}\t{e}\t{w}"])
+def test_elan_tab_delimited_exports_are_refused_with_the_export_that_reads(line: str) -> None:
+    text = "".join(line.format(w=w, s=s, e=e) + "\n" for w, s, e in EXPECTED)
+    with pytest.raises(InvalidTranscript, match="ELAN's tab-delimited export"):
+        parse_transcript(text, duration=2.0)
+
+
+def test_elan_eaf_and_other_xml_say_what_to_send() -> None:
+    eaf = '<?xml version="1.0" encoding="UTF-8"?>\n<ANNOTATION_DOCUMENT FORMAT="3.0"><HEADER/></ANNOTATION_DOCUMENT>'
+    with pytest.raises(InvalidTranscript, match=r"ELAN \.eaf file; export its word tier"):
+        parse_transcript(eaf)
+    with pytest.raises(InvalidTranscript, match="is XML"):
+        parse_transcript("<transcript><w t='0.3'>hello</w></transcript>")
+
+
+def test_a_youtube_caption_line_of_one_word_is_read() -> None:
+    vtt = """WEBVTT
+Kind: captions
+Language: en
+
+00:00:00.300 --> 00:00:02.190 align:start position:0%
+ 
+hello<00:00:00.817><c> and</c><00:00:01.242><c> welcome</c>
+
+00:00:02.190 --> 00:00:02.200 align:start position:0%
+hello and welcome
+ 
+
+00:00:02.200 --> 00:00:03.700 align:start position:0%
+hello and welcome
+speaking
+
+00:00:03.700 --> 00:00:03.710 align:start position:0%
+speaking
+ 
+"""
+    transcript = parse_transcript(vtt, duration=4.0)
+    assert [w.word for w in transcript.words] == ["hello", "and", "welcome", "speaking"]
+    assert spans(transcript)[-1] == ("speaking", 2.2, 3.7)
+    assert "2 cues without word times (repeats of a line shown before) were skipped" in transcript.skipped
+
+
+def test_phrases_in_tables_and_chinese_subtitles_are_refused() -> None:
+    with pytest.raises(InvalidTranscript, match=r'time whole phrases \("hello and welcome"\)'):
+        parse_transcript("0.300000\t2.000000\thello and welcome\n2.200000\t7.245000\tthis service moves its hands\n")
+    srt = "1\n00:00:00,300 --> 00:00:03,500\n大家好欢迎收看今天的节目\n\n2\n00:00:03,600 --> 00:00:07,000\n我们今天来聊一聊手势生成\n"
+    with pytest.raises(InvalidTranscript, match="time whole phrases"):
+        parse_transcript(srt, duration=8.0)
+    words = parse_transcript("0.3\t0.6\t你好\n0.6\t1.2\t欢迎\n1.2\t1.9\tコンピューター\n", duration=2.0)
+    assert [w.word for w in words.words] == ["你好", "欢迎", "コンピューター"]  # words of a few characters are words
+    assert is_phrase("hello world") and is_phrase("大家好欢迎收看今天的节目") and not is_phrase("インターネット")
+
+
+def test_the_word_tier_without_words_says_so() -> None:
+    grid = """File type = "ooTextFile"
+Object class = "TextGrid"
+
+xmin = 0
+xmax = 2
+tiers? <exists>
+size = 2
+item []:
+    item [1]:
+        class = "IntervalTier"
+        name = "words"
+        xmin = 0
+        xmax = 2
+        intervals: size = 1
+        intervals [1]:
+            xmin = 0
+            xmax = 2
+            text = ""
+    item [2]:
+        class = "IntervalTier"
+        name = "phones"
+        xmin = 0
+        xmax = 2
+        intervals: size = 1
+        intervals [1]:
+            xmin = 0
+            xmax = 2
+            text = "sil"
+"""
+    transcript = parse_transcript(grid, duration=2.0)
+    assert transcript.words == () and 'tier "words" holds no word, so the motion follows the audio alone' in transcript.skipped

@@ -131,6 +131,7 @@ class Rendered:
     headers: dict[str, str]
     body: bytes | None = None
     chunks: AsyncIterator[bytes] | None = None
+    transcript: dict[str, Any] | None = None  # what was read from it: format, words, skipped (describe())
 
 
 @dataclass
@@ -211,7 +212,7 @@ class GestureService:
             body = b"".join([encode(header), *(encode(obj) for batch in events for obj in batch)])
             if should_stop():
                 raise Cancelled("The request was cancelled before its motion was complete.")
-            return Rendered(MEDIA_TYPES[options.format], headers, body=body)
+            return Rendered(MEDIA_TYPES[options.format], headers, body=body, transcript=header["transcript"])
         prepared = self.prepare(audio, transcript, options)
         if should_stop():
             raise Cancelled("The request was cancelled before generation started.")
@@ -231,7 +232,7 @@ class GestureService:
             if options.positions:
                 doc["positions"] = [f["positions"] for f in encoded]
             body = dumps(doc).encode()
-        return Rendered(MEDIA_TYPES[options.format], headers, body=body)
+        return Rendered(MEDIA_TYPES[options.format], headers, body=body, transcript=prepared.describe()["transcript"])
 
     async def render(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions,
                      should_stop: Callable[[], bool] = lambda: False, ticket: Ticket | None = None) -> Rendered:

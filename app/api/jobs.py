@@ -54,7 +54,8 @@ def job_view(job: Job) -> JobView:
               "seed": i.seed, "attempts": i.attempts, "started": i.started, "finished": i.finished,
               "error": i.error, "result": f"{base}/items/{quote(i.name)}" if i.status == "succeeded" else None,
               "note": None if i.has_transcript else "No transcript part named like this audio: the item runs on "
-                                                      "the silence vector."}
+                                                      "the silence vector.",
+              "transcript_read": i.transcript_read if i.status == "succeeded" else None}
              for i in job.items]
     return JobView(id=job.id, status=job.status, created=job.created, started=job.started, finished=job.finished,
                    options=job.options, counts=job.counts(), items=items,  # type: ignore[arg-type]
@@ -210,8 +211,17 @@ async def delete_job(job_id: str, jobs: JobsDep, owner: OwnerDep) -> Response:
 async def get_job_item(job_id: str, name: str, jobs: JobsDep, owner: OwnerDep) -> Response:
     item, path = await asyncio.to_thread(jobs.result, owner, job_id, name)
     fmt = next(f for f, suffix in RESULT_SUFFIX.items() if item.result and item.result.endswith(suffix))
-    headers = dict(item.headers) | {"Content-Disposition": f'attachment; filename="{item.result}"'}
+    headers = dict(item.headers) | {"Content-Disposition": _attachment(item.result or "")}
     return FileResponse(path, media_type=MEDIA_TYPES[fmt], headers=headers)
+
+
+def _attachment(name: str) -> str:
+    """RFC 6266: the name as is when it is ASCII (item names hold no quotes); else an ASCII stand-in for
+    clients that read only ``filename`` (curl -J) and the real name, UTF-8, in ``filename*``."""
+    if name.isascii():
+        return f'attachment; filename="{name}"'
+    stand_in = "".join(c if c.isascii() else "_" for c in name)
+    return f"attachment; filename=\"{stand_in}\"; filename*=utf-8''{quote(name)}"
 
 
 @router.get("/jobs/{job_id}/results.zip", operation_id="getJobResults", summary="All results as a zip",

@@ -146,6 +146,9 @@ class JobItemView(BaseModel):
     error: dict[str, Any] | None = Field(None, description="Why the item failed: status, code, title, detail.")
     result: str | None = Field(None, description="URL of the result once the item has succeeded.")
     note: str | None = Field(None, description="What the service assumed, e.g. no transcript (silence vector).")
+    transcript_read: TranscriptInfo | None = Field(
+        None, description="Once the item has succeeded: what was read from its transcript (format, words, notes on "
+                          "what was skipped), as in the body of /v1/gestures.")
 
 
 class JobView(BaseModel):

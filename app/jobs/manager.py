@@ -15,6 +15,7 @@ import re
 import secrets
 import shutil
 import time
+import unicodedata
 import uuid
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -39,8 +40,11 @@ from app.speech.audio import probe_wav
 from app.speech.transcripts import transcript_too_large
 
 log = logging.getLogger("app.jobs")
-# A stem is a file name without its folder: letters, digits and . _ - space, not starting with a dot.
-_SAFE_STEM = re.compile(r"^[\w\-][\w.\- ]{0,127}$", re.ASCII)  # ASCII: it goes into headers and URLs
+# A stem is a file name without its folder, as people name recordings ("Take 1 (final)", "entrevista_José"):
+# letters and digits of any script, spaces and the punctuation that is safe in a URL path, a zip and on Windows
+# (no / \ : * ? " < > | # %), not starting with a dot or a space nor ending with either (Windows drops them).
+_SAFE_STEM = re.compile(r"[\w\-()\[\],+&'!@=~][\w.\- ()\[\],+&'!@=~]{0,127}(?<![. ])")
+RESERVED_STEM = "job"  # results.zip holds job.json beside the items' results
 _CHUNK = 1 << 20
 
 
@@ -73,16 +77,25 @@ def pair_parts(parts: list[Part], max_items: int) -> list[tuple[str, Part, Part 
     audio: dict[str, Part] = {}
     transcripts: dict[str, Part] = {}
     problems: list[str] = []
+    folded: dict[tuple[str, str], str] = {}  # names equal but for case collide in a zip opened on macOS or Windows
     for part in parts:
-        stem = stem_of(part.filename)
-        if not part.filename or "/" in part.filename or "\\" in part.filename or not _SAFE_STEM.match(stem):
-            problems.append(f"{part.field} file name {part.filename!r} is not usable as an item name (send a "
-                            "plain file name of ASCII letters, digits, '.', '_', '-' or spaces, up to 128 "
-                            "characters: item names go into URLs and headers)")
+        stem = unicodedata.normalize("NFC", stem_of(part.filename))  # "é" is one character, as macOS may not send it
+        if not part.filename or "/" in part.filename or "\\" in part.filename or not _SAFE_STEM.fullmatch(stem):
+            problems.append(f"{part.field} file name {part.filename[:140]!r} is not usable as an item name (send "
+                            "a file name of letters, digits, spaces and . _ - ( ) [ ] , + & ' ! @ = ~, up to 128 "
+                            "characters, not starting with a dot: item names go into URLs and zip files)")
+            continue
+        if stem.casefold() == RESERVED_STEM:
+            problems.append(f"{part.field} file name {part.filename!r}: the name {RESERVED_STEM!r} is taken by "
+                            "the job's own job.json in results.zip; rename the file")
             continue
         seen = audio if part.field == "audio" else transcripts
         if stem in seen:
             problems.append(f"two {part.field} parts share the name {stem!r}; give each item its own file name")
+        elif folded.setdefault((part.field, stem.casefold()), stem) != stem:
+            problems.append(f"the {part.field} parts {folded[(part.field, stem.casefold())]!r} and {stem!r} differ only "
+                            "in case, so their results would overwrite each other when the zip is unpacked on macOS "
+                            "or Windows; rename one")
         seen[stem] = part
     problems += [f"transcript {transcripts[s].filename!r} pairs with an audio file named {s + '.wav'!r}, which "
                  "the job does not have (a transcript is named after its audio: a.wav with a.json)"

@@ -33,6 +33,7 @@ class Item:
     finished: float | None = None
     result: str | None = None  # file name under the job's results folder
     headers: dict[str, str] = field(default_factory=dict)  # X-Gesture-* of the result
+    transcript_read: dict[str, Any] | None = None  # format, words, skipped: what the run read from the transcript
 
 
 @dataclass

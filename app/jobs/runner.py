@@ -106,7 +106,7 @@ class JobRunner:
                                                                    "report the job id."})
             return
         headers = {k: v for k, v in rendered.headers.items() if k.startswith("X-Gesture-")}
-        self._finish(job_id, name, "succeeded", result=result, headers=headers)
+        self._finish(job_id, name, "succeeded", result=result, headers=headers, transcript_read=rendered.transcript)
 
     def _claim(self, job: Job, name: str) -> Item | None:
         item = job.item(name)

@@ -226,8 +226,6 @@ def test_jobs_item_names_with_spaces_have_working_links(http: httpx.Client) -> N
     assert item["name"] == "take 1" and item["result"].endswith("/items/take%201")
     result = http.get(item["result"])
     assert result.status_code == 200 and 'filename="take 1.bvh"' in result.headers["content-disposition"]
-    assert_problem(http.post("/v1/jobs", files=[("audio", ("日本.wav", speech_wav(1.0), "audio/wav"))]),
-                   422, "invalid-job")
 
 
 def test_jobs_transcript_parts_have_the_transcript_size_limit(make_client: AppFactory) -> None:
@@ -283,3 +281,41 @@ def test_jobs_item_by_its_file_name_while_it_runs_is_409_not_404(make_client: Ap
     job = client.post("/v1/jobs", params={"format": "json"}, files=job_files(("a",))).json()
     assert_problem(client.get(f"/v1/jobs/{job['id']}/items/a.json"), 409, "conflict")
     assert_problem(client.get(f"/v1/jobs/{job['id']}/items/a.bvh"), 404, "job-not-found")
+
+
+def test_items_are_named_as_people_name_recordings_and_say_what_their_transcript_gave(http: httpx.Client) -> None:
+    import unicodedata
+    from urllib.parse import quote
+
+    decomposed = unicodedata.normalize("NFD", "entrevista José")  # as some macOS tools send "é"
+    tsv_with_a_gap = "0\t0.3\tso\n0.4\t0.6\t\n0.6\t0.9\tthere\n"  # a line without its word: skipped with a note
+    files = [("audio", ("Take 1 (final).wav", speech_wav(1.0), "audio/wav")),
+             ("transcript", ("Take 1 (final).tsv", tsv_with_a_gap, "text/plain")),
+             ("audio", (f"{decomposed}.wav", speech_wav(1.0, seed=1), "audio/wav")),
+             ("audio", ("会議.wav", speech_wav(1.0, seed=2), "audio/wav"))]
+    job = wait_for(http, http.post("/v1/jobs", params={"format": "json"}, files=files).json()["id"])
+    items = {item["name"]: item for item in job["items"]}
+    assert set(items) == {"Take 1 (final)", "entrevista José", "会議"} and job["status"] == "succeeded", job
+    assert items["Take 1 (final)"]["transcript_read"] == {"format": "genea-tsv", "words": 2,
+                                                          "skipped": ["line 2 has no word and was skipped"]}
+    assert items["会議"]["transcript_read"] == {"format": None, "words": 0, "skipped": []}
+    for name, item in items.items():
+        assert item["result"] == f"/v1/jobs/{job['id']}/items/{quote(name)}"
+        result = http.get(item["result"])
+        assert result.status_code == 200 and result.json()["transcript"] == item["transcript_read"]
+    disposition = http.get(items["会議"]["result"]).headers["content-disposition"]
+    assert disposition == "attachment; filename=\"__.json\"; filename*=utf-8''%E4%BC%9A%E8%AD%B0.json"  # RFC 6266
+
+
+@pytest.mark.parametrize(("name", "said"), [
+    ("a?b.wav", "not usable as an item name"), ("a#b.wav", "not usable"), ('say "hi".wav', "not usable"),
+    ("trailing .wav", "not usable"), ("zero\u200bwidth.wav", "not usable"), (".hidden.wav", "not usable"),
+])
+def test_item_names_that_break_urls_zips_or_windows_are_refused(http: httpx.Client, name: str, said: str) -> None:
+    response = http.post("/v1/jobs", files=[("audio", (name, speech_wav(1.0), "audio/wav"))])
+    assert said in assert_problem(response, 422, "invalid-job")["detail"]
+
+
+def test_item_names_equal_but_for_case_are_refused(http: httpx.Client) -> None:
+    files = [("audio", ("Take.wav", speech_wav(1.0), "audio/wav")), ("audio", ("take.wav", speech_wav(1.0), "audio/wav"))]
+    assert "differ only in case" in assert_problem(http.post("/v1/jobs", files=files), 422, "invalid-job")["detail"]

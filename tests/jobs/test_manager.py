@@ -139,7 +139,9 @@ def _submit_and_finish_cancel(manager: JobManager) -> None:
     manager.cancel("", job.id)  # a finished job has nothing to cancel: 409
 
 
-def test_item_names_are_ascii_for_headers_and_urls() -> None:
-    with pytest.raises(InvalidJob, match="日本"):
-        pair_parts([part("audio", "日本.wav")], 10)
+def test_item_names_are_file_names_without_what_breaks_urls_zips_and_headers() -> None:
+    assert pair_parts([part("audio", "日本.wav")], 10)[0][0] == "日本"
     assert pair_parts([part("audio", "take 1.wav")], 10)[0][0] == "take 1"
+    for name in ("a\n.wav", "a\r.wav", "job.wav", "JOB.wav"):  # a line break ends no name; job.json is the zip's
+        with pytest.raises(InvalidJob):
+            pair_parts([part("audio", name)], 10)

@@ -46,7 +46,8 @@ def is_subtitles(text: str) -> bool:
 
 def _seconds(groups: tuple[str | None, ...]) -> float:
     hours, minutes, seconds, fraction = groups
-    if hours and len(hours.lstrip("0")) > MAX_HOUR_DIGITS:
+    hours = hours.lstrip("0") or "0" if hours else hours  # 5000 leading zeros: int() refuses over 4300 digits
+    if hours and len(hours) > MAX_HOUR_DIGITS:
         raise InvalidTranscript(f"A cue time has the hour {hours[:12]}{'…' if len(hours) > 12 else ''}, far past any "
                                 "recording; write cue times as HH:MM:SS,mmm.")
     if int(seconds or 0) > 59 or (hours and int(minutes or 0) > 59):

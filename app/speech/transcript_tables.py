@@ -33,7 +33,7 @@ def read_tsv(text: str) -> Read:
             "This is Whisper's TSV output: one phrase a line with times in milliseconds, so the words' times are "
             "unknown. Send Whisper's JSON with word times instead (whisper --word_timestamps True --output_format "
             "json), or WhisperX JSON.")
-    if content and content[0].replace(" ", "").lower().startswith("begin,end,label"):
+    if content and {"begin", "end", "label"} <= {name.strip().lower() for name in content[0].split(",")}:
         return _read_mfa_csv(content)
     if content and _is_ctm(content[0]):
         return _read_ctm(lines)

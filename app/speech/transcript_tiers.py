@@ -15,13 +15,13 @@ from app.speech.transcripts import seconds as _seconds
 
 def read_mfa_json(tiers: dict[str, Any]) -> Read:
     """Montreal Forced Aligner JSON (``--output_format json``): tiers.{words, phones}.entries[[start, end, label]]."""
-    named = [(name, tier) for name, tier in tiers.items() if isinstance(tier, dict)]
+    named = [(name[:MAX_TIER_NAME], tier) for name, tier in tiers.items() if isinstance(tier, dict)]
     name, tier = word_tier(named)
     entries = tier.get("entries")
     if not isinstance(entries, list) or not all(isinstance(e, list) and len(e) >= 3 for e in entries):
         raise InvalidTranscript(f'Tier "{name}" of the aligner JSON must hold entries [start, end, "word"]; '
                                 "send the file as the aligner wrote it.")
-    notes = [f'tier "{n}" was ignored; words were read from tier "{name}"' for n, _ in named if n != name]
+    notes = _ignored([n for n, _ in named if n != name], name)
     words = []
     for i, (start, end, label, *_) in enumerate(entries):
         label = word_text(label, f'entry {i} of tier "{name}"')
@@ -29,6 +29,22 @@ def read_mfa_json(tiers: dict[str, Any]) -> Read:
             where = f'tier "{name}" entry {i}'
             words.append(RawWord(label, _seconds(start, f"start of {where}"), _seconds(end, f"end of {where}"), where))
     return "mfa-json", words, notes
+
+
+# A tier's name is repeated in each word's place and in the notes: a name of thousands of characters on
+# thousands of intervals would take gigabytes. Real names are a word or two.
+MAX_TIER_NAME = 60
+MAX_NAMED = 5  # ignored tiers named in the note; the rest are counted
+
+
+def _ignored(names: list[str], read: str) -> list[str]:
+    """One note for the tiers not read, naming the first few."""
+    if not names:
+        return []
+    listed = ", ".join(f'"{n}"' for n in names[:MAX_NAMED])
+    listed += f" and {len(names) - MAX_NAMED} more" if len(names) > MAX_NAMED else ""
+    return [f'tier{"s" if len(names) > 1 else ""} {listed} {"were" if len(names) > 1 else "was"} ignored; '
+            f'words were read from tier "{read}"']
 
 
 def is_phone_tier(name: str) -> bool:
@@ -115,7 +131,7 @@ def _tiers(values: _Values) -> Tiers:
     tiers: Tiers = []
     if values.take(str) == "<exists>":
         for _ in range(values.count()):
-            tier_class, name = values.take(str), values.take(str)
+            tier_class, name = values.take(str), values.take(str)[:MAX_TIER_NAME]
             values.take(float), values.take(float)
             count_ = values.count()
             if tier_class == "IntervalTier":
@@ -133,7 +149,7 @@ def _chronological_tiers(values: _Values) -> Tiers:
     values.take(float), values.take(float)
     declared: list[tuple[bool, str, list[tuple[float, float, str]]]] = []
     for _ in range(values.count()):
-        tier_class, name = values.take(str), values.take(str)
+        tier_class, name = values.take(str), values.take(str)[:MAX_TIER_NAME]
         values.take(float), values.take(float)
         declared.append((tier_class == "IntervalTier", name, []))
     while values.more():
@@ -165,7 +181,7 @@ def read_textgrid(text: str) -> Read:
                 f'Tier "{name}" of the TextGrid times whole phrases ("{example[:40]}"), not single words, so the words\' '
                 "times are unknown. Align the audio for a word tier (Montreal Forced Aligner, WebMAUS, Gentle).")
         name, intervals = single[0]
-    notes = [f'tier "{n}" was ignored; words were read from tier "{name}"' for n, _ in tiers if n != name]
+    notes = _ignored([n for n, _ in tiers if n != name], name)
     if "phon" in name.lower():
         notes.append(f'no tier is named for words; tier "{name}" was read as words')
     words = [

@@ -82,6 +82,11 @@ def test_mfa_csv_reads_the_words_of_the_speaker_with_most() -> None:
     transcript = parse_transcript("Begin,End,Label,Type,Speaker\r\n" + "\r\n".join(rows) + "\r\n", duration=2.0)
     assert transcript.format == "mfa-csv" and spans(transcript) == EXPECTED
     assert transcript.skipped == ("2 speakers found: words were read from speaker anna, the one with the most words",)
+    for header in ("Begin,End,Labels,Type", "Be gin,End,Label"):  # near misses: a 422, not a KeyError
+        with pytest.raises(InvalidTranscript, match="not in a known format"):
+            parse_transcript(f"{header}\n0.3,0.7,hello,words\n")
+    with pytest.raises(InvalidTranscript, match="fewer than its header"):
+        parse_transcript("Begin,End,Label,Type\n0.3,0.7\n")
 
 
 @pytest.mark.parametrize("line", ["words\t{s}\t{e}\t0.456\t{w}", "words\t\t{s}\t{e}\t{w}", "words\t{s}\t{e}\t{w}"])

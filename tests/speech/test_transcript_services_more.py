@@ -167,11 +167,31 @@ def test_a_time_with_an_underscore_is_refused_not_read_as_digits() -> None:
         parse_transcript(json.dumps([{"word": "a", "start": 0, "end": "1_0"}]))
 
 
-@pytest.mark.parametrize("time", ["9" * 400 + ":00:00,000", "9" * 5000 + ":00:00,000"])
+@pytest.mark.parametrize("time", ["9" * 400 + ":00:00,000", "9" * 5000 + ":00:00,000", "0" * 5000 + "1000:00:00,000"])
 def test_subtitle_cue_hours_far_past_any_recording_are_refused(time: str) -> None:
     for text in (f"1\n{time} --> 00:00:02,000\nhello\n", f"WEBVTT\n\n00:00:01.000 --> 00:00:02.000\nhi<{time.replace(',', '.')}><c> x</c>\n"):
         with pytest.raises(InvalidTranscript, match="far past any recording"):
             parse_transcript(text)
+    leading_zeros = "0" * 5000 + "0:00:00,300"  # 4300 digits and more are too many for int(), not for the hour 0
+    assert parse_transcript(f"1\n{leading_zeros} --> 00:00:00,800\nhello\n").words[0].start == 0.3
+
+
+def test_a_tier_name_of_a_megabyte_costs_no_more_than_a_short_one() -> None:
+    """The name was repeated into every word's place and every note: a 1-MB name on 2000 intervals took 2 GB."""
+    n = 2000
+    intervals = "".join(f'{i} {i + 1} "a"\n' for i in range(n))
+    names = ["x" * 1_000_000 + "words"] + [f"other{k}" + "y" * 100_000 for k in range(8)]
+    tiers = "".join(f'"IntervalTier"\n"{name}"\n0\n{n}\n{n if k == 0 else 0}\n{intervals if k == 0 else ""}'
+                    for k, name in enumerate(names))
+    grid = f'File type = "ooTextFile"\nObject class = "TextGrid"\n\n0\n{n}\n<exists>\n{len(names)}\n{tiers}'
+    transcript = parse_transcript(grid)
+    assert len(transcript.words) == n
+    [note] = transcript.skipped  # one note for the eight tiers not read, each name shortened
+    assert note.startswith('tiers "other0yyy') and "and 3 more were ignored" in note and len(note) < 600
+    broken = grid.replace(f'{n - 1} {n} "a"', f'{n} {n - 1} "a"')  # the last interval ends before it starts
+    with pytest.raises(InvalidTranscript) as refused:
+        parse_transcript(broken)
+    assert len(refused.value.detail) < 600
 
 
 HOSTILE = {  # each once made a regular expression scan quadratic: a 2 MiB upload held the GIL for hours

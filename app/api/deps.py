@@ -43,6 +43,7 @@ class Runtime:
     jobs: JobManager | None = None  # opened at startup (it touches the data directory or Redis)
     runner: JobRunner | None = None
     live_sessions: int = 0  # open WS /v1/live sessions (touched on the event loop only)
+    live_starting: int = 0  # WS /v1/live connections whose start message is not in yet (same)
 
 
 async def get_runtime(request: Request) -> Runtime:

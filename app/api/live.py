@@ -24,7 +24,7 @@ from app.encoding import FrameEncoder, event_json, output_fields
 from app.errors import GestureError, InvalidTranscript, OriginNotAllowed, OverLimit, ServiceBusy, Unauthorized
 from app.inference.live import LiveGenerator
 from app.service import SEED_LIMIT, GestureOptions, RobotName, Rotation
-from app.speech.transcripts import END_OVERRUN_TOLERANCE, Word, seconds
+from app.speech.transcripts import END_OVERRUN_TOLERANCE, Word, seconds, without_lone_surrogates
 
 log = logging.getLogger("app.live")
 router = APIRouter(prefix="/v1", tags=["live"])
@@ -118,12 +118,15 @@ def check_origin(headers: Any, allowed: list[str]) -> None:
                            "GESTURE_CORS_ORIGINS, or connect from a client that sends no Origin.")
 
 
-def parse_words(message: dict[str, Any], max_seconds: float) -> list[Word]:
+def parse_words(message: dict[str, Any], max_seconds: float, max_words: int) -> list[Word]:
     """A words message's words; a word past the session's longest audio is refused (its frames could never come,
     and the text rows up to it would be made at once)."""
     words = message.get("words")
     if not isinstance(words, list):
         raise InvalidTranscript('a words message holds "words": [{"word", "start", "end"}, ...].')
+    if len(words) > max_words:  # before any per-word work, which runs on the event loop
+        raise OverLimit(f"a words message holds {len(words)} words, over the {max_words} of a session "
+                        "(GESTURE_MAX_WORDS); send the words as they are recognised.", limit=max_words)
     out = []
     for item in words:
         if not (isinstance(item, dict) and isinstance(item.get("word"), str)
@@ -179,10 +182,7 @@ class LiveSession:
     async def serve(self) -> None:
         check_origin(self.ws.headers, self.settings.cors_origins)
         options = options_from_query(self.ws.query_params)
-        try:
-            start = await asyncio.wait_for(self.message(), START_TIMEOUT_SECONDS)
-        except TimeoutError:
-            raise BadMessage(f"no start message within {START_TIMEOUT_SECONDS:g} s.") from None
+        start = await self.start_message()
         if not isinstance(start, dict) or start.get("type") != "start":
             raise BadMessage('the first message is {"type": "start", "sample_rate", "channels", "encoding"}.')
         self.authenticate(start.get("api_key"))
@@ -212,7 +212,7 @@ class LiveSession:
                                     limit=self.settings.max_upload_bytes)
                 await self.send(frames, await run_in_threadpool(live.add_audio, message))
             elif message.get("type") == "words":
-                live.add_words(parse_words(message, self.settings.max_audio_seconds))
+                live.add_words(parse_words(message, self.settings.max_audio_seconds, self.settings.max_words))
             elif message.get("type") == "end":
                 poses = await run_in_threadpool(live.finish)
                 frames.set_source_frames(live.total_frames or 0)
@@ -225,6 +225,21 @@ class LiveSession:
                 return
             else:
                 raise BadMessage(f"unknown message type {str(message.get('type'))[:40]!r}; send words or end.")
+
+    async def start_message(self) -> object:
+        """The first message, from a connection not yet authenticated: a server holds up to one WebSocket message
+        (16 MiB) for each, so only as many may be starting at once as there are places for two sessions each."""
+        runtime, limit = self.runtime, 2 * max(1, self.settings.max_live_sessions)
+        if runtime.live_starting >= limit:
+            raise ServiceBusy(f"{limit} live sessions are starting; retry in a moment (send the start message at "
+                              "once after connecting).", retry_after=2)
+        runtime.live_starting += 1
+        try:
+            return await asyncio.wait_for(self.message(), START_TIMEOUT_SECONDS)
+        except TimeoutError:
+            raise BadMessage(f"no start message within {START_TIMEOUT_SECONDS:g} s.") from None
+        finally:
+            runtime.live_starting -= 1
 
     async def message(self) -> bytes | dict[str, Any]:
         """The next message: binary audio as bytes, text as a JSON object."""
@@ -241,6 +256,7 @@ class LiveSession:
             parsed = json.loads(text)
         except (ValueError, RecursionError):  # bad syntax, a 5000-digit number, nesting too deep
             raise BadMessage("text messages are JSON objects.") from None
+        parsed = without_lone_surrogates(parsed) if "\\u" in text else parsed  # "\\ud800": half an emoji
         if not isinstance(parsed, dict):
             raise BadMessage("text messages are JSON objects.")
         return parsed

@@ -39,7 +39,7 @@ class LiveGenerator:
 
     def __init__(self, model: GestureModel, seed: int, *, sample_rate: int, channels: int, encoding: str,
                  max_seconds: float, max_words: int) -> None:
-        if encoding not in ENCODINGS:
+        if not isinstance(encoding, str) or encoding not in ENCODINGS:
             raise InvalidAudio(f"encoding {_quoted(encoding)} is not supported; send one of {sorted(ENCODINGS)}.")
         if not (type(sample_rate) is int and MIN_SAMPLE_RATE <= sample_rate <= MAX_SAMPLE_RATE):
             raise InvalidAudio(f"sample_rate {_quoted(sample_rate)} is not supported; send {MIN_SAMPLE_RATE} to "

@@ -33,8 +33,8 @@ def read_mfa_json(tiers: dict[str, Any]) -> Read:
 
 # A tier's name is repeated in each word's place and in the notes: a name of thousands of characters on
 # thousands of intervals would take gigabytes. Real names are a word or two.
-MAX_TIER_NAME = 60
-MAX_NAMED = 5  # ignored tiers named in the note; the rest are counted
+MAX_TIER_NAME = 40
+MAX_NAMED = 3  # ignored tiers named in the note; the rest are counted
 
 
 def _ignored(names: list[str], read: str) -> list[str]:

@@ -214,7 +214,19 @@ def parse_transcript(data: bytes | str, *, duration: float | None = None, max_wo
             f"The transcript has {len(raw)} words for {duration:.2f} s of audio, more than {MAX_WORDS_PER_SECOND} "
             "a second anyone speaks; check that it belongs to this audio and holds words, not phones or characters.")
     words = validate_words(raw, duration=duration)
-    return Transcript(words=words, format=fmt, skipped=tuple(notes + skipped))
+    return Transcript(words=words, format=fmt, skipped=_bounded(notes + skipped))
+
+
+MAX_NOTES = 20  # a note per skipped word of a 2-MB transcript would make a reply larger than the upload
+MAX_NOTE_CHARS = 300
+
+
+def _bounded(notes: list[str]) -> tuple[str, ...]:
+    """The first notes, each cut to a readable length, and how many more there were."""
+    kept = [note if len(note) <= MAX_NOTE_CHARS else note[: MAX_NOTE_CHARS - 1] + "…" for note in notes[:MAX_NOTES]]
+    if len(notes) > MAX_NOTES:
+        kept.append(f"and {len(notes) - MAX_NOTES} more notes like these")
+    return tuple(kept)
 
 
 def _read(stripped: str, text: str) -> tuple[str, list[RawWord], list[str]]:
@@ -254,7 +266,7 @@ def _load_json(text: str) -> object:
     """
     try:
         document = json.loads(text)
-        return _without_lone_surrogates(document) if "\\u" in text else document
+        return without_lone_surrogates(document) if "\\u" in text else document
     except json.JSONDecodeError as exc:
         raise InvalidTranscript(
             f"The transcript looks like JSON but does not parse: {exc.msg} at line {exc.lineno} column {exc.colno}. "
@@ -267,13 +279,14 @@ def _load_json(text: str) -> object:
         ) from exc
 
 
-def _without_lone_surrogates(value: object) -> object:
+def without_lone_surrogates(value: object) -> object:
+    """Strings of a parsed JSON document with each half of a UTF-16 pair made U+FFFD (nothing can encode it)."""
     if isinstance(value, str):
         return _LONE_SURROGATE.sub("\ufffd", value)
     if isinstance(value, list):
-        return [_without_lone_surrogates(v) for v in value]
+        return [without_lone_surrogates(v) for v in value]
     if isinstance(value, dict):
-        return {_without_lone_surrogates(k): _without_lone_surrogates(v) for k, v in value.items()}
+        return {without_lone_surrogates(k): without_lone_surrogates(v) for k, v in value.items()}
     return value
 
 

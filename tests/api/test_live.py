@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -107,6 +108,8 @@ def ended(ws, expect_code: int) -> dict:  # noqa: ANN001
     (json.dumps(START | {"encoding": "mp3"}), 1003, 422),
     (json.dumps(START | {"sample_rate": "16000"}), 1003, 422),
     (json.dumps(START | {"channels": 0}), 1003, 422),
+    (json.dumps(START | {"encoding": ["pcm_s16le"]}), 1003, 422),  # not a TypeError and a 1011
+    (json.dumps(START | {"encoding": {"a": 1}}), 1003, 422),
 ])
 def test_bad_start_messages_end_the_session_clearly(make_client, first: str, code: int, status: int) -> None:  # noqa: ANN001
     client: TestClient = make_client()
@@ -193,6 +196,35 @@ def test_pages_of_other_sites_may_not_open_sessions(make_client) -> None:  # noq
     assert opens(listed, {"Origin": "https://app.example"})
     assert not opens(listed, {"Origin": "https://evil.example"})
     assert opens(make_client(cors_origins=["*"]), {"Origin": "https://any.example"})
+
+
+def test_half_an_emoji_in_a_word_is_read_as_the_replacement_character(make_client) -> None:  # noqa: ANN001
+    client: TestClient = make_client()
+    with client.websocket_connect("/v1/live?seed=1") as ws:
+        ws.send_text(json.dumps(START))
+        assert json.loads(ws.receive_text())["type"] == "header"
+        ws.send_text('{"type": "words", "words": [{"word": "a\\udc00b", "start": 0.1, "end": 0.4}]}')
+        ws.send_bytes(np.zeros(16000, "<i2").tobytes())
+        ws.send_text(json.dumps({"type": "end"}))
+        messages = [json.loads(ws.receive_text()) for _ in range(21)]
+    assert messages[-1] == {"type": "end", "frame_count": 20, "words": 1}
+
+
+def test_only_so_many_connections_may_be_starting(make_client) -> None:  # noqa: ANN001
+    """Each connection that has not sent its start message may hold a 16-MiB message the server buffers."""
+    client: TestClient = make_client(max_live_sessions=1)  # two may be starting
+    with client.websocket_connect("/v1/live") as first, client.websocket_connect("/v1/live") as second:
+        time.sleep(0.2)  # both are waiting for their start message
+        with client.websocket_connect("/v1/live") as third:
+            message = ended(third, 1008)
+            assert message["status"] == 503 and "starting" in message["detail"]
+        for ws in (first, second):
+            ws.send_text(json.dumps(START))
+        assert json.loads(first.receive_text())["type"] == "header"
+        assert ended(second, 1008)["status"] == 503  # the one place is taken
+    with client.websocket_connect("/v1/live") as again:  # the starting places were given back
+        again.send_text(json.dumps(START))
+        assert json.loads(again.receive_text())["type"] == "header"
 
 
 def test_sessions_beyond_the_limit_are_refused_and_counted(make_client) -> None:  # noqa: ANN001

@@ -174,3 +174,13 @@ item []:
 """
     transcript = parse_transcript(grid, duration=2.0)
     assert transcript.words == () and 'tier "words" holds no word, so the motion follows the audio alone' in transcript.skipped
+
+
+def test_notes_are_bounded_however_many_words_were_skipped() -> None:
+    """A note per skipped word of a 2-MB transcript made a reply larger than the upload."""
+    words = [{"word": f"w{i}" + "x" * 1000, "case": "not-found-in-audio"} for i in range(1000)]
+    words.append({"word": "hello", "case": "success", "start": 0.3, "end": 0.7})
+    transcript = parse_transcript(json.dumps({"transcript": "...", "words": words}), duration=2.0)
+    assert [w.word for w in transcript.words] == ["hello"]
+    assert len(transcript.skipped) == 21 and transcript.skipped[-1] == "and 980 more notes like these"
+    assert all(len(note) <= 300 for note in transcript.skipped)

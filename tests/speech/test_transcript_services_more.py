@@ -187,7 +187,7 @@ def test_a_tier_name_of_a_megabyte_costs_no_more_than_a_short_one() -> None:
     transcript = parse_transcript(grid)
     assert len(transcript.words) == n
     [note] = transcript.skipped  # one note for the eight tiers not read, each name shortened
-    assert note.startswith('tiers "other0yyy') and "and 3 more were ignored" in note and len(note) < 600
+    assert note.startswith('tiers "other0yyy') and "and 5 more were ignored" in note and len(note) < 300
     broken = grid.replace(f'{n - 1} {n} "a"', f'{n} {n - 1} "a"')  # the last interval ends before it starts
     with pytest.raises(InvalidTranscript) as refused:
         parse_transcript(broken)

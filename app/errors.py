@@ -7,6 +7,11 @@ clients can branch on it; the message is written for the user and says what to c
 from __future__ import annotations
 
 
+def shortened(text: str, limit: int = 40) -> str:
+    """A client's text as a message echoes it, cut short: a 60-KB name or a 400-digit number need not come back."""
+    return text if len(text) <= limit else text[:limit] + "…"
+
+
 class GestureError(Exception):
     """Base of every error the service reports to a client."""
 

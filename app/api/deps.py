@@ -18,7 +18,7 @@ from starlette.datastructures import QueryParams
 from starlette.exceptions import HTTPException
 
 from app.api.multipart import FieldTooLarge, MultipartError, Part, parse_multipart, text_of
-from app.errors import JobsUnavailable, OverLimit, Unauthorized
+from app.errors import JobsUnavailable, OverLimit, Unauthorized, shortened
 from app.speech.transcripts import transcript_too_large
 from app.inference.store import ModelStore
 from app.jobs import JobManager, JobRunner
@@ -129,16 +129,11 @@ def query_problems(query: QueryParams, allowed: Sequence[str] = OPTION_NAMES) ->
     keys = list(dict.fromkeys(query))[:MAX_QUERY_PROBLEMS * 4]  # a query of 7000 keys is not read key by key
     repeated = {key: values for key in keys if len(values := query.getlist(key)) > 1 and key in allowed}
     unknown = [key for key in keys if key not in allowed][:MAX_QUERY_PROBLEMS]
-    return [{"loc": ("query", key), "type": "value_error", "input": [_short(v) for v in values[:4]],
+    return [{"loc": ("query", key), "type": "value_error", "input": [shortened(v) for v in values[:4]],
              "msg": f"Give '{key}' once; this request has it {len(values)} times"} for key, values in repeated.items()] + [
-            {"loc": ("query", _short(key)), "type": "extra_forbidden", "input": _short(query[key]),
-             "msg": f"Unknown option '{_short(key)}'{_did_you_mean(key, allowed)}; the options are {', '.join(allowed)}"}
+            {"loc": ("query", shortened(key)), "type": "extra_forbidden", "input": shortened(query[key]),
+             "msg": f"Unknown option '{shortened(key)}'{_did_you_mean(key, allowed)}; the options are {', '.join(allowed)}"}
             for key in unknown]
-
-
-def _short(text: str, limit: int = 64) -> str:
-    """A client's text as a problem echoes it: a 60-KB query key must not come back four times over."""
-    return text if len(text) <= limit else text[:limit] + "…"
 
 
 def strict_query(*allowed: str) -> Callable[[Request], None]:

@@ -7,7 +7,7 @@ from fastapi.responses import PlainTextResponse
 
 from app.api.deps import Authorized, StoreDep
 from app.api.schemas import ModelDetail, ModelList, problem_responses
-from app.errors import ModelNotFound
+from app.errors import ModelNotFound, shortened
 from app.motion.bvh import Motion, write_bvh
 
 router = APIRouter(prefix="/v1", tags=["models"], dependencies=[Authorized])
@@ -27,7 +27,7 @@ async def get_model(name: str, store: StoreDep) -> ModelDetail:
     status = store.bundles.get(name)
     if status is None:
         known = ", ".join(store.bundles) or "none"
-        raise ModelNotFound(f"There is no model {name!r}; available: {known}.")
+        raise ModelNotFound(f"There is no model {shortened(name)!r}; available: {known}.")
     manifest = status.model.manifest if status.model is not None else None
     return ModelDetail(**status.summary(), manifest=manifest)
 

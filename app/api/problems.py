@@ -18,7 +18,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from app.errors import GestureError, NotAcceptable, OverLimit, ServiceBusy, Unauthorized
+from app.errors import GestureError, NotAcceptable, OverLimit, ServiceBusy, Unauthorized, shortened
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 # Problem types are tag URIs (RFC 4151): stable identifiers that are not meant to be dereferenced.
@@ -72,8 +72,8 @@ def problem_body(status: int, code: str, title: str, detail: str, request_id: st
                  instance: str | None = None, **extra: Any) -> dict:
     body: dict[str, Any] = {"type": TYPE_PREFIX + code, "title": title, "status": status, "detail": detail,
                             "code": code}
-    if instance:  # the path that failed, relative (never built from the Host header)
-        body["instance"] = instance
+    if instance:  # the path that failed, relative (never built from the Host header); a 60-KB id need not return
+        body["instance"] = shortened(instance, 256)
     if request_id:
         body["request_id"] = request_id
     body.update({k: v for k, v in extra.items() if k not in body})

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 import soxr
 
-from app.errors import InvalidAudio, InvalidTranscript, OverLimit
+from app.errors import InvalidAudio, InvalidTranscript, OverLimit, shortened
 from app.inference.generator import GestureModel, PoseLoop, correlated
 from app.inference.smoothing import Smoother
 from app.speech.acoustic import audio_frames_at
@@ -40,12 +40,12 @@ class LiveGenerator:
     def __init__(self, model: GestureModel, seed: int, *, sample_rate: int, channels: int, encoding: str,
                  max_seconds: float, max_words: int) -> None:
         if not isinstance(encoding, str) or encoding not in ENCODINGS:
-            raise InvalidAudio(f"encoding {_quoted(encoding)} is not supported; send one of {sorted(ENCODINGS)}.")
+            raise InvalidAudio(f"encoding {shortened(repr(encoding))} is not supported; send one of {sorted(ENCODINGS)}.")
         if not (type(sample_rate) is int and MIN_SAMPLE_RATE <= sample_rate <= MAX_SAMPLE_RATE):
-            raise InvalidAudio(f"sample_rate {_quoted(sample_rate)} is not supported; send {MIN_SAMPLE_RATE} to "
+            raise InvalidAudio(f"sample_rate {shortened(repr(sample_rate))} is not supported; send {MIN_SAMPLE_RATE} to "
                                f"{MAX_SAMPLE_RATE} Hz.")
         if not (type(channels) is int and 1 <= channels <= MAX_CHANNELS):
-            raise InvalidAudio(f"channels {_quoted(channels)} is not supported; send 1 to {MAX_CHANNELS} interleaved channels.")
+            raise InvalidAudio(f"channels {shortened(repr(channels))} is not supported; send 1 to {MAX_CHANNELS} interleaved channels.")
         self.model, self.seed = model, seed
         self.sample_rate, self.channels = sample_rate, channels
         self._dtype, self._scale = ENCODINGS[encoding]
@@ -204,9 +204,3 @@ class _FromRow:
 
     def __getitem__(self, key: slice) -> np.ndarray:
         return self._rows[key.start - self._first : key.stop - self._first]
-
-
-def _quoted(value: object, limit: int = 40) -> str:
-    """A client's value in a message, cut short: a 400-digit number need not come back whole."""
-    text = repr(value)
-    return text if len(text) <= limit else text[:limit] + "…"

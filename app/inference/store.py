@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from app.errors import GestureError, InvalidBundle, ModelNotFound, ModelNotReady
+from app.errors import GestureError, InvalidBundle, ModelNotFound, ModelNotReady, shortened
 from app.inference.generator import GestureModel
 
 log = logging.getLogger("app.store")
@@ -137,7 +137,7 @@ class ModelStore:
         status = self.bundles.get(name or "")
         if status is None:
             known = ", ".join(self.bundles) or "none"
-            raise ModelNotFound(f"There is no model {name!r}; available: {known}. See GET /v1/models.")
+            raise ModelNotFound(f"There is no model {shortened(name)!r}; available: {known}. See GET /v1/models.")
         if status.model is None:
             if status.state == "loading":
                 raise ModelNotReady(f"Model {name!r} is still loading; retry in a moment.")

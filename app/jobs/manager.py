@@ -30,6 +30,7 @@ from app.errors import (
     JobNotFound,
     OverLimit,
     ServiceBusy,
+    shortened,
 )
 from app.jobs.files import RESULT_SUFFIX, JobFiles
 from app.jobs.models import ACTIVE, TERMINAL, Item, Job
@@ -233,7 +234,7 @@ class JobManager:
     def get(self, owner: str, job_id: str) -> Job:
         job = self.store.get(job_id) if _looks_like_id(job_id) else None
         if job is None or job.owner != owner:
-            raise JobNotFound(f"There is no job {job_id!r} (it may have expired or been deleted); "
+            raise JobNotFound(f"There is no job {shortened(job_id)!r} (it may have expired or been deleted); "
                               "list yours with GET /v1/jobs.")
         return job
 
@@ -278,7 +279,7 @@ class JobManager:
         item = job.item(name) or (job.item(name.removesuffix(suffix)) if suffix and name.endswith(suffix) else None)
         if item is None:
             names = ", ".join(i.name for i in job.items[:20])
-            raise JobNotFound(f"Job {job_id} has no item {name!r}; its items are: {names}.")
+            raise JobNotFound(f"Job {job_id} has no item {shortened(name)!r}; its items are: {names}.")
         if item.status != "succeeded" or item.result is None:
             raise Conflict(f"Item {item.name!r} is {item.status}; its result exists once it has succeeded.",
                            state=item.status)

@@ -22,7 +22,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from app.errors import InvalidTranscript, OverLimit
+from app.errors import InvalidTranscript, OverLimit, shortened
 
 # Aligners round to 10 ms; a touch of overlap at that scale is noise, not a wrong transcript.
 OVERLAP_TOLERANCE = 0.01
@@ -128,20 +128,15 @@ def seconds(value: object, what: str, scale: float = 1.0) -> float:
         else:
             raise InvalidTranscript(f"{what} is {value!r}; give the time in seconds as a number.")
     except ValueError as exc:
-        raise InvalidTranscript(f'{what} is "{_short(value)}"; give the time in seconds, e.g. 1.25 or "1.250s".') from exc
+        raise InvalidTranscript(f'{what} is "{shortened(str(value))}"; give the time in seconds, e.g. 1.25 or "1.250s".') from exc
     except OverflowError as exc:  # float(10**400)
-        raise InvalidTranscript(f"{what} is {_short(value)}, which is not a time within a recording; "
+        raise InvalidTranscript(f"{what} is {shortened(str(value))}, which is not a time within a recording; "
                                 "give it in seconds.") from exc
     number *= scale
     if not math.isfinite(number) or abs(number) > MAX_SECONDS:
-        raise InvalidTranscript(f"{what} is {_short(value)}, which is not a time within a recording; "
+        raise InvalidTranscript(f"{what} is {shortened(str(value))}, which is not a time within a recording; "
                                 "give it in seconds.")
     return number
-
-
-def _short(value: object) -> str:
-    text = str(value)
-    return text if len(text) <= 40 else text[:37] + "..."
 
 
 _LONE_SURROGATE = re.compile("[\ud800-\udfff]")  # half a UTF-16 pair: not text, nothing encodes it
@@ -291,7 +286,7 @@ def without_lone_surrogates(value: object) -> object:
 
 
 def _describe(index: int, raw: RawWord) -> str:
-    return f'word {index} "{_short(raw.word)}" ({raw.where}, {_time(raw.start)}-{_time(raw.end)} s)'
+    return f'word {index} "{shortened(str(raw.word))}" ({raw.where}, {_time(raw.start)}-{_time(raw.end)} s)'
 
 
 def _time(value: float) -> str:

@@ -183,6 +183,9 @@ HTTP: dict[str, tuple[str, str, dict[str, Any]]] = {
     "job-boundary-of-71": ("POST", "/v1/jobs", {"content": b"--" + b"b" * 71 + b"--\r\n", "headers": {
         "content-type": "multipart/form-data; boundary=" + "b" * 71}}),
     "query-key-of-60-kb": ("GET", "/v1/jobs?" + "k" * 60_000 + "=1", {}),
+    "job-id-of-60-kb": ("GET", "/v1/jobs/" + "j" * 60_000, {}),
+    "model-name-of-60-kb": ("GET", "/v1/models/" + "m" * 60_000, {}),
+    "model-query-of-60-kb": ("POST", "/v1/gestures?model=" + "m" * 60_000, {"files": {"audio": ("a.wav", GOOD)}}),
 }
 
 

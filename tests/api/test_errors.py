@@ -18,7 +18,8 @@ def assert_problem(response: httpx.Response, status: int, code: str) -> dict:
     assert body["type"].endswith(code) and body["title"] and body["detail"]
     assert body["request_id"] == response.headers["X-Request-ID"]
     # RFC 9457's instance: which request the problem is about; a request line the HTTP parser refused has none.
-    assert body.get("instance") == (None if code == "bad-http" else response.request.url.path)
+    path = response.request.url.path  # shortened past 256 characters: a 60-KB id need not come back
+    assert body.get("instance") == (None if code == "bad-http" else path if len(path) <= 256 else path[:256] + "…")
     return body
 
 

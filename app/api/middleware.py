@@ -267,17 +267,19 @@ class BodyLimitMiddleware:
 
 
 class AdmissionMiddleware:
-    """POST /v1/gestures takes its place in the inference pool here, at the edge: a full service answers
-    503 at once, before routing, dependency solving or reading the body, which keeps the event loop free
-    for the requests it can serve. The place travels to the route in ``scope["state"]["ticket"]``."""
+    """POST /v1/gestures (and /v1/transcripts, whose parsing is CPU work on a body of up to 2 MB) takes its
+    place in the inference pool here, at the edge: a full service answers 503 at once, before routing,
+    dependency solving or reading the body, which keeps the event loop free for the requests it can serve
+    and bounds the bodies held. The place travels to the route in ``scope["state"]["ticket"]``."""
 
-    def __init__(self, app: ASGIApp, pool: InferencePool, path: str = "/v1/gestures") -> None:
+    def __init__(self, app: ASGIApp, pool: InferencePool,
+                 paths: tuple[str, ...] = ("/v1/gestures", "/v1/transcripts")) -> None:
         self.app = app
         self.pool = pool
-        self.path = path
+        self.paths = paths
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or scope.get("method") != "POST" or scope.get("path") != self.path:
+        if scope["type"] != "http" or scope.get("method") != "POST" or scope.get("path") not in self.paths:
             await self.app(scope, receive, send)
             return
         try:
@@ -285,7 +287,7 @@ class AdmissionMiddleware:
         except ServiceBusy as exc:
             retry = [(b"retry-after", str(exc.extra.get("retry_after", 1)).encode())]
             await _send_problem(send, 503, exc.code, exc.title, exc.detail, scope.get("state", {}).get("request_id"),
-                                instance=self.path, headers=retry)
+                                instance=scope["path"], headers=retry)
             return
         scope.setdefault("state", {})["ticket"] = ticket
         try:

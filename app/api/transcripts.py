@@ -11,12 +11,11 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, Query, Request
 from fastapi.exceptions import RequestValidationError
-from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import Authorized, RuntimeDep, form_parts, media_type, strict_query, transcript_of
 from app.api.schemas import TranscriptWords, problem_responses
 from app.errors import InvalidTranscript, OverLimit
-from app.speech.transcripts import parse_transcript
+from app.speech.transcripts import Transcript, parse_transcript
 
 router = APIRouter(prefix="/v1", tags=["transcripts"], dependencies=[Authorized])
 
@@ -53,11 +52,13 @@ async def read_transcript(
     if media_type(request) == "application/x-www-form-urlencoded" and _lines_stripped(body):
         raise InvalidTranscript("The transcript has no line breaks but holds several lines' worth: `curl -d @file` "
                                 "removes them. Send the file unchanged with `curl --data-binary @words.tsv`.")
-    transcript: bytes | str = bytes(body)
-    if media_type(request) == "multipart/form-data":  # the form /v1/gestures takes, without the audio
-        transcript = await run_in_threadpool(_transcript_part, transcript, content_type, limit)
-    parsed = await run_in_threadpool(parse_transcript, transcript, duration=duration,
-                                     max_words=runtime.settings.max_words)
+    multipart = media_type(request) == "multipart/form-data"  # the form /v1/gestures takes, without the audio
+
+    def read() -> Transcript:
+        transcript = _transcript_part(bytes(body), content_type, limit) if multipart else bytes(body)
+        return parse_transcript(transcript, duration=duration, max_words=runtime.settings.max_words)
+
+    parsed = await runtime.pool.run(read, ticket=request.state.ticket)  # the place admission took for it
     return TranscriptWords(format=parsed.format, skipped=list(parsed.skipped),
                            words=[{"word": w.word, "start": w.start, "end": w.end} for w in parsed.words])
 

@@ -409,8 +409,11 @@ def test_admission_comes_before_the_body_is_read(make_client: AppFactory) -> Non
     held = pool.admit()  # the only place is taken
     busy = client.post("/v1/gestures", files={"audio": ("s.wav", speech_wav(1.0))})
     assert_problem(busy, 503, "busy")
+    transcript = "0\t0.5\thello\n"
+    assert_problem(client.post("/v1/transcripts", content=transcript), 503, "busy")  # parsing is CPU work too
     held.release()
     assert client.post("/v1/gestures", files={"audio": ("s.wav", speech_wav(1.0))}).status_code == 200
+    assert client.post("/v1/transcripts", content=transcript).json()["words"][0]["word"] == "hello"
     assert pool.admitted == 0
 
 

@@ -63,12 +63,19 @@ def main(argv: list[str] | None = None) -> int:
     from app.http_protocol import timed_http
     from app.main import create_app
     from app.settings import Settings
+    from pydantic import ValidationError
 
     flags = {"host": args.host, "port": args.port, "model_store": args.model_store,
              "default_model": args.default_model, "workers": args.workers, "log_level": args.log_level,
              "job_workers": args.job_workers, "data_dir": args.data_dir}
     overrides: dict[str, Any] = {k: v for k, v in flags.items() if v is not None}
-    settings = Settings(**overrides)
+    try:
+        settings = Settings(**overrides)
+    except ValidationError as exc:  # one line per bad value, named by its variable (a flag sets the same)
+        for error in exc.errors():
+            name = "GESTURE_" + "_".join(str(part) for part in error["loc"][:1]).upper()
+            print(f"{name}={str(error.get('input'))[:80]!r}: {error['msg']}", file=sys.stderr)
+        return 2
     log_config = configure_logging(settings.log_level)
     if args.command == "worker":
         from app.worker import run_worker

@@ -12,9 +12,16 @@ from typing import Annotated
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
-# The committed store beside the package (a source checkout or the Docker image's /srv layout).
-DEFAULT_MODEL_STORE = Path(__file__).resolve().parent.parent / "model_store"
-DEFAULT_EXAMPLES = Path(__file__).resolve().parent.parent / "examples"  # the viewer's "try the example"
+
+def _beside_or_here(name: str) -> Path:
+    """The checkout's folder beside the package; once installed into a venv the package is alone, so the folder
+    of that name in the working directory."""
+    beside = Path(__file__).resolve().parent.parent / name
+    return beside if beside.is_dir() else Path.cwd() / name
+
+
+DEFAULT_MODEL_STORE = _beside_or_here("model_store")  # the committed store; the image sets GESTURE_MODEL_STORE
+DEFAULT_EXAMPLES = _beside_or_here("examples")  # the viewer's "try the example"
 
 CommaList = Annotated[list[str], NoDecode]
 

@@ -84,6 +84,9 @@ class ModelStore:
                 log.warning("bundle not served", extra={"bundle": status.name, "error": status.error})
             else:
                 log.info("bundle loaded", extra={"bundle": status.name, "version": status.model.version})
+        if not self.bundles:  # the open endpoints say so without the path; the log says where it looked
+            log.warning("no bundle in the model store", extra={"model_store": str(self.folder.resolve()),
+                                                                "hint": "set GESTURE_MODEL_STORE or --model-store"})
         self.loaded = True
 
     def _links_out(self) -> list[Path]:
@@ -122,7 +125,8 @@ class ModelStore:
             return False, "No bundle (a folder with manifest.json) was found in the model store (GESTURE_MODEL_STORE)."
         status = self.bundles.get(name)
         if status is None:
-            return False, f"The default model {name!r} is not in the model store; set GESTURE_DEFAULT_MODEL."
+            return False, (f"GESTURE_DEFAULT_MODEL is {shortened(name)!r}, which is not in the model store; set it "
+                           f"to one of: {', '.join(self.bundles)}.")
         if status.state != "ready":
             return False, (f"The default model {name!r} failed its checks; the reason is in the service log and "
                            "in GET /v1/models.")

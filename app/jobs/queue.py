@@ -13,6 +13,8 @@ from pathlib import Path
 from huey import RedisHuey, SqliteHuey
 from huey.api import Huey
 
+from app.jobs.redis_store import reported_when_down
+
 QUEUE_NAME = "gesture-items"
 
 
@@ -35,6 +37,7 @@ class ItemQueue:
             raise RuntimeError("this process runs no job workers")
         self.handler(job_id, item)
 
+    @reported_when_down
     def put(self, job_id: str, item: str) -> None:
         self._task(job_id, item)
 
@@ -46,6 +49,7 @@ class ItemQueue:
         self.huey.execute(task)
         return True
 
+    @reported_when_down
     def pending(self) -> int:
         return int(self.huey.pending_count())
 

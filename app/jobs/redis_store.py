@@ -2,19 +2,44 @@
 
 from __future__ import annotations
 
+import functools
 import json
+import logging
 from collections.abc import Callable
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import redis
 
+from app.errors import JobsUnavailable
 from app.jobs.models import Job
 from app.jobs.store import IndexRow, KeyRecord
 
 T = TypeVar("T")
 PREFIX = "gesture:jobs:"
+log = logging.getLogger("app.jobs")
 
 
+def reported_when_down(method: Callable[..., T]) -> Callable[..., T]:
+    """Redis out of reach is a 503 that says so (and comes back with it), not a 500; where it is, the log says."""
+    @functools.wraps(method)
+    def call(*args: Any, **kwargs: Any) -> T:
+        try:
+            return method(*args, **kwargs)
+        except (redis.ConnectionError, redis.TimeoutError) as exc:
+            log.warning("job store unreachable", extra={"error": str(exc)[:300]})
+            raise JobsUnavailable("The job store (Redis, GESTURE_JOBS_URL) cannot be reached; batch jobs are back "
+                                  "once it is. Retry shortly.", retry_after=5) from exc
+    return call
+
+
+def _every_method_reported(cls: type) -> type:
+    for name, member in list(vars(cls).items()):
+        if callable(member) and not name.startswith("_"):
+            setattr(cls, name, reported_when_down(member))
+    return cls
+
+
+@_every_method_reported
 class RedisJobStore:
     """``{prefix}doc:{id}`` holds the job, ``{prefix}index`` a hash of index rows, ``{prefix}key:...`` the keys."""
 

@@ -319,3 +319,12 @@ def test_item_names_that_break_urls_zips_or_windows_are_refused(http: httpx.Clie
 def test_item_names_equal_but_for_case_are_refused(http: httpx.Client) -> None:
     files = [("audio", ("Take.wav", speech_wav(1.0), "audio/wav")), ("audio", ("take.wav", speech_wav(1.0), "audio/wav"))]
     assert "differ only in case" in assert_problem(http.post("/v1/jobs", files=files), 422, "invalid-job")["detail"]
+
+
+def test_an_unreachable_job_store_is_a_503_that_names_it(make_client: AppFactory) -> None:
+    client = make_client(jobs_url="redis://127.0.0.1:1/0", job_workers=0)  # nothing listens on port 1
+    for response in (client.get("/v1/jobs"), client.post("/v1/jobs", files=job_files(("a",))),
+                     client.get("/v1/jobs/" + "0" * 32)):
+        body = assert_problem(response, 503, "jobs-unavailable")
+        assert "GESTURE_JOBS_URL" in body["detail"] and response.headers["Retry-After"] == "5"
+    assert client.post("/v1/gestures", files={"audio": ("a.wav", speech_wav(1.0))}).status_code == 200  # serves on

@@ -19,7 +19,7 @@ from exporter.errors import ExporterError
 from exporter.evaluate import evaluate
 from exporter.export import export_bundle
 from exporter.model import ModelConfig
-from exporter.train import TrainConfig, train
+from exporter.train import TrainConfig, read_config, train
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "full": {},
@@ -70,7 +70,7 @@ def markdown(table: dict[str, Any], names: list[str]) -> str:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("features", type=Path, help="features folder (`exporter dataset`), with a test split")
     parser.add_argument("--out", type=Path, required=True, help="folder for runs/, store/ and the table")
-    parser.add_argument("--config", type=Path, help="JSON TrainConfig every variant starts from")
+    parser.add_argument("--config", help="TrainConfig every variant starts from, as JSON inline or a file")
     parser.add_argument("--epochs", type=int, help="epochs per variant (default: the config's)")
     parser.add_argument("--variants", default=",".join(VARIANTS),
                         help=f"comma-separated, first is the reference (default: {','.join(VARIANTS)})")
@@ -80,7 +80,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    base = TrainConfig.from_dict(json.loads(args.config.read_text())) if args.config else TrainConfig()
+    base = read_config(args.config) if args.config else TrainConfig()
     if args.epochs is not None:
         base = replace(base, epochs=args.epochs)
     names = [n.strip() for n in args.variants.split(",") if n.strip()]

@@ -356,13 +356,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("features", type=Path, help="features folder written by `python -m exporter dataset`")
     parser.add_argument("--out", type=Path, required=True, help="run folder (checkpoints, log, config)")
     parser.add_argument("--epochs", type=int, help="epochs in total (default 100; with --resume: train up to this)")
-    parser.add_argument("--config", type=Path, help="JSON TrainConfig, e.g. {\"model\": {\"use_text\": false}}")
+    parser.add_argument("--config", help="TrainConfig as JSON, inline or a file: '{\"batch_size\": 16}' or config.json")
     parser.add_argument("--seed", type=int, help="seed of weights, batches, noise and sampling (default 0)")
     parser.add_argument("--resume", action="store_true", help="continue from RUN/checkpoints/last.pt")
 
 
+def read_config(given: str) -> TrainConfig:
+    """--config: JSON written on the command line (it starts with a brace) or the path of a JSON file."""
+    try:
+        text = given if given.lstrip().startswith("{") else Path(given).read_text(encoding="utf-8")
+        return TrainConfig.from_dict(json.loads(text))
+    except OSError as exc:
+        raise ExporterError(f"--config {given!r}: {exc.strerror}; give a JSON file or the JSON itself, "
+                            "e.g. '{\"batch_size\": 16}'.") from exc
+    except json.JSONDecodeError as exc:
+        raise ExporterError(f"--config is not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}.") from exc
+    except (TypeError, ValueError) as exc:  # unknown keys, wrong values: the message names them
+        raise ExporterError(f"--config: {exc}") from exc
+
+
 def run(args: argparse.Namespace) -> int:
-    config = TrainConfig.from_dict(json.loads(args.config.read_text())) if args.config else TrainConfig()
+    config = read_config(args.config) if args.config else TrainConfig()
     if args.seed is not None:
         config = replace(config, seed=args.seed)
     rows = train(args.features, args.out, config, resume=args.resume, epochs=args.epochs)

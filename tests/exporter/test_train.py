@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -176,3 +177,18 @@ def test_a_gradient_penalty_critic_learns_to_tell_moving_from_still_gestures() -
         opt.step()
     with torch.no_grad():
         assert (critic(text, audio, real).mean() - critic(text, audio, fake).mean()) > 1.0
+
+
+def test_config_is_json_inline_or_a_file_and_a_bad_one_says_why(tmp_path: Path) -> None:
+    from exporter.errors import ExporterError
+    from exporter.train import read_config
+
+    inline = read_config('{"batch_size": 16, "lr": 3e-4, "model": {"use_text": false}}')
+    assert (inline.batch_size, inline.lr, inline.model.use_text) == (16, 3e-4, False)
+    (tmp_path / "c.json").write_text('{"batch_size": 8}')
+    assert read_config(str(tmp_path / "c.json")).batch_size == 8
+    for given, said in (('{"batch_size": 16, "nope": 1}', "unknown TrainConfig keys ['nope']"),
+                        ('{"batch_size": 16', "not valid JSON"), (str(tmp_path / "none.json"), "No such file"),
+                        ('{"critic": "best"}', "critic must be one of")):
+        with pytest.raises(ExporterError, match=re.escape(said)):
+            read_config(given)

@@ -138,11 +138,15 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--seed", type=int, default=0, help="one seed for every item (default 0: reproducible)")
     parser.add_argument("--model")
     parser.add_argument("--fps", type=int, choices=[20, 30, 60], default=20)
-    parser.add_argument("--rotation", choices=["euler", "expmap", "quaternion"], default="euler")
+    parser.add_argument("--rotation", choices=["euler", "expmap", "quaternion"], help="default: euler (not with --robot)")
+    parser.add_argument("--positions", action="store_true", help="joint positions (cm) too (json, jsonl; not with --robot)")
+    parser.add_argument("--robot", choices=["nao", "pepper"], help="the robot's joint angles (json, jsonl)")
     args = parser.parse_args(argv)
-    params: dict[str, Any] = {"format": args.format, "seed": args.seed, "fps": args.fps, "rotation": args.rotation}
-    if args.model:
-        params["model"] = args.model
+    if args.robot and args.format == "bvh":
+        parser.error("--robot gives joint angles, which a BVH cannot hold: use --format json or jsonl")
+    params: dict[str, Any] = {"format": args.format, "seed": args.seed, "fps": args.fps}
+    params |= {"positions": "true"} if args.positions else {}
+    params |= {k: v for k, v in (("model", args.model), ("robot", args.robot), ("rotation", args.rotation)) if v}
     try:
         return run_batch(args.url, args.folder, args.out, params, api_key=args.api_key)
     except BatchError as exc:

@@ -143,10 +143,12 @@ def main(argv: list[str] | None = None) -> int:
         from app.live_client import main as live_main
 
         return live_main(argv[1:])
-    parser = argparse.ArgumentParser(prog="python -m app.client", description="Speech in, gestures out "
-                                     "(`python -m app.client batch DIR --out DIR` for a folder).")
+    parser = argparse.ArgumentParser(prog="python -m app.client", description="Speech in, gestures out. Also: "
+                                     "`python -m app.client batch DIR --out DIR` for a folder (a batch job), "
+                                     "`python -m app.client live WAV` for live input (each has --help).")
     parser.add_argument("audio", type=Path, help="WAV file")
-    parser.add_argument("--transcript", type=Path, help="words with times (JSON, GENEA TSV, Gentle JSON)")
+    parser.add_argument("--transcript", type=Path, help="words with times, in any format the service reads (JSON of "
+                        "the service or an ASR, TextGrid, TSV, CTM, word-level SRT or WebVTT)")
     parser.add_argument("-o", "--output", type=Path, help="output file (default: stdout)")
     parser.add_argument("--url", default=default_url(), help="service base URL (default: $GESTURE_URL or "
                         "http://127.0.0.1:8000)")

@@ -140,6 +140,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--model")
     parser.add_argument("--fps", type=int, choices=[20, 30, 60])
     parser.add_argument("--rotation", choices=["euler", "expmap", "quaternion"])
+    parser.add_argument("--positions", action="store_true", help="joint positions (cm) in each frame too")
     parser.add_argument("--robot", choices=["nao", "pepper"], help="the robot's joint angles instead of the skeleton")
     args = parser.parse_args(argv)
     try:
@@ -147,7 +148,7 @@ def main(argv: list[str]) -> int:
                              chunk_seconds=args.chunk_ms / 1000, word_delay=args.word_delay, realtime=not args.fast,
                              words_first=args.words_first,
                              seed=args.seed, model=args.model, fps=args.fps, rotation=args.rotation,
-                             robot=args.robot)
+                             positions=args.positions or None, robot=args.robot)
     except (OSError, ConnectionClosed) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

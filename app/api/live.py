@@ -77,7 +77,7 @@ def options_from_query(query: Any) -> GestureOptions:
 
     problems = query_problems(query)
     if problems:
-        raise BadMessage(f"query {problems[0]['msg']}.")
+        raise BadMessage(f"In the query: {problems[0]['msg']}.")
     if query.get("format", "jsonl") != "jsonl":  # accepted for clients that say so; frames are JSON messages
         raise BadMessage(f"query format={query['format'][:20]!r}: live frames are JSON messages; leave format "
                          "out or give jsonl.")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import io
 import subprocess
 import sys
@@ -64,3 +65,13 @@ def test_batch_command_line(server: Server, genea_folder: Path, tmp_path: Path) 
     missing = subprocess.run([sys.executable, "-m", "app.client", "batch", str(tmp_path / "nothing"), "--out",
                               str(tmp_path / "o2"), "--url", server.url], cwd=REPO, capture_output=True, text=True)
     assert missing.returncode == 1 and "no .wav files" in missing.stderr
+    for option, out in ((["--robot", "nao"], "r"), (["--positions"], "p")):
+        done = subprocess.run([sys.executable, "-m", "app.client", "batch", str(genea_folder), "--out",
+                               str(tmp_path / out), "--url", server.url, "--format", "json", *option],
+                              cwd=REPO, capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+    assert json.loads(next((tmp_path / "r").glob("*.json")).read_text())["robot"]["name"] == "nao"
+    assert "positions" in json.loads(next((tmp_path / "p").glob("*.json")).read_text())
+    bvh = subprocess.run([sys.executable, "-m", "app.client", "batch", str(genea_folder), "--out", str(tmp_path / "b"),
+                          "--robot", "nao"], cwd=REPO, capture_output=True, text=True)
+    assert bvh.returncode == 2 and "a BVH cannot hold" in bvh.stderr

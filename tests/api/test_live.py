@@ -292,6 +292,8 @@ def test_live_command_line_client_writes_the_frames(demo_server: Server, speech:
     assert code == 0 and "120 frames" in capsys.readouterr().err
     assert [json.loads(line)["index"] for line in out.read_text().splitlines()] == list(range(120))
     assert main(["live", str(wav), "--url", demo_server.url, "--fast", "--model", "nope"]) == 1  # error said
+    assert main(["live", str(wav), "--url", demo_server.url, "--fast", "--positions", "-o", str(out)]) == 0
+    assert "positions" in json.loads(out.read_text().splitlines()[0])
 
 
 def test_connections_that_never_start_take_no_place(make_client) -> None:  # noqa: ANN001

@@ -20,7 +20,7 @@ _SCRIPT = '''#!/usr/bin/env python
 """{frames} frames ({seconds:.2f} s at {fps} FPS) of gestures for {robot}, made by the gesture service.
 Every angle is inside the robot's joint limits and speed limits.
 
-    python {{this file}} [ROBOT_IP] [PORT]        (default 127.0.0.1 9559, e.g. a simulated robot)
+    python <this file> [ROBOT_IP] [PORT]        (default 127.0.0.1 9559, e.g. a simulated robot)
 """
 import sys
 

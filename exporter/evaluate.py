@@ -150,7 +150,7 @@ def evaluate(models: list[GestureModel], data: Path, samples: int, segment_secon
                                            epochs=fgd_epochs, seed=seed)
         for row in table:
             table[row]["fgd"] = embedding.distance(series[row], series["ground_truth"])
-    table["samples"] = len(chosen)
+    table["samples"], table["samples_asked"] = len(chosen), samples
     table["segment_seconds"] = segment_seconds
     return table
 
@@ -167,6 +167,9 @@ def format_table(table: dict) -> str:
         fgd = f"{values['fgd']:.2f}" if "fgd" in values else "-"
         lines.append(f"{row:<16}{cells[0]:>18}{cells[1]:>20}{cells[2]:>22}{cells[3]:>18}{fgd:>10}{cells[4]:>26}")
     lines.append(f"({table['samples']} samples of {table['segment_seconds']:g} s)")
+    if table.get("samples_asked", table["samples"]) > table["samples"]:
+        lines.append(f"(--samples {table['samples_asked']} asked for more: the data holds only {table['samples']} "
+                     "segments of that length)")
     return "\n".join(lines)
 
 

@@ -136,7 +136,8 @@ async def _http_error(request: Request, exc: Exception) -> ProblemResponse:
     detail = str(exc.detail)
     if exc.status_code == 404 and detail == "Not Found":
         path = request.url.path
-        hint = f" (without the trailing slash: {path.rstrip('/')})" if path.endswith("/") and len(path) > 1 else ""
+        bare = path.rstrip("/")
+        hint = f" (without the trailing slash: {bare})" if bare and bare != path and _allowed_methods(request, bare) else ""
         detail = f"There is no resource at {path[:200]}{hint}; see /docs for the API."
     elif exc.status_code == 405:
         allowed = _allowed_methods(request)
@@ -146,7 +147,7 @@ async def _http_error(request: Request, exc: Exception) -> ProblemResponse:
     return problem_response(request, exc.status_code, code, title, detail, dict(exc.headers or {}) or None, **extra)
 
 
-def _allowed_methods(request: Request) -> list[str]:
+def _allowed_methods(request: Request, path: str | None = None) -> list[str]:
     """Every method some route serves at this path (Starlette's Allow names only the first route found)."""
 
     def routes(items: list[Any]) -> Iterator[Any]:
@@ -157,7 +158,7 @@ def _allowed_methods(request: Request) -> list[str]:
     methods: set[str] = set()
     for route in routes(request.app.router.routes):
         regex = getattr(route, "path_regex", None)
-        if regex is not None and regex.match(request.url.path):
+        if regex is not None and regex.match(path or request.url.path):
             methods |= set(getattr(route, "methods", None) or ())
     return sorted(methods)
 

@@ -74,6 +74,8 @@ def test_no_redirect_is_built_from_the_host_header(http: httpx.Client) -> None:
     response = http.get("/v1/models/", headers={"Host": "evil.example"}, follow_redirects=False)
     assert "location" not in response.headers
     assert "without the trailing slash" in assert_problem(response, 404, "not-found")["detail"]
+    for nothing_there in ("/examples/", "/static/", "/v1/nothing/"):  # no hint to a path that is a 404 too
+        assert "trailing slash" not in assert_problem(http.get(nothing_there), 404, "not-found")["detail"]
 
 
 def _raw(port: int, data: bytes) -> socket.socket:

@@ -11,9 +11,13 @@ from typing import Any
 from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 
+from app import __version__
 from app.api.deps import RuntimeDep
 from app.api.problems import problem_response
-from app.api.schemas import Liveness, OipLive, OipModelReady, OipReady, Readiness, problem_responses
+from app.api.schemas import (
+    Liveness, OipLive, OipModelMetadata, OipModelReady, OipReady, OipServerMetadata, Readiness, problem_responses,
+)
+from app.errors import shortened
 
 router = APIRouter(tags=["health"])
 _NOT_READY = problem_responses(503)
@@ -71,9 +75,34 @@ async def oip_model_ready(name: str, request: Request, runtime: RuntimeDep) -> O
     status = runtime.store.bundles.get(name)
     if status is None:
         return problem_response(request, 404, "model-not-found", "No such model",
-                                f"There is no model {name[:128]!r}; the bundles are listed by GET /v1/models.")
+                                f"There is no model {shortened(name)!r}; the bundles are listed by GET /v1/models.")
     if status.state != "ready":
         headers = {"Retry-After": "1"} if status.state == "loading" else None
         return problem_response(request, 503, "not-ready", "The model is not ready",
                                 f"Model {name!r} is {status.state}.", headers, name=name, ready=False)
     return OipModelReady(name=name, ready=True)
+
+
+@router.get("/v2", operation_id="getOipServerMetadata", summary="Server metadata (Open Inference Protocol)",
+            response_model=OipServerMetadata)
+async def oip_server() -> OipServerMetadata:
+    return OipServerMetadata(name="speech-gesture-gan", version=__version__, extensions=[])
+
+
+@router.get("/v2/models/{name}", operation_id="getOipModelMetadata",
+            summary="One model's metadata (Open Inference Protocol)", response_model=OipModelMetadata,
+            responses=problem_responses(404, 503))
+async def oip_model(name: str, request: Request, runtime: RuntimeDep) -> OipModelMetadata | JSONResponse:
+    """The bundle's inputs and outputs as OIP tensors; inference itself is POST /v1/gestures (audio and a
+    transcript are files, not tensors a client could lay out)."""
+    status = runtime.store.bundles.get(name)
+    if status is None:
+        return problem_response(request, 404, "model-not-found", "No such model",
+                                f"There is no model {shortened(name)!r}; the bundles are listed by GET /v1/models.")
+    if status.model is None:
+        return problem_response(request, 503, "not-ready", "The model is not ready", f"Model {name!r} is {status.state}.",
+                                {"Retry-After": "1"} if status.state == "loading" else None, name=name, ready=False)
+    return OipModelMetadata(name=name, versions=[status.model.version], platform="onnxruntime_onnx",
+                            inputs=[{"name": "audio", "datatype": "BYTES", "shape": [1]},
+                                    {"name": "transcript", "datatype": "BYTES", "shape": [1]}],
+                            outputs=[{"name": "poses", "datatype": "FP32", "shape": [-1, status.model.pose_dim]}])

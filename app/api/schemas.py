@@ -131,6 +131,26 @@ class OipModelReady(BaseModel):
     ready: bool
 
 
+class OipServerMetadata(BaseModel):
+    name: str
+    version: str
+    extensions: list[str] = Field(description="None: inference is POST /v1/gestures, whose inputs are files.")
+
+
+class OipTensor(BaseModel):
+    name: str
+    datatype: str
+    shape: list[int]
+
+
+class OipModelMetadata(BaseModel):
+    name: str
+    versions: list[str]
+    platform: str
+    inputs: list[OipTensor] = Field(description="What POST /v1/gestures takes: a WAV and a transcript, as bytes.")
+    outputs: list[OipTensor] = Field(description="The poses it makes: one row of expmap values per frame.")
+
+
 JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 
 

@@ -124,3 +124,14 @@ def test_store_refuses_links_out_of_the_store(tmp_path: Path, make_client: AppFa
     assert models["tiny"]["state"] == "failed" and "notes.txt" in models["tiny"]["error"]
     ready = client.get("/health/ready")
     assert ready.status_code == 503 and "failed its checks" in ready.json()["detail"]
+
+
+def test_oip_server_and_model_metadata(http: httpx.Client) -> None:
+    from app import __version__
+
+    assert http.get("/v2").json() == {"name": "speech-gesture-gan", "version": __version__, "extensions": []}
+    tiny = http.get("/v2/models/tiny").json()
+    assert tiny["name"] == "tiny" and tiny["platform"] == "onnxruntime_onnx" and len(tiny["versions"]) == 1
+    assert [t["name"] for t in tiny["inputs"]] == ["audio", "transcript"]
+    assert tiny["outputs"] == [{"name": "poses", "datatype": "FP32", "shape": [-1, 45]}]
+    assert http.get("/v2/models/broken").status_code == 503 and http.get("/v2/models/nope").status_code == 404

@@ -229,7 +229,10 @@ def _attachment(name: str) -> str:
             responses={200: {"description": "Every succeeded item's result and job.json (the job's status).",
                              "content": {"application/zip": {"schema": {"type": "string", "format": "binary"}}}},
                        **problem_responses(401, 404, 503)})
-async def get_job_results(job_id: str, jobs: JobsDep, owner: OwnerDep) -> Response:
+async def get_job_results(job_id: str, jobs: JobsDep, owner: OwnerDep, request: Request) -> Response:
+    disposition = {"Content-Disposition": f'attachment; filename="job-{job_id}.zip"'}
+    if getattr(request.state, "head", False):  # HEAD builds nothing; the length is known once the zip is kept
+        return await asyncio.to_thread(_results_zip_head, jobs, owner, job_id, disposition)
     if _ZIPS.waiting >= MAX_WAITING_ZIPS:
         raise ServiceBusy(f"{MAX_WAITING_ZIPS} result zips are waiting to be built; retry shortly.", retry_after=5)
     _ZIPS.waiting += 1  # the event loop is one thread: no lock needed
@@ -239,8 +242,21 @@ async def get_job_results(job_id: str, jobs: JobsDep, owner: OwnerDep) -> Respon
     finally:
         _ZIPS.waiting -= 1
     size = os.fstat(archive.fileno()).st_size
-    return StreamingResponse(_chunks(archive), media_type="application/zip", headers={
-        "Content-Disposition": f'attachment; filename="job-{job_id}.zip"', "Content-Length": str(size)})
+    return StreamingResponse(_chunks(archive), media_type="application/zip",
+                             headers=disposition | {"Content-Length": str(size)})
+
+
+def _results_zip_head(jobs: JobManager, owner: str, job_id: str, headers: dict[str, str]) -> Response:
+    """The zip's headers without building it; its length only when a finished job's zip is kept (RFC 9110 lets a
+    HEAD leave out what only making the content would tell)."""
+    job = jobs.get(owner, job_id)
+    kept = jobs.files.folder(job.id) / RESULTS_ZIP
+    response = Response(media_type="application/zip", headers=headers)
+    if job.finished is not None and kept.is_file():
+        response.headers["Content-Length"] = str(kept.stat().st_size)
+    else:
+        del response.headers["Content-Length"]
+    return response
 
 
 class _ZipBuilder:

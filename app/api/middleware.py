@@ -128,8 +128,9 @@ class HeadAsGetMiddleware:
             await send({**message, "body": b""} if message["type"] == "http.response.body" else message)
 
         # A copy, not the server's own scope, which must go on saying HEAD (it then expects no body); what
-        # routing found is copied back for the access log and the metrics' route label.
-        inner = {**scope, "method": "GET"}
+        # routing found is copied back for the access log and the metrics' route label. A route whose body is
+        # costly to make (results.zip) reads request.state.head and skips it.
+        inner = {**scope, "method": "GET", "state": {**scope.get("state", {}), "head": True}}
         try:
             await self.app(inner, receive, without_body)
         finally:

@@ -71,10 +71,15 @@ def test_a_finished_jobs_zip_is_built_once_and_kept(server: Server, http: httpx.
     job = http.post("/v1/jobs", params={"format": "json", "seed": 2}, files=job_files()).json()
     wait_for(http, job["id"])
     url = f"/v1/jobs/{job['id']}/results.zip"
+    assert server.data_dir is not None
+    before = http.head(url)  # HEAD builds nothing: the zip's length is not known yet, so it is left out
+    assert before.status_code == 200 and before.content == b"" and "content-length" not in before.headers
+    assert before.headers["content-type"] == "application/zip"
+    assert not [p for p in server.data_dir.rglob("*results.zip*") if job["id"] in str(p)]
     first = http.get(url)
     assert first.headers["content-length"] == str(len(first.content))
+    assert http.head(url).headers["content-length"] == str(len(first.content))  # kept: its length is known
     assert first.headers["content-disposition"] == f'attachment; filename="job-{job["id"]}.zip"'
-    assert server.data_dir is not None
     kept = [p for p in server.data_dir.rglob("results.zip") if job["id"] in str(p)]
     assert len(kept) == 1 and kept[0].read_bytes() == first.content  # kept beside the results
     assert http.get(url).content == first.content

@@ -1,4 +1,4 @@
-"""Audio fixtures made by the suite itself: tones written to WAV bytes with soundfile."""
+"""Fixtures made by the suite itself: tones written to WAV bytes with soundfile, TextGrids as text."""
 
 from __future__ import annotations
 
@@ -63,3 +63,15 @@ def peak_frequency(samples: np.ndarray, rate: int) -> float:
     a, b, c = np.log(spectrum[k - 1 : k + 2] + 1e-20)
     shift = 0.5 * (a - c) / (a - 2 * b + c)
     return (k + shift) * rate / len(samples)
+
+
+def textgrid_text(*tiers: tuple[str, list[tuple[float, float, str]]]) -> str:
+    """A long-format TextGrid of 2 s with these interval tiers, as Praat writes it."""
+    head = f'File type = "ooTextFile"\nObject class = "TextGrid"\n\nxmin = 0\nxmax = 2\ntiers? <exists>\nsize = {len(tiers)}\nitem []:\n'
+    body = ""
+    for t, (name, intervals) in enumerate(tiers, start=1):
+        body += (f'    item [{t}]:\n        class = "IntervalTier"\n        name = "{name}"\n        xmin = 0\n'
+                 f"        xmax = 2\n        intervals: size = {len(intervals)}\n")
+        for i, (a, b, w) in enumerate(intervals, start=1):
+            body += f'        intervals [{i}]:\n            xmin = {a}\n            xmax = {b}\n            text = "{w}"\n'
+    return head + body

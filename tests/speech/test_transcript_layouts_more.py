@@ -10,6 +10,7 @@ import pytest
 
 from app.errors import InvalidTranscript
 from app.speech.transcripts import Transcript, is_phrase, parse_transcript
+from tests.speech.conftest import textgrid_text
 
 EXPECTED = [("hello", 0.3, 0.756), ("and", 0.817, 1.182), ("welcome", 1.242, 1.793)]
 
@@ -143,35 +144,7 @@ def test_phrases_in_tables_and_chinese_subtitles_are_refused() -> None:
 
 
 def test_the_word_tier_without_words_says_so() -> None:
-    grid = """File type = "ooTextFile"
-Object class = "TextGrid"
-
-xmin = 0
-xmax = 2
-tiers? <exists>
-size = 2
-item []:
-    item [1]:
-        class = "IntervalTier"
-        name = "words"
-        xmin = 0
-        xmax = 2
-        intervals: size = 1
-        intervals [1]:
-            xmin = 0
-            xmax = 2
-            text = ""
-    item [2]:
-        class = "IntervalTier"
-        name = "phones"
-        xmin = 0
-        xmax = 2
-        intervals: size = 1
-        intervals [1]:
-            xmin = 0
-            xmax = 2
-            text = "sil"
-"""
+    grid = textgrid_text(("words", [(0.0, 2.0, "")]), ("phones", [(0.0, 2.0, "sil")]))
     transcript = parse_transcript(grid, duration=2.0)
     assert transcript.words == () and 'tier "words" holds no word, so the motion follows the audio alone' in transcript.skipped
 

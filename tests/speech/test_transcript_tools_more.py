@@ -9,6 +9,7 @@ import pytest
 
 from app.errors import InvalidTranscript
 from app.speech.transcripts import Transcript, parse_transcript
+from tests.speech.conftest import textgrid_text
 
 EXPECTED = [("Hello", 0.1, 0.45), ("world", 0.5, 0.9), ("again", 1.2, 1.6)]
 
@@ -92,23 +93,12 @@ def test_tsv_variants_audacity_spectral_lines_and_a_confidence_column() -> None:
         parse_transcript("1e308\t2\thello\n")
 
 
-def _textgrid(*tiers: tuple[str, list[tuple[float, float, str]]]) -> str:
-    head = f'File type = "ooTextFile"\nObject class = "TextGrid"\n\nxmin = 0\nxmax = 2\ntiers? <exists>\nsize = {len(tiers)}\nitem []:\n'
-    body = ""
-    for t, (name, intervals) in enumerate(tiers, start=1):
-        body += (f'    item [{t}]:\n        class = "IntervalTier"\n        name = "{name}"\n        xmin = 0\n'
-                 f"        xmax = 2\n        intervals: size = {len(intervals)}\n")
-        for i, (a, b, w) in enumerate(intervals, start=1):
-            body += f'        intervals [{i}]:\n            xmin = {a}\n            xmax = {b}\n            text = "{w}"\n'
-    return head + body
-
-
 def test_textgrid_word_tier_by_its_usual_names() -> None:
     phones = [(0.1, 0.2, "HH"), (0.2, 0.45, "AH0")]
     for name in ("ortho", "ORT-MAU", "transcription", "Word"):
-        transcript = parse_transcript(_textgrid(("phon", phones), (name, EXPECTED and [(a, b, w) for w, a, b in EXPECTED])), duration=2.0)
+        transcript = parse_transcript(textgrid_text(("phon", phones), (name, EXPECTED and [(a, b, w) for w, a, b in EXPECTED])), duration=2.0)
         assert spans(transcript) == EXPECTED, name
-    only_phones = parse_transcript(_textgrid(("phones", phones)), duration=2.0)
+    only_phones = parse_transcript(textgrid_text(("phones", phones)), duration=2.0)
     assert [w.word for w in only_phones.words] == ["HH", "AH0"] and "read as words" in only_phones.skipped[-1]
 
 
@@ -144,7 +134,7 @@ def test_tsv_times_that_float_would_take_are_refused_not_skipped_as_a_header(lin
 def test_words_tier_wins_over_an_orthographic_phrase_tier() -> None:
     phrase = [(0.1, 1.6, "Hello world again")]
     for other in ("transcription", "ortho"):
-        transcript = parse_transcript(_textgrid((other, phrase), ("words", [(a, b, w) for w, a, b in EXPECTED]),
+        transcript = parse_transcript(textgrid_text((other, phrase), ("words", [(a, b, w) for w, a, b in EXPECTED]),
                                                 ("phones", [(0.1, 0.2, "HH")])), duration=2.0)
         assert spans(transcript) == EXPECTED, other
 
@@ -209,6 +199,6 @@ def test_an_underline_here_and_there_is_emphasis_and_unreadable_textgrid_times_a
     with pytest.raises(InvalidTranscript, match="time whole phrases"):  # not read as the word "Note"
         parse_transcript(emphasis)
     assert spans(parse_transcript(emphasis.rsplit("\n\n", 1)[0] + "\n", duration=2.0)) == EXPECTED
-    grid = _textgrid(("words", [(a, b, w) for w, a, b in EXPECTED])).replace("xmin = 1.2\n", "xmin = 1e400\n")
+    grid = textgrid_text(("words", [(a, b, w) for w, a, b in EXPECTED])).replace("xmin = 1.2\n", "xmin = 1e400\n")
     transcript = parse_transcript(grid, duration=2.0)
     assert [w.word for w in transcript.words] == ["Hello", "world"] and "too large to read" in transcript.skipped[-1]

@@ -11,7 +11,6 @@ import contextlib
 import hashlib
 import json
 import logging
-import re
 import secrets
 import shutil
 import time
@@ -41,10 +40,25 @@ from app.speech.audio import probe_wav
 from app.speech.transcripts import transcript_too_large
 
 log = logging.getLogger("app.jobs")
-# A stem is a file name without its folder, as people name recordings ("Take 1 (final)", "entrevista_José"):
-# letters and digits of any script, spaces and the punctuation that is safe in a URL path, a zip and on Windows
-# (no / \ : * ? " < > | # %), not starting with a dot or a space nor ending with either (Windows drops them).
-_SAFE_STEM = re.compile(r"[\w\-()\[\],+&'!@=~][\w.\- ()\[\],+&'!@=~]{0,127}(?<![. ])")
+# A stem is a file name without its folder, as people name recordings ("Take 1 (final)", "entrevista_José",
+# "नमस्ते"): letters, digits and marks of any script, spaces and the punctuation that is safe in a URL path, a
+# zip and on Windows (no / \ : * ? " < > | # %); not starting with a dot, a space or a mark, not ending with a
+# dot or a space (Windows drops them), not one of Windows' device names, and short enough in UTF-8 for every
+# file system (255 bytes a name, with the suffixes the service adds).
+_STEM_PUNCTUATION = frozenset("-_.,()[]+&'!@=~ ")
+_WINDOWS_DEVICES = frozenset({"con", "prn", "aux", "nul", *(f"{port}{n}" for port in ("com", "lpt") for n in range(10))})
+MAX_STEM_BYTES = 200
+
+
+def usable_stem(stem: str) -> bool:
+    """Whether the stem can name an item: in URLs, zip entries, file names and on Windows."""
+    if not stem or len(stem.encode()) > MAX_STEM_BYTES or stem[0] in ". " or stem[-1] in ". ":
+        return False
+    if unicodedata.category(stem[0]).startswith("M") or stem.split(".")[0].strip().casefold() in _WINDOWS_DEVICES:
+        return False
+    return all(c.isalnum() or c in _STEM_PUNCTUATION or unicodedata.category(c) in ("Mn", "Mc") for c in stem)
+
+
 RESERVED_STEM = "job"  # results.zip holds job.json beside the items' results
 _CHUNK = 1 << 20
 
@@ -81,14 +95,15 @@ def pair_parts(parts: list[Part], max_items: int) -> list[tuple[str, Part, Part 
     folded: dict[tuple[str, str], str] = {}  # names equal but for case collide in a zip opened on macOS or Windows
     for part in parts:
         stem = unicodedata.normalize("NFC", stem_of(part.filename))  # "é" is one character, as macOS may not send it
-        if not part.filename or "/" in part.filename or "\\" in part.filename or not _SAFE_STEM.fullmatch(stem):
-            problems.append(f"{part.field} file name {part.filename[:140]!r} is not usable as an item name (send "
-                            "a file name of letters, digits, spaces and . _ - ( ) [ ] , + & ' ! @ = ~, up to 128 "
-                            "characters, not starting with a dot: item names go into URLs and zip files)")
+        if not part.filename or "/" in part.filename or "\\" in part.filename or not usable_stem(stem):
+            problems.append(f"{part.field} file name {shortened(part.filename, 140)!r} is not usable as an item name "
+                            "(send a file name of letters, digits, spaces and . _ - ( ) [ ] , + & ' ! @ = ~, up to "
+                            f"{MAX_STEM_BYTES} bytes, not starting with a dot, not a Windows device name such as CON: "
+                            "item names go into URLs, zip files and file names)")
             continue
         if stem.casefold() == RESERVED_STEM:
-            problems.append(f"{part.field} file name {part.filename!r}: the name {RESERVED_STEM!r} is taken by "
-                            "the job's own job.json in results.zip; rename the file")
+            problems.append(f"{part.field} file name {shortened(part.filename, 140)!r}: the name {RESERVED_STEM!r} is "
+                            "taken by the job's own job.json in results.zip; rename the file")
             continue
         seen = audio if part.field == "audio" else transcripts
         if stem in seen:

@@ -73,7 +73,7 @@ def read_subtitles(text: str) -> Read:
     highlight = not karaoke and text.count("<u>") * 2 > text.count("-->") > 0
     words: list[RawWord] = []
     repeats = sounds = blanks = 0
-    shown: set[str] = set()  # the lines of the last karaoke cue with text
+    last_shown = ""  # the last line of the last karaoke cue with text
     for number, line in enumerate(lines, start=1):
         match = _CUE.match(line)
         if not match:
@@ -91,17 +91,25 @@ def read_subtitles(text: str) -> Read:
                 break
             body.append(following)
         if karaoke:
-            timed = [part for part in body if _INLINE_TIME.search(part)]
-            # A new line of one word has no inline time: it is said from the cue's start to its end. A line
-            # that the cue before showed is a repeat.
-            single = [plain for part in body if not _INLINE_TIME.search(part) and (plain := _plain(part))
-                      and plain not in shown and not is_phrase(plain)]
+            # YouTube shows the line said before, then the new one: the first line of a cue that repeats the
+            # last line shown is no new speech. A new line of one word has no inline time: it is said from the
+            # cue's start to its end. ">>" marks a change of speaker.
+            lines_ = [part.replace("&gt;&gt;", "").lstrip(" >") for part in body]
+            new = lines_[1:] if lines_ and _plain(lines_[0]) == last_shown else lines_
+            timed = [part for part in new if _INLINE_TIME.search(part)]
+            single = [plain for part in new if not _INLINE_TIME.search(part) and (plain := _plain(part))]
             if timed:
                 words += _karaoke_words(" ".join(timed), start, end, number)
-            words += [RawWord(word, start, end, f"cue at line {number}") for word in single]
+            for plain in single:
+                if _SOUND.fullmatch(plain):
+                    sounds += 1
+                elif is_phrase(plain):
+                    repeats += 1  # a line without word times
+                else:
+                    words.append(RawWord(plain, start, end, f"cue at line {number}"))
             if not (timed or single) and _plain(" ".join(body)):
                 repeats += 1
-            shown = {plain for part in body if (plain := _plain(part))} or shown
+            last_shown = next((plain for part in reversed(lines_) if (plain := _plain(part))), last_shown)
             continue
         raw = " ".join(body)
         underlined = _UNDERLINED.search(raw) if highlight else None

@@ -14,7 +14,8 @@ from app.speech.transcripts import seconds as _seconds
 
 # aeneas's plain TSV names each fragment by an id ("f000001") where a word would be.
 _FRAGMENT_ID = re.compile(r"f\d{6}")
-_TIMEISH = re.compile(r"\d[.:,]\d")  # 1.25, 00:01, 1,25: a line with none of these holds no time
+_CHANNEL = re.compile(r"\d{1,3}|[A-Za-z]")  # CTM's channel: 1, A
+_TIMEISH = re.compile(r"\d[.:,]\d")  # 1.25, 00:01, 1,25 anywhere: a table of some kind, not plain text
 
 _COMMA_DECIMAL = re.compile(r"\d+,\d+")
 
@@ -42,7 +43,7 @@ def read_tsv(text: str) -> Read:
             "This looks like ELAN's tab-delimited export, with a tier name before the times. Export the word tier "
             "with only its begin time, end time and annotation, times in ss.msec (File > Export As > Tab-delimited "
             "Text), and send that: start<TAB>end<TAB>word.")
-    if content and not any("\t" in line or _TIMEISH.search(line) for line in content):
+    if content and not any("\t" in line or _starts_with_times(line) or _TIMEISH.search(line) for line in content):
         raise InvalidTranscript(
             f'The transcript is text without times ("{content[0].strip()[:40]}"). The words\' times are needed: '
             "align the text to the audio (Montreal Forced Aligner, Gentle, WhisperX) or ask the recogniser for "
@@ -122,8 +123,14 @@ def _is_ctm(line: str) -> bool:
     # The recording id is a name (a TSV or label track starts with a time), so the word may be a numeral: "2024".
     # Some writers separate the fields with tabs; a tab-separated line that starts with a time is a TSV.
     return (len(fields) >= 5 and bool(DECIMAL.fullmatch(fields[2])) and bool(DECIMAL.fullmatch(fields[3]))
-            and not re.fullmatch(r"\d*\.\d+", fields[1])  # a channel is 1, A...; a time here is ELAN's begin
+            and bool(_CHANNEL.fullmatch(fields[1]))  # ELAN's tier, participant and times are no CTM
             and not (DECIMAL.fullmatch(fields[0]) and ("\t" in line or DECIMAL.fullmatch(fields[4]))))
+
+
+def _starts_with_times(line: str) -> bool:
+    """``start end ...``: the first two fields are numbers (seconds, or milliseconds the validation names)."""
+    fields = line.split(None, 2)
+    return len(fields) >= 2 and all(DECIMAL.fullmatch(f) or _COMMA_DECIMAL.fullmatch(f) for f in fields[:2])
 
 
 def _is_elan(line: str) -> bool:

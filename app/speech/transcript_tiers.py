@@ -15,25 +15,31 @@ from app.speech.transcripts import seconds as _seconds
 
 def read_mfa_json(tiers: dict[str, Any]) -> Read:
     """Montreal Forced Aligner JSON (``--output_format json``): tiers.{words, phones}.entries[[start, end, label]]."""
-    named = [(name[:MAX_TIER_NAME], tier) for name, tier in tiers.items() if isinstance(tier, dict)]
+    named = [(name, tier) for name, tier in tiers.items() if isinstance(tier, dict)]
     name, tier = word_tier(named)
+    label_of = shown(name)
     entries = tier.get("entries")
     if not isinstance(entries, list) or not all(isinstance(e, list) and len(e) >= 3 for e in entries):
-        raise InvalidTranscript(f'Tier "{name}" of the aligner JSON must hold entries [start, end, "word"]; '
+        raise InvalidTranscript(f'Tier "{label_of}" of the aligner JSON must hold entries [start, end, "word"]; '
                                 "send the file as the aligner wrote it.")
     notes = _ignored([n for n, _ in named if n != name], name)
     words = []
     for i, (start, end, label, *_) in enumerate(entries):
-        label = word_text(label, f'entry {i} of tier "{name}"')
+        label = word_text(label, f'entry {i} of tier "{label_of}"')
         if label.lower() not in SILENCE_LABELS:
-            where = f'tier "{name}" entry {i}'
+            where = f'tier "{label_of}" entry {i}'
             words.append(RawWord(label, _seconds(start, f"start of {where}"), _seconds(end, f"end of {where}"), where))
     return "mfa-json", words, notes
 
 
 # A tier's name is repeated in each word's place and in the notes: a name of thousands of characters on
-# thousands of intervals would take gigabytes. Real names are a word or two.
+# thousands of intervals would take gigabytes. Real names are a few words; the tier is chosen by its whole name.
 MAX_TIER_NAME = 40
+
+
+def shown(name: str) -> str:
+    """A tier's name as messages show it: its start and its end ("... - words") when it is long."""
+    return name if len(name) <= MAX_TIER_NAME else name[: MAX_TIER_NAME // 2] + "…" + name[-(MAX_TIER_NAME // 2 - 1):]
 MAX_NAMED = 3  # ignored tiers named in the note; the rest are counted
 
 
@@ -41,10 +47,10 @@ def _ignored(names: list[str], read: str) -> list[str]:
     """One note for the tiers not read, naming the first few."""
     if not names:
         return []
-    listed = ", ".join(f'"{n}"' for n in names[:MAX_NAMED])
+    listed = ", ".join(f'"{shown(n)}"' for n in names[:MAX_NAMED])
     listed += f" and {len(names) - MAX_NAMED} more" if len(names) > MAX_NAMED else ""
     return [f'tier{"s" if len(names) > 1 else ""} {listed} {"were" if len(names) > 1 else "was"} ignored; '
-            f'words were read from tier "{read}"']
+            f'words were read from tier "{shown(read)}"']
 
 
 def is_phone_tier(name: str) -> bool:
@@ -131,7 +137,7 @@ def _tiers(values: _Values) -> Tiers:
     tiers: Tiers = []
     if values.take(str) == "<exists>":
         for _ in range(values.count()):
-            tier_class, name = values.take(str), values.take(str)[:MAX_TIER_NAME]
+            tier_class, name = values.take(str), values.take(str)
             values.take(float), values.take(float)
             count_ = values.count()
             if tier_class == "IntervalTier":
@@ -149,7 +155,7 @@ def _chronological_tiers(values: _Values) -> Tiers:
     values.take(float), values.take(float)
     declared: list[tuple[bool, str, list[tuple[float, float, str]]]] = []
     for _ in range(values.count()):
-        tier_class, name = values.take(str), values.take(str)[:MAX_TIER_NAME]
+        tier_class, name = values.take(str), values.take(str)
         values.take(float), values.take(float)
         declared.append((tier_class == "IntervalTier", name, []))
     while values.more():
@@ -178,21 +184,22 @@ def read_textgrid(text: str) -> Read:
         if not single:
             example = next(label.strip() for _, _, label in intervals if is_phrase(label))
             raise InvalidTranscript(
-                f'Tier "{name}" of the TextGrid times whole phrases ("{example[:40]}"), not single words, so the words\' '
+                f'Tier "{shown(name)}" of the TextGrid times whole phrases ("{example[:40]}"), not single words, so the words\' '
                 "times are unknown. Align the audio for a word tier (Montreal Forced Aligner, WebMAUS, Gentle).")
         name, intervals = single[0]
     notes = _ignored([n for n, _ in tiers if n != name], name)
+    label_of = shown(name)
     if "phon" in name.lower():
-        notes.append(f'no tier is named for words; tier "{name}" was read as words')
+        notes.append(f'no tier is named for words; tier "{label_of}" was read as words')
     words = [
-        RawWord(label.strip(), xmin, xmax, f'tier "{name}" interval {i + 1}')
+        RawWord(label.strip(), xmin, xmax, f'tier "{label_of}" interval {i + 1}')
         for i, (xmin, xmax, label) in enumerate(intervals)
         if label.strip().lower() not in SILENCE_LABELS and math.isfinite(xmin)
     ]
     unreadable = sum(not math.isfinite(xmin) and label.strip().lower() not in SILENCE_LABELS
                      for xmin, _, label in intervals)
     if unreadable:
-        notes.append(f"{unreadable} intervals of tier \"{name}\" start at a time too large to read and were skipped")
+        notes.append(f"{unreadable} intervals of tier \"{label_of}\" start at a time too large to read and were skipped")
     elif not words:
-        notes.append(f'tier "{name}" holds no word, so the motion follows the audio alone')
+        notes.append(f'tier "{label_of}" holds no word, so the motion follows the audio alone')
     return "textgrid", words, notes

@@ -69,7 +69,6 @@ SUPPORTED = (
     "aeneas sync map, a Praat TextGrid (text format) or Montreal Forced Aligner JSON or CSV, a CTM file (Kaldi, "
     "NeMo), or SRT/WebVTT with one word per cue"
 )
-# Interval labels that aligners write for silence rather than for a word.
 # Silence and the aligners' and recognisers' tokens for unknown speech or noise: none is a word the text encoder
 # could read (MFA's "spn", Kaldi's "<unk>", "[noise]").
 SILENCE_LABELS = frozenset({"", "sil", "sp", "<sil>", "<eps>", "<p:>", "#", "spn", "<unk>", "<spn>", "[unk]",
@@ -86,14 +85,16 @@ def word_text(value: object, what: str) -> str:
     return value.strip()
 
 
-# Chinese and Japanese write no spaces between words, and their words are one to a few characters long (a
-# katakana loanword may take seven), so a label of more is a phrase.
-_UNSPACED = re.compile(r"[\u3040-\u30ff\u3400-\u4dbf\u4e00-\u9fff\uf900-\ufaff]")
+# Chinese and Japanese write no spaces between words. Their words take one to four Chinese characters or
+# hiragana; katakana loanwords run longer (コミュニケーション is nine) and are not counted. A label of more than
+# eight of the others holds several words.
+_UNSPACED = re.compile(r"[\u3040-\u309f\u3400-\u4dbf\u4e00-\u9fff\uf900-\ufaff]")
 MAX_UNSPACED_WORD = 8
 
 
 def is_phrase(label: str) -> bool:
-    """Several words under one time span: spaces between them, or a run of Chinese or Japanese too long for one."""
+    """Several words under one time span: spaces between them, or more Chinese characters and hiragana than a
+    word holds."""
     return len(label.split()) > 1 or len(_UNSPACED.findall(label)) > MAX_UNSPACED_WORD
 
 

@@ -90,7 +90,8 @@ def test_mfa_csv_reads_the_words_of_the_speaker_with_most() -> None:
         parse_transcript("Begin,End,Label,Type\n0.3,0.7\n")
 
 
-@pytest.mark.parametrize("line", ["words\t{s}\t{e}\t0.456\t{w}", "words\t\t{s}\t{e}\t{w}", "words\t{s}\t{e}\t{w}"])
+@pytest.mark.parametrize("line", ["words\t{s}\t{e}\t0.456\t{w}", "words\t\t{s}\t{e}\t{w}", "words\t{s}\t{e}\t{w}",
+                                  "words\tAnna\t{s}\t{e}\t0.456\t{w}"])  # with a participant: not a CTM either
 def test_elan_tab_delimited_exports_are_refused_with_the_export_that_reads(line: str) -> None:
     text = "".join(line.format(w=w, s=s, e=e) + "\n" for w, s, e in EXPECTED)
     with pytest.raises(InvalidTranscript, match="ELAN's tab-delimited export"):
@@ -140,7 +141,10 @@ def test_phrases_in_tables_and_chinese_subtitles_are_refused() -> None:
         parse_transcript(srt, duration=8.0)
     words = parse_transcript("0.3\t0.6\t你好\n0.6\t1.2\t欢迎\n1.2\t1.9\tコンピューター\n", duration=2.0)
     assert [w.word for w in words.words] == ["你好", "欢迎", "コンピューター"]  # words of a few characters are words
-    assert is_phrase("hello world") and is_phrase("大家好欢迎收看今天的节目") and not is_phrase("インターネット")
+    assert is_phrase("hello world") and is_phrase("大家好欢迎收看今天的节目") and is_phrase("今日はいい天気ですね")
+    assert not is_phrase("インターネット") and not is_phrase("コミュニケーション")  # katakana loanwords run long
+    one_long_word = "1\n00:00:00,300 --> 00:00:01,200\nコミュニケーション\n\n2\n00:00:01,200 --> 00:00:01,600\nです\n"
+    assert [w.word for w in parse_transcript(one_long_word, duration=2.0).words] == ["コミュニケーション", "です"]
 
 
 def test_the_word_tier_without_words_says_so() -> None:
@@ -157,3 +161,46 @@ def test_notes_are_bounded_however_many_words_were_skipped() -> None:
     assert [w.word for w in transcript.words] == ["hello"]
     assert len(transcript.skipped) == 21 and transcript.skipped[-1] == "and 980 more notes like these"
     assert all(len(note) <= 300 for note in transcript.skipped)
+
+
+def test_youtube_captions_skip_music_keep_a_word_said_twice_and_drop_speaker_marks() -> None:
+    vtt = """WEBVTT
+Kind: captions
+Language: en
+
+00:00:00.300 --> 00:00:01.000 align:start position:0%
+ 
+[Music]
+
+00:00:01.000 --> 00:00:02.000 align:start position:0%
+[Music]
+yeah
+
+00:00:02.000 --> 00:00:03.000 align:start position:0%
+yeah
+yeah
+
+00:00:03.000 --> 00:00:04.000 align:start position:0%
+yeah
+&gt;&gt; so<00:00:03.400><c> we</c><00:00:03.700><c> go</c>
+"""
+    transcript = parse_transcript(vtt, duration=4.0)
+    assert spans(transcript) == [("yeah", 1.0, 2.0), ("yeah", 2.0, 3.0), ("so", 3.0, 3.4), ("we", 3.4, 3.7),
+                                 ("go", 3.7, 4.0)]
+    assert "1 cues describing sound, not speech (♪, [Music], (applause)), were skipped" in transcript.skipped
+
+
+def test_lines_that_start_with_whole_numbers_are_times_not_plain_text() -> None:
+    assert spans(parse_transcript("0 1 so\n1 2 there\n", duration=2.0)) == [("so", 0.0, 1.0), ("there", 1.0, 2.0)]
+    with pytest.raises(InvalidTranscript, match="look like milliseconds"):
+        parse_transcript("500 900 hello\n1000 1400 there\n", duration=2.0)
+
+
+def test_long_tier_names_are_told_apart_by_their_whole_name() -> None:
+    """Names cut before the word tier was chosen lost their "- words" ending: the phones were read as words."""
+    speaker = "interview_2023_11_participant_017_left"
+    grid = textgrid_text((f"{speaker} - phones", [(0.0, 0.5, "HH"), (0.5, 1.0, "AH0")]),
+                         (f"{speaker} - words", [(0.0, 1.0, "hello")]))
+    transcript = parse_transcript(grid, duration=2.0)
+    assert [w.word for w in transcript.words] == ["hello"]
+    assert transcript.skipped[0].startswith('tier "interview_2023_11_pa…') and "- phones\" was ignored" in transcript.skipped[0]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import tempfile
@@ -252,10 +253,10 @@ def _results_zip_head(jobs: JobManager, owner: str, job_id: str, headers: dict[s
     job = jobs.get(owner, job_id)
     kept = jobs.files.folder(job.id) / RESULTS_ZIP
     response = Response(media_type="application/zip", headers=headers)
-    if job.finished is not None and kept.is_file():
-        response.headers["Content-Length"] = str(kept.stat().st_size)
-    else:
-        del response.headers["Content-Length"]
+    del response.headers["Content-Length"]
+    if job.finished is not None:
+        with contextlib.suppress(FileNotFoundError):  # not built yet, or the job deleted meanwhile
+            response.headers["Content-Length"] = str(kept.stat().st_size)
     return response
 
 

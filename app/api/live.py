@@ -230,16 +230,17 @@ class LiveSession:
         """The first message, from a connection not yet authenticated: a server holds up to one WebSocket message
         (16 MiB) for each, so only as many may be starting at once as there are places for two sessions each."""
         runtime, limit = self.runtime, 2 * max(1, self.settings.max_live_sessions)
-        if runtime.live_starting >= limit:
+        counted = not (self.settings.api_keys and self._valid(self._header_token()))  # a key holder is not capped
+        if counted and runtime.live_starting >= limit:
             raise ServiceBusy(f"{limit} live sessions are starting; retry in a moment (send the start message at "
                               "once after connecting).", retry_after=2)
-        runtime.live_starting += 1
+        runtime.live_starting += counted
         try:
             return await asyncio.wait_for(self.message(), START_TIMEOUT_SECONDS)
         except TimeoutError:
             raise BadMessage(f"no start message within {START_TIMEOUT_SECONDS:g} s.") from None
         finally:
-            runtime.live_starting -= 1
+            runtime.live_starting -= counted
 
     async def message(self) -> bytes | dict[str, Any]:
         """The next message: binary audio as bytes, text as a JSON object."""
@@ -262,15 +263,20 @@ class LiveSession:
         return parsed
 
     def authenticate(self, api_key: object) -> None:
-        keys = self.settings.api_keys
-        if not keys:
+        if not self.settings.api_keys:
             return
-        header = self.ws.headers.get("authorization", "")
-        token = header[7:].strip() if header.lower().startswith("bearer ") else api_key
+        token = self._header_token() or api_key
         if not isinstance(token, str) or not token:
             raise Unauthorized("Send the header 'Authorization: Bearer <api key>' or \"api_key\" in the start message.")
-        if not any(hmac.compare_digest(token.encode(), key.encode()) for key in keys):
+        if not self._valid(token):
             raise Unauthorized("The API key is not valid; check the key you send.")
+
+    def _header_token(self) -> str | None:
+        header = self.ws.headers.get("authorization", "")
+        return header[7:].strip() if header.lower().startswith("bearer ") else None
+
+    def _valid(self, token: str | None) -> bool:
+        return bool(token) and any(hmac.compare_digest(token.encode(), key.encode()) for key in self.settings.api_keys)
 
     async def send(self, frames: FrameEncoder, poses: np.ndarray) -> None:
         if len(poses):

@@ -73,7 +73,7 @@ def _lines_stripped(body: bytearray) -> bool:
         return False
     if body.count(b"-->") > 1 or body.count(b"\t") > 5:
         return True
-    head = bytes(body[:200]).lstrip()
+    head = bytes(body[:200]).removeprefix(b"\xef\xbb\xbf").lstrip()  # a UTF-8 mark before minified JSON
     return not head.startswith((b"[", b"{")) and b"ooTextFile" not in head and len(_TIME.findall(body)) > 4
 
 

@@ -7,7 +7,7 @@ read-modify-write of one record, whichever backend holds it (SQLite row or Redis
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Literal
 
 Status = Literal["queued", "running", "succeeded", "failed", "cancelled"]
@@ -82,8 +82,14 @@ class Job:
 
     @classmethod
     def from_dict(cls, doc: dict[str, Any]) -> Job:
-        items = [Item(**item) for item in doc.get("items", [])]
-        return cls(**{**doc, "items": items})
+        # Fields a newer replica wrote (met during a rolling update, on a shared Redis) are left out, not a crash.
+        items = [Item(**_known(Item, item)) for item in doc.get("items", [])]
+        return cls(**{**_known(cls, doc), "items": items})
+
+
+def _known(kind: type, doc: dict[str, Any]) -> dict[str, Any]:
+    names = {f.name for f in fields(kind)}
+    return {k: v for k, v in doc.items() if k in names}
 
 
 __all__ = ["ACTIVE", "Item", "Job", "STATUSES", "Status", "TERMINAL"]

@@ -213,8 +213,11 @@ def test_half_an_emoji_in_a_word_is_read_as_the_replacement_character(make_clien
 def test_only_so_many_connections_may_be_starting(make_client) -> None:  # noqa: ANN001
     """Each connection that has not sent its start message may hold a 16-MiB message the server buffers."""
     client: TestClient = make_client(max_live_sessions=1)  # two may be starting
+    runtime = client.app.state.runtime
     with client.websocket_connect("/v1/live") as first, client.websocket_connect("/v1/live") as second:
-        time.sleep(0.2)  # both are waiting for their start message
+        deadline = time.monotonic() + 10
+        while runtime.live_starting < 2 and time.monotonic() < deadline:  # both wait for their start message
+            time.sleep(0.01)
         with client.websocket_connect("/v1/live") as third:
             message = ended(third, 1008)
             assert message["status"] == 503 and "starting" in message["detail"]
@@ -225,6 +228,14 @@ def test_only_so_many_connections_may_be_starting(make_client) -> None:  # noqa:
     with client.websocket_connect("/v1/live") as again:  # the starting places were given back
         again.send_text(json.dumps(START))
         assert json.loads(again.receive_text())["type"] == "header"
+    keyed: TestClient = make_client(max_live_sessions=1, api_keys=["k1"])
+    with keyed.websocket_connect("/v1/live") as one, keyed.websocket_connect("/v1/live") as two:
+        deadline = time.monotonic() + 10
+        while keyed.app.state.runtime.live_starting < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        with keyed.websocket_connect("/v1/live", headers={"Authorization": "Bearer k1"}) as holder:  # not capped
+            holder.send_text(json.dumps(START))
+            assert json.loads(holder.receive_text())["type"] == "header"
 
 
 def test_sessions_beyond_the_limit_are_refused_and_counted(make_client) -> None:  # noqa: ANN001

@@ -80,3 +80,11 @@ def test_store_stale_reservation_is_taken_over(store: JobStore) -> None:
     assert store.claim_key("o", "k", "fp", now=0.0, stale_after=60.0) is None
     assert store.claim_key("o", "k", "fp", now=30.0, stale_after=60.0) is not None
     assert store.claim_key("o", "k", "fp", now=61.0, stale_after=60.0) is None
+
+
+def test_a_document_written_by_a_newer_replica_is_read() -> None:
+    """Replicas share Redis during a rolling update: fields this version does not know are skipped, not a crash."""
+    doc = _job().to_dict()
+    doc["priority"] = 3
+    doc["items"][0]["gpu"] = "a100"
+    assert Job.from_dict(doc) == _job()

@@ -24,7 +24,8 @@ from app.encoding import FrameEncoder, event_json, output_fields
 from app.errors import GestureError, InvalidTranscript, OriginNotAllowed, OverLimit, ServiceBusy, Unauthorized
 from app.inference.live import LiveGenerator
 from app.service import SEED_LIMIT, GestureOptions, RobotName, Rotation
-from app.speech.transcripts import END_OVERRUN_TOLERANCE, Word, seconds, without_lone_surrogates
+from app.speech.timed_words import seconds
+from app.speech.transcripts import END_OVERRUN_TOLERANCE, Word, without_lone_surrogates
 
 log = logging.getLogger("app.live")
 router = APIRouter(prefix="/v1", tags=["live"])

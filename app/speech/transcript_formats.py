@@ -1,4 +1,6 @@
-"""Readers of each transcript format: content in, raw timed words and notes out (validation is the caller's).
+"""JSON transcripts: the service's own layout, Google, Gentle, Whisper, Vosk, transformers' pipeline, aeneas and
+Montreal Forced Aligner, told apart by their keys (the hosted recognisers' own layouts are in
+:mod:`~app.speech.transcript_services`).
 
 Each reader returns ``(format_name, words, notes)``; ``notes`` say what was skipped and why, so a user can see
 that a Gentle word was not aligned or that Whisper left a numeral without times.
@@ -11,9 +13,8 @@ from typing import Any
 
 from app.errors import InvalidTranscript
 from app.speech import transcript_services as services
-from app.speech.transcript_tiers import holds_phrases, read_mfa_json
-from app.speech.transcripts import SILENCE_LABELS, SUPPORTED, RawWord, Read, word_text
-from app.speech.transcripts import seconds as _seconds
+from app.speech.transcript_tiers import read_mfa_json
+from app.speech.timed_words import SUPPORTED, RawWord, Read, holds_phrases, is_silence, most_words, seconds, word_text
 
 # Google writes durations as "1.500s"; protobuf JSON may also give {"seconds": "1", "nanos": 500000000}.
 _GOOGLE_START = ("start_time", "startTime", "startOffset", "start_offset")
@@ -132,8 +133,8 @@ def _read_service(items: list[dict[str, Any]]) -> Read:
             if key not in item:
                 raise InvalidTranscript(f'Item {i} of the transcript has no "{key}"; each item needs "word", "start" and "end" (seconds).')
         word = word_text(item["word"], f'"word" of item {i}')
-        start = _seconds(item["start"], f'"start" of item {i}')
-        end = _seconds(item["end"], f'"end" of item {i}')
+        start = seconds(item["start"], f'"start" of item {i}')
+        end = seconds(item["end"], f'"end" of item {i}')
         if not word:
             notes.append(f"item {i} has an empty word and was skipped")
             continue
@@ -144,7 +145,7 @@ def _read_service(items: list[dict[str, Any]]) -> Read:
 def _read_vosk(items: object) -> Read:
     """Vosk: result[] of {"word", "start", "end", "conf"}, the service's own word layout; its "[unk]" is no word."""
     _, words, notes = _read_service(_dicts(items, '"result"'))
-    known = [w for w in words if w.word.strip().lower() not in SILENCE_LABELS]
+    known = [w for w in words if not is_silence(w.word)]
     if len(known) < len(words):
         notes.append(f"{len(words) - len(known)} unknown-speech or noise tokens ([unk]) were skipped")
     return "vosk-json", known, notes
@@ -177,8 +178,8 @@ def _read_pipeline_chunks(chunks: list[dict[str, Any]]) -> Read:
         if _untimed(span[0]) or _untimed(span[1]):
             notes.append(f'"{text[:40]}" ({where}) has no end time and was skipped')
         elif text:
-            words.append(RawWord(text, _seconds(span[0], f"start of {where}"), _seconds(span[1], f"end of {where}"), where))
-    if holds_phrases([(w.start, w.end, w.word) for w in words]):
+            words.append(RawWord(text, seconds(span[0], f"start of {where}"), seconds(span[1], f"end of {where}"), where))
+    if holds_phrases(w.word for w in words):
         raise InvalidTranscript('The pipeline output times phrases, not words; run it with return_timestamps="word".')
     return "transformers-chunks", words, notes
 
@@ -191,9 +192,9 @@ def _read_aeneas(fragments: list[dict[str, Any]]) -> Read:
         lines = fragment.get("lines", [])
         text = " ".join(word_text(line, f"a line of {where}") for line in lines) if isinstance(lines, list) else ""
         if text:
-            words.append(RawWord(text, _seconds(fragment.get("begin"), f"begin of {where}"),
-                                 _seconds(fragment.get("end"), f"end of {where}"), where))
-    if holds_phrases([(w.start, w.end, w.word) for w in words]):
+            words.append(RawWord(text, seconds(fragment.get("begin"), f"begin of {where}"),
+                                 seconds(fragment.get("end"), f"end of {where}"), where))
+    if holds_phrases(w.word for w in words):
         raise InvalidTranscript("The aeneas sync map times phrases, not words; synchronise one word a line "
                                 "(aeneas's word-level task: one word per line of the text file).")
     return "aeneas-json", words, []
@@ -226,13 +227,13 @@ def _read_google(results: list[dict[str, Any]]) -> Read:
             # Protobuf JSON leaves out fields equal to zero, so a missing time is 0 s; a result in which no
             # word has either time was made without word times (only "confidence", say).
             timed = timed or any(k in item for k in _GOOGLE_START + _GOOGLE_END)
-            start = _seconds(next((item[k] for k in _GOOGLE_START if k in item), 0.0), f"start of {where}")
-            end = _seconds(next((item[k] for k in _GOOGLE_END if k in item), 0.0), f"end of {where}")
+            start = seconds(next((item[k] for k in _GOOGLE_START if k in item), 0.0), f"start of {where}")
+            end = seconds(next((item[k] for k in _GOOGLE_END if k in item), 0.0), f"end of {where}")
             if not word:
                 channel_notes.append(f"{where} is empty and was skipped")
                 continue
             words.append(RawWord(word, start, end, where))
-    words, channel_notes = services.most_words(by_channel)
+    words, channel_notes = most_words(by_channel)
     if not timed and (words or any(isinstance(a, dict) and str(a.get("transcript", "")).strip()
                                    for result in chosen for a in result.get("alternatives", []) or [])):
         raise InvalidTranscript("The Google Speech-to-Text result has the text but no word times; ask for them "
@@ -266,7 +267,7 @@ def _read_gentle(items: list[dict[str, Any]]) -> Read:
             notes.append(f'"{word}" (word {i}) was not aligned by Gentle ({case}) and has no times; it was skipped')
             continue
         if word:
-            words.append(RawWord(word, _seconds(item["start"], f"start of word {i}"), _seconds(item["end"], f"end of word {i}"), f"word {i}"))
+            words.append(RawWord(word, seconds(item["start"], f"start of word {i}"), seconds(item["end"], f"end of word {i}"), f"word {i}"))
     return "gentle-json", words, notes
 
 
@@ -294,7 +295,7 @@ def _read_whisper(document: dict[str, Any]) -> Read:
             notes.append(f'"{word}" ({where}) has no times and was skipped')
             continue
         if word:
-            words.append(RawWord(word, _seconds(item["start"], f"start of {where}"), _seconds(item["end"], f"end of {where}"), where))
+            words.append(RawWord(word, seconds(item["start"], f"start of {where}"), seconds(item["end"], f"end of {where}"), where))
     return "whisper-json", words, notes
 
 

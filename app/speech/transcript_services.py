@@ -11,22 +11,7 @@ import math
 from typing import Any
 
 from app.errors import InvalidTranscript
-from app.speech.transcripts import RawWord, Read, is_phrase
-from app.speech.transcripts import seconds as _number
-
-
-def most_words(channels: dict[str, tuple[list[RawWord], list[str]]],
-               kind: str = "channel") -> tuple[list[RawWord], list[str]]:
-    """The words and notes of the channel (or speaker: `kind`) with the most words (the first of equals), and a
-    note if there are several."""
-    if not channels:
-        return [], []
-    channel = max(channels, key=lambda c: len(channels[c][0]))  # dicts keep order: the first of equals
-    words, notes = channels[channel]
-    if len(channels) > 1:
-        notes = [f"{len(channels)} {kind}s found: words were read from {kind} {channel[:20]}, the one with the "
-                 "most words", *notes]
-    return words, notes
+from app.speech.timed_words import RawWord, Read, is_phrase, most_words, seconds
 
 
 def _list(value: object, what: str) -> list[dict[str, Any]]:
@@ -69,8 +54,8 @@ def _aws_items(items: object, what: str) -> tuple[list[RawWord], list[str]]:
             notes.append(f'"{content}" (item {i}) has no times and was skipped')
             continue
         where = f"item {i}"
-        words.append(RawWord(content, _number(item["start_time"], f"start_time of {where}"),
-                             _number(item["end_time"], f"end_time of {where}"), where))
+        words.append(RawWord(content, seconds(item["start_time"], f"start_time of {where}"),
+                             seconds(item["end_time"], f"end_time of {where}"), where))
     return words, notes
 
 
@@ -91,8 +76,8 @@ def read_revai(document: dict[str, Any]) -> Read:
             if "ts" not in element or "end_ts" not in element:
                 notes.append(f'"{value}" ({where}) has no times and was skipped')
                 continue
-            words.append(RawWord(value, _number(element["ts"], f"ts of {where}"),
-                                 _number(element["end_ts"], f"end_ts of {where}"), where))
+            words.append(RawWord(value, seconds(element["ts"], f"ts of {where}"),
+                                 seconds(element["end_ts"], f"end_ts of {where}"), where))
     return "revai-json", words, notes
 
 
@@ -119,7 +104,7 @@ def _deepgram_words(channel: dict[str, Any], index: int) -> tuple[list[RawWord],
         where = f"word {w}" if index == 0 else f"channel {index} word {w}"
         if not text:
             continue
-        words.append(RawWord(text, _number(item.get("start"), f"start of {where}"), _number(item.get("end"), f"end of {where}"), where))
+        words.append(RawWord(text, seconds(item.get("start"), f"start of {where}"), seconds(item.get("end"), f"end of {where}"), where))
     return words, []
 
 
@@ -157,8 +142,8 @@ def read_assemblyai(document: dict[str, Any]) -> Read:
         text = str(item.get("text", "")).strip()
         where = f"word {w}"
         if text:
-            words.append(RawWord(text, _number(item.get("start"), f"start of {where}", scale),
-                                 _number(item.get("end"), f"end of {where}", scale), where))
+            words.append(RawWord(text, seconds(item.get("start"), f"start of {where}", scale),
+                                 seconds(item.get("end"), f"end of {where}", scale), where))
     if fractional:
         return "words-json", words, ["the word times have fractions, so they were read as seconds (AssemblyAI's "
                                      "whole numbers are read as milliseconds)"]
@@ -184,8 +169,8 @@ def read_elevenlabs(document: dict[str, Any]) -> Read:
         if item.get("type") != "word" or not text:
             continue
         where = f"word {w}"
-        words.append(RawWord(text, _number(item.get("start"), f"start of {where}"),
-                             _number(item.get("end"), f"end of {where}"), where))
+        words.append(RawWord(text, seconds(item.get("start"), f"start of {where}"),
+                             seconds(item.get("end"), f"end of {where}"), where))
     return "elevenlabs-json", words, [f"{events} audio events (laughter, applause...) were skipped"] if events else []
 
 
@@ -205,8 +190,8 @@ def read_speechmatics(document: dict[str, Any]) -> Read:
         if item.get("type") != "word" or not content:
             continue
         where = f"result {i}"
-        words.append(RawWord(content, _number(item.get("start_time"), f"start_time of {where}"),
-                             _number(item.get("end_time"), f"end_time of {where}"), where))
+        words.append(RawWord(content, seconds(item.get("start_time"), f"start_time of {where}"),
+                             seconds(item.get("end_time"), f"end_time of {where}"), where))
     return "speechmatics-json", words, []
 
 
@@ -237,7 +222,7 @@ def read_watson(document: dict[str, Any]) -> Read:
                 raise InvalidTranscript(f"{where} is {str(stamp)[:60]}; Watson's timestamps are [word, start, end].")
             text = str(stamp[0]).strip()
             if text and text != "%HESITATION":
-                words.append(RawWord(text, _number(stamp[1], f"start of {where}"), _number(stamp[2], f"end of {where}"), where))
+                words.append(RawWord(text, seconds(stamp[1], f"start of {where}"), seconds(stamp[2], f"end of {where}"), where))
     return "watson-json", words, [f"{interim} interim results were skipped"] if interim else []
 
 
@@ -255,8 +240,8 @@ def read_azure_fast(document: dict[str, Any]) -> Read:
         for w, item in enumerate(_list(phrase.get("words", []), f'"words" of phrase {p}')):
             text, where = str(item.get("text", "")).strip(), f"phrase {p} word {w}"
             if text:
-                start = _number(item.get("offsetMilliseconds"), f"offsetMilliseconds of {where}", 1e-3)
-                words.append(RawWord(text, start, start + _number(item.get("durationMilliseconds"),
+                start = seconds(item.get("offsetMilliseconds"), f"offsetMilliseconds of {where}", 1e-3)
+                words.append(RawWord(text, start, start + seconds(item.get("durationMilliseconds"),
                                                                   f"durationMilliseconds of {where}", 1e-3), where))
     words, notes = most_words(by_channel)
     if not words and any(str(p.get("text", "")).strip() for p in phrases):
@@ -282,8 +267,8 @@ def read_whisper_cpp(document: dict[str, Any]) -> Read:
                                     "with --max-len 1 --split-on-word (-ml 1 -sow) so each segment is one word.")
         if not isinstance(offsets, dict):
             raise InvalidTranscript(f'"offsets" of {where} must be {{"from": ms, "to": ms}}; send the file unchanged.')
-        words.append(RawWord(text, _number(offsets.get("from"), f"offsets.from of {where}", 1e-3),
-                             _number(offsets.get("to"), f"offsets.to of {where}", 1e-3), where))
+        words.append(RawWord(text, seconds(offsets.get("from"), f"offsets.from of {where}", 1e-3),
+                             seconds(offsets.get("to"), f"offsets.to of {where}", 1e-3), where))
     return "whisper-cpp-json", words, []
 
 
@@ -322,6 +307,6 @@ def read_azure(document: dict[str, Any]) -> Read:
             if offset is None or duration is None:
                 notes.append(f'"{text}" ({where}) has no times and was skipped')
                 continue
-            start = _number(offset, f"offset of {where}", TICK)
-            words.append(RawWord(text, start, start + _number(duration, f"duration of {where}", TICK), where))
+            start = seconds(offset, f"offset of {where}", TICK)
+            words.append(RawWord(text, start, start + seconds(duration, f"duration of {where}", TICK), where))
     return "azure-speech-json", *most_words(by_channel)

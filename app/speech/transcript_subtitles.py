@@ -12,7 +12,7 @@ import html
 import re
 
 from app.errors import InvalidTranscript
-from app.speech.transcripts import RawWord, Read, is_phrase
+from app.speech.timed_words import RawWord, Read, is_phrase
 
 _TIME = r"(?:(\d+):)?(\d{1,2}):(\d{2})[,.](\d{1,3})"
 _CUE = re.compile(rf"^\s*{_TIME}\s*-->\s*{_TIME}")
@@ -44,7 +44,7 @@ def is_subtitles(text: str) -> bool:
     return any(_CUE.match(line) for line in text.splitlines()[:5])
 
 
-def _seconds(groups: tuple[str | None, ...]) -> float:
+def _cue_seconds(groups: tuple[str | None, ...]) -> float:
     hours, minutes, seconds, fraction = groups
     hours = hours.lstrip("0") or "0" if hours else hours  # 5000 leading zeros: int() refuses over 4300 digits
     if hours and len(hours) > MAX_HOUR_DIGITS:
@@ -79,7 +79,7 @@ def read_subtitles(text: str) -> Read:
         if not match:
             continue
         groups = match.groups()
-        start, end = _seconds(groups[:4]), _seconds(groups[4:])
+        start, end = _cue_seconds(groups[:4]), _cue_seconds(groups[4:])
         body: list[str] = []
         for index in range(number, len(lines)):  # by index: slicing the rest per cue made a file of n cues O(n²)
             following = lines[index]
@@ -155,7 +155,7 @@ def _karaoke_words(raw: str, start: float, end: float, number: int) -> list[RawW
     times, pieces, at = [start], [], 0
     for match in _INLINE_TIME.finditer(raw):
         pieces.append(raw[at : match.start()])
-        times.append(_seconds(match.groups()))
+        times.append(_cue_seconds(match.groups()))
         at = match.end()
     pieces.append(raw[at:])
     times.append(end)

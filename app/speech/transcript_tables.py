@@ -7,10 +7,9 @@ import csv
 import re
 
 from app.errors import InvalidTranscript
-from app.speech.transcript_services import most_words
-from app.speech.transcript_tiers import holds_phrases
-from app.speech.transcripts import DECIMAL, SILENCE_LABELS, SUPPORTED, RawWord, Read, is_phrase
-from app.speech.transcripts import seconds as _seconds
+from app.speech.timed_words import (
+    DECIMAL, SUPPORTED, RawWord, Read, holds_phrases, is_phrase, is_silence, most_words, seconds,
+)
 
 # aeneas's plain TSV names each fragment by an id ("f000001") where a word would be.
 _FRAGMENT_ID = re.compile(r"f\d{6}")
@@ -71,7 +70,7 @@ def read_tsv(text: str) -> Read:
                 f'Line {number} of the TSV transcript ("{line.strip()[:60]}") does not start with two times; '
                 f"write start<TAB>end<TAB>word with times in seconds, or send one of {SUPPORTED}."
             )
-        start, end = (_seconds(f, f"the {which} time on line {number}") for f, which in zip(fields, ("start", "end")))
+        start, end = (seconds(f, f"the {which} time on line {number}") for f, which in zip(fields, ("start", "end")))
         seen_content = True
         # A tab-separated file's third column is the word; further columns (speaker, confidence) are not.
         word = (fields[2] if "\t" in line else " ".join(fields[2:])).strip() if len(fields) > 2 else ""
@@ -91,7 +90,7 @@ def read_tsv(text: str) -> Read:
     if words and all(_FRAGMENT_ID.fullmatch(w.word) for w in words):
         raise InvalidTranscript("The third column holds aeneas's fragment ids (f000001), not words; send aeneas's "
                                 "JSON sync map (os_task_file_format=json), which holds each fragment's text.")
-    if holds_phrases([(w.start, w.end, w.word) for w in words]):
+    if holds_phrases(w.word for w in words):
         example = next(w.word for w in words if is_phrase(w.word))
         raise InvalidTranscript(f'The lines of the transcript time whole phrases ("{example[:40]}"), not single '
                                 "words, so the words' times are unknown. Align the audio for word times (Montreal "
@@ -153,13 +152,13 @@ def _read_mfa_csv(lines: list[str]) -> Read:
         if "type" in column and row[column["type"]].strip().lower() not in ("words", "word"):
             continue
         label = row[column["label"]].strip()
-        if label.lower() in SILENCE_LABELS:
+        if is_silence(label):
             continue
         where = f"line {number}"
         speaker = row[column["speaker"]].strip() if "speaker" in column else ""
         by_speaker.setdefault(speaker, ([], []))[0].append(RawWord(
-            label, _seconds(row[column["begin"]].strip(), f"the begin on {where}"),
-            _seconds(row[column["end"]].strip(), f"the end on {where}"), where))
+            label, seconds(row[column["begin"]].strip(), f"the begin on {where}"),
+            seconds(row[column["end"]].strip(), f"the end on {where}"), where))
     return "mfa-csv", *most_words(by_speaker, "speaker")
 
 
@@ -187,9 +186,9 @@ def _read_ctm(lines: list[tuple[int, str]]) -> Read:
         if source != next(iter(sources)):
             continue
         where = f"line {number}"
-        start = _seconds(fields[2], f"the start on {where}")
-        if fields[4].lower() not in SILENCE_LABELS:
-            words.append(RawWord(fields[4], start, start + _seconds(fields[3], f"the duration on {where}"), where))
+        start = seconds(fields[2], f"the start on {where}")
+        if not is_silence(fields[4]):
+            words.append(RawWord(fields[4], start, start + seconds(fields[3], f"the duration on {where}"), where))
     first, *others = sources
     notes = [f"the CTM holds {len(sources)} recordings or channels: words were read from {' '.join(first)}; "
              + ", ".join(f"{' '.join(o)} ({sources[o]} words)" for o in others[:5]) + " were not"] if others else []

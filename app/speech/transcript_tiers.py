@@ -9,8 +9,7 @@ import re
 from typing import Any
 
 from app.errors import InvalidTranscript
-from app.speech.transcripts import DECIMAL, SILENCE_LABELS, RawWord, Read, is_phrase, word_text
-from app.speech.transcripts import seconds as _seconds
+from app.speech.timed_words import DECIMAL, RawWord, Read, holds_phrases, is_phrase, is_silence, seconds, word_text
 
 
 def read_mfa_json(tiers: dict[str, Any]) -> Read:
@@ -26,9 +25,9 @@ def read_mfa_json(tiers: dict[str, Any]) -> Read:
     words = []
     for i, (start, end, label, *_) in enumerate(entries):
         label = word_text(label, f'entry {i} of tier "{label_of}"')
-        if label.lower() not in SILENCE_LABELS:
+        if not is_silence(label):
             where = f'tier "{label_of}" entry {i}'
-            words.append(RawWord(label, _seconds(start, f"start of {where}"), _seconds(end, f"end of {where}"), where))
+            words.append(RawWord(label, seconds(start, f"start of {where}"), seconds(end, f"end of {where}"), where))
     return "mfa-json", words, notes
 
 
@@ -73,12 +72,6 @@ def word_tier(tiers: list[tuple[str, Any]]) -> tuple[str, Any]:
             if fits(name):
                 return tiers[index]
     return tiers[0]
-
-
-def holds_phrases(intervals: list[tuple[float, float, str]]) -> bool:
-    """Most labelled intervals hold several words (a word tier may have the odd "New York")."""
-    labels = [label for _, _, label in intervals if label.strip().lower() not in SILENCE_LABELS]
-    return bool(labels) and sum(is_phrase(label) for label in labels) * 2 > len(labels)
 
 
 def is_textgrid(text: str) -> bool:
@@ -178,9 +171,9 @@ def read_textgrid(text: str) -> Read:
     if not tiers:
         raise InvalidTranscript("The TextGrid has no interval tier; it needs a word tier such as Montreal Forced Aligner's \"words\".")
     name, intervals = word_tier(tiers)
-    if holds_phrases(intervals):  # an utterance or sentence tier: its words' own times are unknown
-        single = [(n, i) for n, i in tiers if not holds_phrases(i) and not is_phone_tier(n) and
-                  any(label.strip().lower() not in SILENCE_LABELS for _, _, label in i)]
+    if holds_phrases(label for _, _, label in intervals):  # an utterance or sentence tier: its words' own times are unknown
+        single = [(n, i) for n, i in tiers if not holds_phrases(label for _, _, label in i) and not is_phone_tier(n) and
+                  any(not is_silence(label) for _, _, label in i)]
         if not single:
             example = next(label.strip() for _, _, label in intervals if is_phrase(label))
             raise InvalidTranscript(
@@ -194,9 +187,9 @@ def read_textgrid(text: str) -> Read:
     words = [
         RawWord(label.strip(), xmin, xmax, f'tier "{label_of}" interval {i + 1}')
         for i, (xmin, xmax, label) in enumerate(intervals)
-        if label.strip().lower() not in SILENCE_LABELS and math.isfinite(xmin)
+        if not is_silence(label) and math.isfinite(xmin)
     ]
-    unreadable = sum(not math.isfinite(xmin) and label.strip().lower() not in SILENCE_LABELS
+    unreadable = sum(not math.isfinite(xmin) and not is_silence(label)
                      for xmin, _, label in intervals)
     if unreadable:
         notes.append(f"{unreadable} intervals of tier \"{label_of}\" start at a time too large to read and were skipped")

@@ -6,8 +6,8 @@ JSON, Whisper / WhisperX JSON, Praat TextGrid (Montreal Forced Aligner), the JSO
 Deepgram and AssemblyAI, and word-level SRT / WebVTT. The readers live beside it: JSON in
 :mod:`app.speech.transcript_formats` (recognisers' own layouts in :mod:`~app.speech.transcript_services`),
 TextGrid and aligner tiers in :mod:`~app.speech.transcript_tiers`, TSV and CTM in
-:mod:`~app.speech.transcript_tables`, SRT and WebVTT in :mod:`~app.speech.transcript_subtitles`; this module
-decodes, detects and validates.
+:mod:`~app.speech.transcript_tables`, SRT and WebVTT in :mod:`~app.speech.transcript_subtitles`, all standing on
+:mod:`~app.speech.timed_words`; this module decodes, detects and validates.
 
 Ordering rule: words may arrive unsorted (ASR results concatenated in any order), so they are sorted by
 start time; but two words that overlap by more than :data:`OVERLAP_TOLERANCE` after sorting are an error,
@@ -23,6 +23,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from app.errors import InvalidTranscript, OverLimit, shortened
+from app.speech import transcript_formats as formats
+from app.speech import transcript_subtitles as subtitles
+from app.speech import transcript_tables as tables
+from app.speech import transcript_tiers as tiers
+from app.speech.timed_words import SUPPORTED, RawWord
 
 # Aligners round to 10 ms; a touch of overlap at that scale is noise, not a wrong transcript.
 OVERLAP_TOLERANCE = 0.01
@@ -48,96 +53,9 @@ class Transcript:
     skipped: tuple[str, ...] = ()
 
 
-@dataclass(frozen=True)
-class RawWord:
-    """A word as a format reader found it, before validation; ``where`` locates it for error messages."""
-
-    word: str
-    start: float
-    end: float
-    where: str
-
-
-# What every reader returns: (format name, words, notes on what was skipped and why).
-Read = tuple[str, list[RawWord], list[str]]
-
-SUPPORTED = (
-    'the service JSON [{"word", "start", "end"}], Google ASR / GENEA 2020 JSON (alternatives[].words[]), '
-    "GENEA 2022/23 TSV (start<TAB>end<TAB>word), Gentle JSON, Whisper / WhisperX / faster-whisper JSON, AWS "
-    "Transcribe, Azure Speech, Rev.ai, Deepgram, AssemblyAI, ElevenLabs, Speechmatics, IBM Watson, Vosk or "
-    "whisper.cpp JSON, the chunks of a transformers speech-recognition pipeline (return_timestamps=\"word\"), an "
-    "aeneas sync map, a Praat TextGrid (text format) or Montreal Forced Aligner JSON or CSV, a CTM file (Kaldi, "
-    "NeMo), or SRT/WebVTT with one word per cue"
-)
-# Silence and the aligners' and recognisers' tokens for unknown speech or noise: none is a word the text encoder
-# could read (MFA's "spn", Kaldi's "<unk>", "[noise]").
-SILENCE_LABELS = frozenset({"", "sil", "sp", "<sil>", "<eps>", "<p:>", "#", "spn", "<unk>", "<spn>", "[unk]",
-                             "<noise>", "[noise]", "[laughter]", "<v-noise>"})
-# A plain decimal time: no underscores, hex, "inf" or "nan", which float() would also take. Each digit can be
-# matched one way only (no "\d+\.?\d*"), so a long run of digits costs linear time, not quadratic.
-DECIMAL = re.compile(r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?")
-
-
-def word_text(value: object, what: str) -> str:
-    """A word's text as a reader found it, stripped (Whisper writes " word" with its leading space)."""
-    if not isinstance(value, str):
-        raise InvalidTranscript(f"{what} is {value!r}; the word must be a string.")
-    return value.strip()
-
-
-# Chinese and Japanese write no spaces between words. Their words take one to four Chinese characters or
-# hiragana; katakana loanwords run longer (コミュニケーション is nine) and are not counted. A label of more than
-# eight of the others holds several words.
-_UNSPACED = re.compile(r"[\u3040-\u309f\u3400-\u4dbf\u4e00-\u9fff\uf900-\ufaff]")
-MAX_UNSPACED_WORD = 8
-
-
-def is_phrase(label: str) -> bool:
-    """Several words under one time span: spaces between them, or more Chinese characters and hiragana than a
-    word holds."""
-    return len(label.split()) > 1 or len(_UNSPACED.findall(label)) > MAX_UNSPACED_WORD
-
-
 # Fast speech is 4–6 words a second; twice the fastest, plus a few for fillers, is no real transcript.
 MAX_WORDS_PER_SECOND = 12
 WORDS_SLACK = 20
-MAX_SECONDS = 1e7  # about 116 days: any time past it is a mistake, not a recording
-
-
-def seconds(value: object, what: str, scale: float = 1.0) -> float:
-    """A client's time as finite seconds: the one door every transcript number comes in by.
-
-    Takes a number, a numeric string ("0.4", "0.400s") or a protobuf Duration ({"seconds", "nanos"}),
-    times ``scale`` (1e-3 for milliseconds). A 400-digit integer, NaN or Infinity is a 422, never an
-    OverflowError.
-    """
-    if isinstance(value, bool):
-        raise InvalidTranscript(f"{what} is {value!r}; give the time in seconds as a number.")
-    try:
-        if isinstance(value, dict) and ("seconds" in value or "nanos" in value):
-            parts = [value.get("seconds", 0), value.get("nanos", 0)]
-            if not all(isinstance(p, int | float | str) and not isinstance(p, bool) for p in parts):
-                raise InvalidTranscript(f"{what} is {value!r}; seconds and nanos must be numbers.")
-            number = float(parts[0]) + float(parts[1]) / 1e9
-        elif isinstance(value, int | float):
-            number = float(value)
-        elif isinstance(value, str):
-            text = value.strip()
-            if "_" in text:  # float() reads "1_0" as 10: a typo must not become a time
-                raise ValueError(text)
-            number = float(text[:-1] if text.endswith("s") else text)
-        else:
-            raise InvalidTranscript(f"{what} is {value!r}; give the time in seconds as a number.")
-    except ValueError as exc:
-        raise InvalidTranscript(f'{what} is "{shortened(str(value))}"; give the time in seconds, e.g. 1.25 or "1.250s".') from exc
-    except OverflowError as exc:  # float(10**400)
-        raise InvalidTranscript(f"{what} is {shortened(str(value))}, which is not a time within a recording; "
-                                "give it in seconds.") from exc
-    number *= scale
-    if not math.isfinite(number) or abs(number) > MAX_SECONDS:
-        raise InvalidTranscript(f"{what} is {shortened(str(value))}, which is not a time within a recording; "
-                                "give it in seconds.")
-    return number
 
 
 _LONE_SURROGATE = re.compile("[\ud800-\udfff]")  # half a UTF-16 pair: not text, nothing encodes it
@@ -227,11 +145,6 @@ def _bounded(notes: list[str]) -> tuple[str, ...]:
 
 def _read(stripped: str, text: str) -> tuple[str, list[RawWord], list[str]]:
     """(format, words, notes) from the reader the text's first characters and keys point to."""
-    from app.speech import transcript_formats as formats
-    from app.speech import transcript_subtitles as subtitles
-    from app.speech import transcript_tables as tables
-    from app.speech import transcript_tiers as tiers
-
     if stripped[0] in "[{":
         fmt, raw, skipped = formats.read_json(_load_json(stripped))
     elif tiers.is_textgrid(stripped):

@@ -229,7 +229,7 @@ def test_only_so_many_connections_may_be_starting(make_client) -> None:  # noqa:
         again.send_text(json.dumps(START))
         assert json.loads(again.receive_text())["type"] == "header"
     keyed: TestClient = make_client(max_live_sessions=1, api_keys=["k1"])
-    with keyed.websocket_connect("/v1/live") as one, keyed.websocket_connect("/v1/live") as two:
+    with keyed.websocket_connect("/v1/live"), keyed.websocket_connect("/v1/live"):
         deadline = time.monotonic() + 10
         while keyed.app.state.runtime.live_starting < 2 and time.monotonic() < deadline:
             time.sleep(0.01)

@@ -9,7 +9,8 @@ import json
 import pytest
 
 from app.errors import InvalidTranscript
-from app.speech.transcripts import Transcript, is_phrase, parse_transcript
+from app.speech.timed_words import is_phrase
+from app.speech.transcripts import Transcript, parse_transcript
 from tests.speech.conftest import textgrid_text
 
 EXPECTED = [("hello", 0.3, 0.756), ("and", 0.817, 1.182), ("welcome", 1.242, 1.793)]

@@ -185,9 +185,10 @@ def _read_pipeline_chunks(chunks: list[dict[str, Any]]) -> Read:
 
 
 def _read_aeneas(fragments: list[dict[str, Any]]) -> Read:
-    """aeneas sync map: fragments[] of {"begin", "end", "lines": [text]} (times as strings of seconds)."""
+    """aeneas sync map: fragments[] of {"begin", "end", "lines": [text]} (times as strings of seconds). A
+    multilevel map (paragraphs, sentences, words) nests the finer fragments in "children": the finest are read."""
     words = []
-    for f, fragment in enumerate(fragments):
+    for f, fragment in _finest(fragments, "fragment "):
         where = f"fragment {f}"
         lines = fragment.get("lines", [])
         text = " ".join(word_text(line, f"a line of {where}") for line in lines) if isinstance(lines, list) else ""
@@ -198,6 +199,18 @@ def _read_aeneas(fragments: list[dict[str, Any]]) -> Read:
         raise InvalidTranscript("The aeneas sync map times phrases, not words; synchronise one word a line "
                                 "(aeneas's word-level task: one word per line of the text file).")
     return "aeneas-json", words, []
+
+
+def _finest(fragments: list[dict[str, Any]], path: str, depth: int = 0) -> list[tuple[str, dict[str, Any]]]:
+    """(place, fragment) of every fragment without children, in order; three levels are all aeneas writes."""
+    found = []
+    for f, fragment in enumerate(fragments):
+        children = fragment.get("children")
+        if isinstance(children, list) and children and depth < 3:
+            found += _finest(_dicts(children, f'"children" of {path}{f}'), f"{path}{f}.", depth + 1)
+        else:
+            found.append((f"{path}{f}".removeprefix("fragment "), fragment))
+    return found
 
 
 def _read_google(results: list[dict[str, Any]]) -> Read:

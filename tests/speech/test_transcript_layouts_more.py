@@ -76,6 +76,8 @@ def test_aeneas_sync_map_and_its_tsv_of_ids() -> None:
     sentences = [{"begin": "0.300", "end": "1.793", "lines": ["hello and welcome"]}]
     with pytest.raises(InvalidTranscript, match="times phrases"):
         parse_transcript(json.dumps({"fragments": sentences}), duration=2.0)
+    multilevel = [{**sentences[0], "children": [{**sentences[0], "children": fragments}]}]  # paragraph > sentence > word
+    assert spans(parse_transcript(json.dumps({"fragments": multilevel}), duration=2.0)) == EXPECTED
 
 
 def test_mfa_csv_reads_the_words_of_the_speaker_with_most() -> None:

@@ -35,3 +35,11 @@ def test_the_checkouts_model_store_is_found_from_any_working_directory(tmp_path:
     found = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
                            timeout=60)
     assert Path(found.stdout.strip()) == DEFAULT_MODEL_STORE == REPO / "model_store"
+
+
+def test_an_installed_package_looks_in_the_working_directory(tmp_path: Path, monkeypatch) -> None:  # noqa: ANN001
+    """Installed into a venv, the package has no model_store beside it: the one where the service starts counts."""
+    from app.settings import _beside_or_here
+
+    monkeypatch.chdir(tmp_path)
+    assert _beside_or_here("no-such-folder-beside-the-package") == tmp_path / "no-such-folder-beside-the-package"

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from app.errors import InvalidTranscript
+from app.errors import InvalidTranscript, shortened
 from app.speech import transcript_services as services
 from app.speech.transcript_tiers import read_mfa_json
 from app.speech.timed_words import SUPPORTED, RawWord, Read, holds_phrases, is_silence, most_words, seconds, word_text
@@ -176,7 +176,8 @@ def _read_pipeline_chunks(chunks: list[dict[str, Any]]) -> Read:
             raise InvalidTranscript(f'{where} of the pipeline output has no "timestamp": [start, end]; run the '
                                     'pipeline with return_timestamps="word".')
         if _untimed(span[0]) or _untimed(span[1]):
-            notes.append(f'"{text[:40]}" ({where}) has no end time and was skipped')
+            which = "end" if not _untimed(span[0]) else "start"
+            notes.append(f'"{text[:40]}" ({where}) has no {which} time and was skipped')
         elif text:
             words.append(RawWord(text, seconds(span[0], f"start of {where}"), seconds(span[1], f"end of {where}"), where))
     if holds_phrases(w.word for w in words):
@@ -191,7 +192,10 @@ def _read_aeneas(fragments: list[dict[str, Any]]) -> Read:
     for f, fragment in _finest(fragments, "fragment "):
         where = f"fragment {f}"
         lines = fragment.get("lines", [])
-        text = " ".join(word_text(line, f"a line of {where}") for line in lines) if isinstance(lines, list) else ""
+        if not isinstance(lines, list):
+            raise InvalidTranscript(f'{where} of the aeneas sync map has "lines": {shortened(repr(lines))}; each '
+                                    'fragment holds "lines": [text, ...]. Send the map as aeneas wrote it.')
+        text = " ".join(part for line in lines if (part := word_text(line, f"a line of {where}")))
         if text:
             words.append(RawWord(text, seconds(fragment.get("begin"), f"begin of {where}"),
                                  seconds(fragment.get("end"), f"end of {where}"), where))

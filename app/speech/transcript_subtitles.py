@@ -68,7 +68,8 @@ def read_subtitles(text: str) -> Read:
     kind = "webvtt" if text.lstrip().startswith("WEBVTT") else "srt"
     label = "WebVTT" if kind == "webvtt" else "SRT"
     lines = text.splitlines()
-    karaoke = _INLINE_TIME.search(text) is not None
+    # Karaoke captions time most of their cues inside: a stray inline time (in a NOTE, say) makes no karaoke file.
+    karaoke = len(_INLINE_TIME.findall(text)) * 4 >= max(1, text.count("-->"))
     # Whisper underlines a word in most cues; an underline here and there is emphasis, not word times.
     highlight = not karaoke and text.count("<u>") * 2 > text.count("-->") > 0
     words: list[RawWord] = []
@@ -160,6 +161,7 @@ def _karaoke_words(raw: str, start: float, end: float, number: int) -> list[RawW
     pieces.append(raw[at:])
     times.append(end)
     words = []
+    times = [min(max(t, start), end) for t in times]  # an inline time outside its cue is a slip, not a long word
     for k, piece in enumerate(pieces):
         word = _plain(piece)
         if word:

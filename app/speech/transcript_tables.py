@@ -141,7 +141,10 @@ def _is_elan(line: str) -> bool:
 def _read_mfa_csv(lines: list[str]) -> Read:
     """Montreal Forced Aligner's ``--output_format csv``: Begin,End,Label,Type,Speaker; the rows of type words,
     of the speaker with the most words."""
-    rows = list(csv.reader(lines))
+    try:
+        rows = list(csv.reader(lines))
+    except csv.Error as exc:  # a field over csv's 128-KiB limit, an unclosed quote running on
+        raise InvalidTranscript(f"The aligner's CSV does not parse ({exc}); send the file as the aligner wrote it.") from None
     header = [name.strip().lower() for name in rows[0]]
     column = {name: header.index(name) for name in ("begin", "end", "label", "type", "speaker") if name in header}
     by_speaker: dict[str, tuple[list[RawWord], list[str]]] = {}
@@ -159,7 +162,11 @@ def _read_mfa_csv(lines: list[str]) -> Read:
         by_speaker.setdefault(speaker, ([], []))[0].append(RawWord(
             label, seconds(row[column["begin"]].strip(), f"the begin on {where}"),
             seconds(row[column["end"]].strip(), f"the end on {where}"), where))
-    return "mfa-csv", *most_words(by_speaker, "speaker")
+    words, notes = most_words(by_speaker, "speaker")
+    if holds_phrases(w.word for w in words):
+        raise InvalidTranscript("The aligner's CSV times phrases, not single words; export the word tier (its rows "
+                                "of type words).")
+    return "mfa-csv", words, notes
 
 
 def _read_ctm(lines: list[tuple[int, str]]) -> Read:

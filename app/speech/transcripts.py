@@ -53,6 +53,9 @@ class Transcript:
     skipped: tuple[str, ...] = ()
 
 
+# A long-format TextGrid spends about five lines on an interval, and its phone tier holds three or four
+# intervals a word: forty lines a word is more than any format needs.
+LINES_PER_WORD = 40
 # Fast speech is 4–6 words a second; twice the fastest, plus a few for fillers, is no real transcript.
 MAX_WORDS_PER_SECOND = 12
 WORDS_SLACK = 20
@@ -114,11 +117,15 @@ def parse_transcript(data: bytes | str, *, duration: float | None = None, max_wo
 
     The word count is checked as soon as the words are read, before any per-word work: a transcript of
     more words than the limit, or far more than ``duration`` seconds of speech can hold, costs milliseconds.
+    Its lines are counted before it is read at all: no format spends more than LINES_PER_WORD on a word.
     """
     text, notes = decode_text(data)
     stripped = text.strip()
     if not stripped:
         return Transcript(words=(), format="empty", skipped=tuple(notes))
+    if max_words is not None and (lines := stripped.count("\n")) > LINES_PER_WORD * max_words:
+        raise OverLimit(f"The transcript has {lines} lines, more than {LINES_PER_WORD} for each of the {max_words} "
+                        "words it may hold (GESTURE_MAX_WORDS); split the speech into shorter clips.", limit=max_words)
     fmt, raw, skipped = _read(stripped, text)
     if max_words is not None and len(raw) > max_words:
         raise OverLimit(f"The transcript has {len(raw)} words; the limit is {max_words}. "

@@ -207,3 +207,28 @@ def test_long_tier_names_are_told_apart_by_their_whole_name() -> None:
     transcript = parse_transcript(grid, duration=2.0)
     assert [w.word for w in transcript.words] == ["hello"]
     assert transcript.skipped[0].startswith('tier "interview_2023_11_pa…') and "- phones\" was ignored" in transcript.skipped[0]
+
+
+def test_malformed_new_layouts_are_422s_not_500s_nor_wrong_200s() -> None:
+    from app.errors import OverLimit
+
+    for text, said in (("Begin,End,Label,Type\n0.3,0.7," + "x" * 140_000 + ",words\n", "does not parse"),
+                       ('Begin,End,Label,Type\n0.3,0.7,"hello,words\n' + "0.8,0.9,a,words\n" * 12_000, "does not parse"),
+                       ("Begin,End,Label,Type\n0.3,0.9,hello big world,words\n1.0,1.5,and so on,words\n", "times phrases"),
+                       (json.dumps({"fragments": [{"begin": "0.3", "end": "0.7", "lines": "hello"}]}), '"lines": \'hello\'')):
+        with pytest.raises(InvalidTranscript, match=said):
+            parse_transcript(text, duration=2.0)
+    blank_lines = {"fragments": [{"begin": "0.3", "end": "0.7", "lines": ["", "hello", " "]}]}
+    assert spans(parse_transcript(json.dumps(blank_lines), duration=2.0)) == [("hello", 0.3, 0.7)]
+    no_start = {"chunks": [{"text": " hi", "timestamp": [None, 0.5]}, {"text": " yes", "timestamp": [0.6, 0.9]}]}
+    assert parse_transcript(json.dumps(no_start), duration=2.0).skipped == ('"hi" (chunk 0) has no start time and was skipped',)
+    with pytest.raises(OverLimit, match="lines, more than 40 for each"):
+        parse_transcript("0\t0.1\tw\n" * 300, max_words=5)  # counted before any reader runs
+
+
+def test_a_stray_inline_time_makes_no_karaoke_and_inline_times_stay_in_their_cue() -> None:
+    cues = "".join(f"00:00:0{i}.000 --> 00:00:0{i}.900\nsay this phrase {i}\n\n" for i in range(5))
+    with pytest.raises(InvalidTranscript, match="time whole phrases"):
+        parse_transcript("WEBVTT\n\nNOTE made at <00:00:00.000>\n\n" + cues, duration=6.0)
+    karaoke = "WEBVTT\n\n00:00:01.000 --> 00:00:02.000\n \nso<00:00:09.000><c> far</c>\n"
+    assert spans(parse_transcript(karaoke, duration=3.0)) == [("so", 1.0, 2.0), ("far", 2.0, 2.0)]

@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import glob
 import json
 import os
+import re
 import sys
 import time
 from pathlib import Path
+from urllib.parse import unquote
 from typing import Any, TextIO
 
 import httpx
@@ -107,17 +110,23 @@ def _download(http: httpx.Client, item: dict[str, Any], out_dir: Path) -> None:
     if item["status"] != "succeeded" or not item["result"]:
         return
     name = item["name"]
-    existing = [p for p in out_dir.glob(f"{name}.*") if p.stem == name]
+    existing = [p for p in out_dir.glob(f"{glob.escape(name)}.*") if p.stem == name]  # names may hold [ ]
     if existing:
         return  # downloaded by an earlier run
     response = http.get(item["result"])
     response.raise_for_status()
-    disposition = response.headers.get("Content-Disposition", "")
-    filename = disposition.split("filename=")[-1].strip('"') if "filename=" in disposition else name
-    target = out_dir / Path(filename).name
+    target = out_dir / Path(_attachment_name(response.headers.get("Content-Disposition", "")) or name).name
     partial = target.with_name(f".{target.name}.partial")
     partial.write_bytes(response.content)
     os.replace(partial, target)
+
+
+def _attachment_name(disposition: str) -> str | None:
+    """RFC 6266: filename*=utf-8''... (a name that is not ASCII) wins over the plain filename="..."."""
+    if match := re.search(r"filename\*\s*=\s*([\w-]+)'[^']*'([^;\s]+)", disposition):
+        return unquote(match.group(2), encoding=match.group(1))
+    match = re.search(r'filename\s*=\s*"([^"]*)"', disposition)
+    return match.group(1) if match else None
 
 
 def _detail(response: httpx.Response) -> str:

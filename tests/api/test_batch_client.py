@@ -75,3 +75,16 @@ def test_batch_command_line(server: Server, genea_folder: Path, tmp_path: Path) 
     bvh = subprocess.run([sys.executable, "-m", "app.client", "batch", str(genea_folder), "--out", str(tmp_path / "b"),
                           "--robot", "nao"], cwd=REPO, capture_output=True, text=True)
     assert bvh.returncode == 2 and "a BVH cannot hold" in bvh.stderr
+
+
+def test_batch_keeps_names_in_any_script_and_with_brackets(server: Server, tmp_path: Path) -> None:
+    folder, out = tmp_path / "in", tmp_path / "out"
+    folder.mkdir()
+    for n, stem in enumerate(("école", "a[1]", "会議 (2)")):
+        (folder / f"{stem}.wav").write_bytes(speech_wav(1.0, seed=n))
+    log = io.StringIO()
+    assert run_batch(server.url, folder, out, {"format": "bvh", "seed": 1}, poll=0.05, stream=log) == 0, log.getvalue()
+    assert sorted(p.name for p in out.iterdir()) == sorted(["a[1].bvh", "école.bvh", "会議 (2).bvh"])
+    before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    assert run_batch(server.url, folder, out, {"format": "bvh", "seed": 1}, poll=0.05, stream=io.StringIO()) == 0
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before  # nothing downloaded again

@@ -10,10 +10,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+import redis
 from huey import RedisHuey, SqliteHuey
 from huey.api import Huey
 
-from app.jobs.redis_store import reported_when_down
+from app.jobs.redis_store import REDIS_TIMEOUTS, reported_when_down
 
 QUEUE_NAME = "gesture-items"
 
@@ -28,7 +29,8 @@ class ItemQueue:
             self.huey: Huey = SqliteHuey(QUEUE_NAME, filename=str(data_dir / "queue.sqlite3"), results=False)
             self.blocking = False
         else:
-            self.huey = RedisHuey(QUEUE_NAME, url=url, results=False, blocking=True, read_timeout=1)
+            pool = redis.ConnectionPool.from_url(url, **REDIS_TIMEOUTS)
+            self.huey = RedisHuey(QUEUE_NAME, connection_pool=pool, results=False, blocking=True, read_timeout=1)
             self.blocking = True
         self._task = self.huey.task(name="run_item")(self._dispatch)
 

@@ -16,6 +16,10 @@ from app.jobs.store import IndexRow, KeyRecord
 
 T = TypeVar("T")
 PREFIX = "gesture:jobs:"
+# A Redis that takes connections but never answers must not hold a job route (or the threads /metrics needs)
+# for long: a few seconds, then the route's 503. Longer than the queue's one-second blocking wait.
+REDIS_TIMEOUTS = {"socket_timeout": 3.0, "socket_connect_timeout": 2.0}
+DOWN = (redis.ConnectionError, redis.TimeoutError)
 log = logging.getLogger("app.jobs")
 
 
@@ -25,7 +29,7 @@ def reported_when_down(method: Callable[..., T]) -> Callable[..., T]:
     def call(*args: Any, **kwargs: Any) -> T:
         try:
             return method(*args, **kwargs)
-        except (redis.ConnectionError, redis.TimeoutError) as exc:
+        except DOWN as exc:
             log.warning("job store unreachable", extra={"error": str(exc)[:300]})
             raise JobsUnavailable("The job store (Redis, GESTURE_JOBS_URL) cannot be reached; batch jobs are back "
                                   "once it is. Retry shortly.", retry_after=5) from exc
@@ -44,7 +48,7 @@ class RedisJobStore:
     """``{prefix}doc:{id}`` holds the job, ``{prefix}index`` a hash of index rows, ``{prefix}key:...`` the keys."""
 
     def __init__(self, url: str, prefix: str = PREFIX) -> None:
-        self.redis = redis.Redis.from_url(url, socket_timeout=10, socket_connect_timeout=5, health_check_interval=30)
+        self.redis = redis.Redis.from_url(url, **REDIS_TIMEOUTS, health_check_interval=30)
         self.prefix = prefix
         self._index = prefix + "index"
 

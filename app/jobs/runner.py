@@ -18,10 +18,11 @@ import uuid
 from collections.abc import Callable
 from dataclasses import replace
 
-from app.errors import Cancelled, GestureError
+from app.errors import Cancelled, GestureError, JobsUnavailable
 from app.jobs.files import RESULT_SUFFIX
 from app.jobs.manager import JobManager
 from app.jobs.models import TERMINAL, Item, Job
+from app.jobs.redis_store import DOWN
 from app.service import GestureOptions, GestureService
 
 log = logging.getLogger("app.jobs")
@@ -68,8 +69,11 @@ class JobRunner:
             try:
                 if not self.manager.queue.take() and not self.manager.queue.blocking:
                     self._stop.wait(0.2)
-            except Exception:  # the queue's backend is down: wait and try again, never die
-                log.exception("job queue unavailable")
+            except DOWN as exc:  # Redis out of reach: one line, not a traceback every two seconds
+                log.warning("job queue unavailable", extra={"error": str(exc)[:300]})
+                self._stop.wait(5.0)
+            except Exception:  # anything else is a bug: said with its traceback; the worker lives on
+                log.exception("job queue failed")
                 self._stop.wait(2.0)
 
     # -- one item -------------------------------------------------------------------------------------
@@ -179,6 +183,8 @@ class JobRunner:
         while not self._stop.wait(interval):
             try:
                 self.reap()
+            except (JobsUnavailable, *DOWN) as exc:
+                log.warning("job reaper waits for the job store", extra={"error": str(exc)[:300]})
             except Exception:
                 log.exception("job reaper failed; trying again")
 

@@ -333,3 +333,22 @@ def test_an_unreachable_job_store_is_a_503_that_names_it(make_client: AppFactory
         body = assert_problem(response, 503, "jobs-unavailable")
         assert "GESTURE_JOBS_URL" in body["detail"] and response.headers["Retry-After"] == "5"
     assert client.post("/v1/gestures", files={"audio": ("a.wav", speech_wav(1.0))}).status_code == 200  # serves on
+
+
+def test_a_job_store_that_never_answers_is_a_503_within_seconds(make_client: AppFactory) -> None:
+    """A Redis that takes connections and never replies held each job route for 10 s, and /metrics behind them."""
+    import socket
+    import threading
+
+    listener = socket.create_server(("127.0.0.1", 0))
+    held: list[socket.socket] = []
+    threading.Thread(target=lambda: [held.append(listener.accept()[0]) for _ in range(64)], daemon=True).start()
+    try:
+        client = make_client(jobs_url=f"redis://127.0.0.1:{listener.getsockname()[1]}/0", job_workers=0)
+        start = time.monotonic()
+        assert_problem(client.get("/v1/jobs"), 503, "jobs-unavailable")
+        assert time.monotonic() - start < 6.0
+    finally:
+        listener.close()
+        for connection in held:
+            connection.close()

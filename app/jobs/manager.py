@@ -54,9 +54,14 @@ def usable_stem(stem: str) -> bool:
     """Whether the stem can name an item: in URLs, zip entries, file names and on Windows."""
     if not stem or len(stem.encode()) > MAX_STEM_BYTES or stem[0] in ". " or stem[-1] in ". ":
         return False
-    if unicodedata.category(stem[0]).startswith("M") or stem.split(".")[0].strip().casefold() in _WINDOWS_DEVICES:
+    if unicodedata.category(stem[0]).startswith("M") or _folded(stem.split(".")[0].strip()) in _WINDOWS_DEVICES:
         return False
     return all(c.isalnum() or c in _STEM_PUNCTUATION or unicodedata.category(c) in ("Mn", "Mc") for c in stem)
+
+
+def _folded(name: str) -> str:
+    """The name as a case-insensitive file system or Windows may treat it: "COM¹" is COM1, "Ａ" is a, "ı" is i."""
+    return unicodedata.normalize("NFKC", name).casefold().replace("ı", "i")
 
 
 RESERVED_STEM = "job"  # results.zip holds job.json beside the items' results
@@ -101,15 +106,15 @@ def pair_parts(parts: list[Part], max_items: int) -> list[tuple[str, Part, Part 
                             f"{MAX_STEM_BYTES} bytes, not starting with a dot, not a Windows device name such as CON: "
                             "item names go into URLs, zip files and file names)")
             continue
-        if stem.casefold() == RESERVED_STEM:
+        if _folded(stem) == RESERVED_STEM:
             problems.append(f"{part.field} file name {shortened(part.filename, 140)!r}: the name {RESERVED_STEM!r} is "
                             "taken by the job's own job.json in results.zip; rename the file")
             continue
         seen = audio if part.field == "audio" else transcripts
         if stem in seen:
             problems.append(f"two {part.field} parts share the name {stem!r}; give each item its own file name")
-        elif folded.setdefault((part.field, stem.casefold()), stem) != stem:
-            problems.append(f"the {part.field} parts {folded[(part.field, stem.casefold())]!r} and {stem!r} differ only "
+        elif folded.setdefault((part.field, _folded(stem)), stem) != stem:
+            problems.append(f"the {part.field} parts {folded[(part.field, _folded(stem))]!r} and {stem!r} differ only "
                             "in case, so their results would overwrite each other when the zip is unpacked on macOS "
                             "or Windows; rename one")
         seen[stem] = part
@@ -291,6 +296,7 @@ class JobManager:
         job = self.get(owner, job_id)
         # By item name, or by its result's file name ("a" or "a.bvh"); another suffix is not that item.
         suffix = RESULT_SUFFIX.get(str(job.options.get("format", "bvh")), "")
+        name = unicodedata.normalize("NFC", name)  # as the names were made at submission
         item = job.item(name) or (job.item(name.removesuffix(suffix)) if suffix and name.endswith(suffix) else None)
         if item is None:
             names = ", ".join(i.name for i in job.items[:20])

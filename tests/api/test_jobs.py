@@ -304,6 +304,7 @@ def test_items_are_named_as_people_name_recordings_and_say_what_their_transcript
     assert items["Take 1 (final)"]["transcript_read"] == {"format": "genea-tsv", "words": 2,
                                                           "skipped": ["line 2 has no word and was skipped"]}
     assert items["会議"]["transcript_read"] == {"format": None, "words": 0, "skipped": []}
+    assert http.get(f"/v1/jobs/{job['id']}/items/{quote(decomposed)}").status_code == 200  # as it was sent
     for name, item in items.items():
         assert item["result"] == f"/v1/jobs/{job['id']}/items/{quote(name)}"
         result = http.get(item["result"])
@@ -321,8 +322,9 @@ def test_item_names_that_break_urls_zips_or_windows_are_refused(http: httpx.Clie
     assert said in assert_problem(response, 422, "invalid-job")["detail"]
 
 
-def test_item_names_equal_but_for_case_are_refused(http: httpx.Client) -> None:
-    files = [("audio", ("Take.wav", speech_wav(1.0), "audio/wav")), ("audio", ("take.wav", speech_wav(1.0), "audio/wav"))]
+@pytest.mark.parametrize("pair", [("Take", "take"), ("Ａ", "a"), ("ı", "I"), ("straße", "STRASSE")])
+def test_item_names_equal_but_for_case_are_refused(http: httpx.Client, pair: tuple[str, str]) -> None:
+    files = [("audio", (f"{name}.wav", speech_wav(1.0), "audio/wav")) for name in pair]
     assert "differ only in case" in assert_problem(http.post("/v1/jobs", files=files), 422, "invalid-job")["detail"]
 
 

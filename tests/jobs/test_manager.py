@@ -145,6 +145,6 @@ def test_item_names_are_file_names_without_what_breaks_urls_zips_and_headers() -
     assert pair_parts([part("audio", "नमस्ते.wav")], 10)[0][0] == "नमस्ते"  # marks of Indic scripts
     assert pair_parts([part("audio", "สวัสดี.wav")], 10)[0][0] == "สวัสดี"
     for name in ("a\n.wav", "a\r.wav", "job.wav", "JOB.wav", "CON.wav", "aux.wav", "com1.wav",
-                 "会" * 70 + ".wav", "\u0301a.wav", "a\u202eb.wav", "a\uff0fb.wav"):  # too long in UTF-8, a lone mark
+                 "会" * 70 + ".wav", "\u0301a.wav", "a\u202eb.wav", "a\uff0fb.wav", "COM¹.wav", "ＣＯＮ.wav"):  # too long in UTF-8, a lone mark
         with pytest.raises(InvalidJob):
             pair_parts([part("audio", name)], 10)

@@ -6,7 +6,7 @@ import difflib
 import hashlib
 import hmac
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import IntEnum
 from typing import TYPE_CHECKING, Annotated
 
@@ -44,7 +44,6 @@ class Runtime:
     runner: JobRunner | None = None
     live_sessions: int = 0  # open WS /v1/live sessions (touched on the event loop only)
     live_starting: int = 0  # WS /v1/live connections whose start message is not in yet (same)
-    live_starting_from: dict[str, int] = field(default_factory=dict)  # the same by client address
 
 
 async def get_runtime(request: Request) -> Runtime:

@@ -231,23 +231,18 @@ class LiveSession:
         """The first message, from a connection not yet authenticated: a server holds up to one WebSocket message
         (16 MiB) for each, so only as many may be starting at once as there are places for two sessions each."""
         runtime, limit = self.runtime, 2 * max(1, self.settings.max_live_sessions)
-        per_client = max(2, limit // 4)  # so that one client's silent connections cannot take every place
-        client = self.ws.client.host if self.ws.client else ""
+        # Not per client address: a backend that opens sessions for many agents, or a proxy, is one address.
         counted = not (self.settings.api_keys and self._valid(self._header_token()))  # a key holder is not capped
-        if counted and (runtime.live_starting >= limit or runtime.live_starting_from.get(client, 0) >= per_client):
-            raise ServiceBusy(f"{limit} live sessions (or {per_client} from this client) are starting; retry in a "
-                              "moment, and send the start message at once after connecting.", retry_after=2)
+        if counted and runtime.live_starting >= limit:
+            raise ServiceBusy(f"{limit} live sessions are starting; retry in a moment, and send the start message at "
+                              "once after connecting.", retry_after=2)
         runtime.live_starting += counted
-        runtime.live_starting_from[client] = runtime.live_starting_from.get(client, 0) + counted
         try:
             return await asyncio.wait_for(self.message(), START_TIMEOUT_SECONDS)
         except TimeoutError:
             raise BadMessage(f"no start message within {START_TIMEOUT_SECONDS:g} s.") from None
         finally:
             runtime.live_starting -= counted
-            runtime.live_starting_from[client] -= counted
-            if not runtime.live_starting_from[client]:
-                del runtime.live_starting_from[client]
 
     async def message(self) -> bytes | dict[str, Any]:
         """The next message: binary audio as bytes, text as a JSON object."""

@@ -228,13 +228,6 @@ def test_only_so_many_connections_may_be_starting(make_client) -> None:  # noqa:
     with client.websocket_connect("/v1/live") as again:  # the starting places were given back
         again.send_text(json.dumps(START))
         assert json.loads(again.receive_text())["type"] == "header"
-    many: TestClient = make_client(max_live_sessions=4)  # eight may be starting, but two from one client
-    with many.websocket_connect("/v1/live"), many.websocket_connect("/v1/live"):
-        deadline = time.monotonic() + 10
-        while many.app.state.runtime.live_starting < 2 and time.monotonic() < deadline:
-            time.sleep(0.01)
-        with many.websocket_connect("/v1/live") as third_from_one:
-            assert "2 from this client" in ended(third_from_one, 1008)["detail"]
     keyed: TestClient = make_client(max_live_sessions=1, api_keys=["k1"])
     with keyed.websocket_connect("/v1/live"), keyed.websocket_connect("/v1/live"):
         deadline = time.monotonic() + 10

@@ -19,6 +19,7 @@ from app.api.deps import Runtime
 from app.api.metrics import Metrics
 from app.api.middleware import (
     AdmissionMiddleware,
+    AllowedHostsMiddleware,
     HeadAsGetMiddleware,
     BodyLimitMiddleware,
     ProblemCORSMiddleware,
@@ -138,6 +139,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             allow_headers=["Authorization", "Content-Type", "X-Request-ID", "Idempotency-Key"],
             expose_headers=EXPOSED_HEADERS,
         )
+    if settings.allowed_hosts:
+        app.add_middleware(AllowedHostsMiddleware, hosts=settings.allowed_hosts)
     app.add_middleware(RequestContextMiddleware, metrics=runtime.metrics)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     return app

@@ -87,7 +87,11 @@ class Settings(BaseSettings):
         default_factory=list, description="Origins allowed by CORS, comma-separated; '*' for any; empty = off."
     )
 
-    @field_validator("api_keys", "cors_origins", mode="before")
+    allowed_hosts: CommaList = Field(
+        default_factory=list, description="Host names requests may carry, comma-separated ('*.example.com' for a "
+        "domain's); empty = any. Set it where the service is reachable by name, against DNS rebinding.")
+
+    @field_validator("api_keys", "cors_origins", "allowed_hosts", mode="before")
     @classmethod
     def _split_commas(cls, value: object) -> object:
         """Environment variables hold one string: ``a,b`` (a JSON list is accepted too)."""

@@ -326,3 +326,39 @@ class ProblemCORSMiddleware(CORSMiddleware):
         headers = {k: v for k, v in response.headers.items() if k.lower().startswith("access-control-")}
         body = problem_body(400, "cors-refused", "Cross-origin request refused", detail, None)
         return JSONResponse(body, status_code=400, headers=headers, media_type="application/problem+json")
+
+
+# Probes and scrapers reach a replica by its address (Kubernetes sends the pod's IP as Host); they hold no data.
+PROBES = ("/health/", "/v2/health/", "/metrics")
+
+
+class AllowedHostsMiddleware:
+    """Only requests whose Host is one of GESTURE_ALLOWED_HOSTS ("*.example.com" for a domain's hosts).
+
+    A page that rebinds its own name to the service's address (DNS rebinding) reaches it same-origin, so neither
+    CORS nor the live Origin check stops it; the Host it sends still names the page's domain.
+    """
+
+    def __init__(self, app: ASGIApp, hosts: list[str]) -> None:
+        self.app = app
+        self.hosts = [host.lower() for host in hosts]
+
+    def allowed(self, host_header: str) -> bool:
+        host = host_header.lower()
+        host = host[1 : host.index("]")] if host.startswith("[") and "]" in host else host.rsplit(":", 1)[0]
+        return any(host == pattern or (pattern.startswith("*.") and host.endswith(pattern[1:]))
+                   for pattern in self.hosts)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if (scope["type"] not in ("http", "websocket") or scope.get("path", "").startswith(PROBES)
+                or self.allowed(Headers(scope=scope).get("host", ""))):
+            await self.app(scope, receive, send)
+            return
+        if scope["type"] == "websocket":
+            await send({"type": "websocket.close", "code": 1008})  # before the handshake: a 403 to the client
+            return
+        code, title = HTTP_TITLES[400]
+        host = Headers(scope=scope).get("host", "")
+        await _send_problem(send, 400, code, title, f"The Host {host[:60]!r} is not one this service answers to "
+                            "(GESTURE_ALLOWED_HOSTS); use the service's own name.", scope.get("state", {}).get("request_id"),
+                            instance=scope.get("path"))

@@ -17,6 +17,7 @@ import httpx
 import numpy as np
 import pytest
 import soundfile as sf
+from starlette.websockets import WebSocketDisconnect
 
 from app.api.disconnect import unless_disconnected
 from app.errors import Cancelled
@@ -480,3 +481,19 @@ def test_queued_requests_of_clients_who_left_are_not_run(tmp_path: Path, fmt: st
         assert 800 <= made < 2 * 800, made
     finally:
         srv.stop()
+
+
+def test_only_the_allowed_hosts_are_answered_but_probes_are(make_client: AppFactory) -> None:
+    """DNS rebinding: a page that points its own name at the service sends that name as Host."""
+    client = make_client(allowed_hosts=["gestures.example.com", "*.internal.example"])
+    for host in ("gestures.example.com", "GESTURES.example.com:8443", "a.internal.example"):
+        assert client.get("/v1/models", headers={"Host": host}).status_code == 200, host
+    for host in ("attacker.example", "example.com", "internal.example", "gestures.example.com.evil"):
+        body = assert_problem(client.get("/v1/models", headers={"Host": host}), 400, "bad-request")
+        assert "GESTURE_ALLOWED_HOSTS" in body["detail"]
+    for probe in ("/health/live", "/health/ready", "/v2/health/ready", "/metrics"):  # a pod's IP as Host
+        assert client.get(probe, headers={"Host": "10.1.2.3:8000"}).status_code == 200, probe
+    with pytest.raises(WebSocketDisconnect):
+        with client.websocket_connect("/v1/live", headers={"Host": "attacker.example"}) as ws:
+            ws.receive_text()
+    assert make_client().get("/v1/models", headers={"Host": "anything.example"}).status_code == 200  # unset: any

@@ -220,7 +220,7 @@ class GestureService:
         if should_stop():
             raise Cancelled("The request was cancelled before its motion was complete.")
         features = np.concatenate(blocks) if blocks else np.empty((0, prepared.model.pose_dim))
-        headers = prepared.headers()
+        headers, described = prepared.headers(), prepared.describe()
         if options.format == "bvh":
             body = bvh_text(prepared.model, features, options.fps).encode()
             headers["Content-Disposition"] = 'attachment; filename="gestures.bvh"'
@@ -228,11 +228,11 @@ class GestureService:
             encoder = FrameEncoder(prepared.model, prepared.speech.frames, options)
             encoded = encoder.encode_all(features)
             values = "angles" if options.robot else "rotations"
-            doc = prepared.describe() | {"frames": [f[values] for f in encoded]}
+            doc = described | {"frames": [f[values] for f in encoded]}
             if options.positions:
                 doc["positions"] = [f["positions"] for f in encoded]
             body = dumps(doc).encode()
-        return Rendered(MEDIA_TYPES[options.format], headers, body=body, transcript=prepared.describe()["transcript"])
+        return Rendered(MEDIA_TYPES[options.format], headers, body=body, transcript=described["transcript"])
 
     async def render(self, audio: bytes, transcript: bytes | str | None, options: GestureOptions,
                      should_stop: Callable[[], bool] = lambda: False, ticket: Ticket | None = None) -> Rendered:

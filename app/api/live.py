@@ -21,7 +21,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import FrameRate, Runtime, query_problems
 from app.encoding import FrameEncoder, event_json, output_fields
-from app.errors import GestureError, InvalidTranscript, OriginNotAllowed, OverLimit, ServiceBusy, Unauthorized
+from app.errors import GestureError, InvalidTranscript, OriginNotAllowed, OverLimit, ServiceBusy, Unauthorized, shortened
 from app.inference.live import LiveGenerator
 from app.service import SEED_LIMIT, GestureOptions, RobotName, Rotation
 from app.speech.timed_words import seconds
@@ -115,7 +115,7 @@ def check_origin(headers: Any, allowed: list[str]) -> None:
         return
     if urlsplit(origin).netloc.lower() == headers.get("host", "").lower():  # same origin: the viewer
         return
-    raise OriginNotAllowed(f"pages of {origin[:100]!r} may not open live sessions; add that origin to "
+    raise OriginNotAllowed(f"pages of {shortened(origin, 100)!r} may not open live sessions; add that origin to "
                            "GESTURE_CORS_ORIGINS, or connect from a client that sends no Origin.")
 
 

@@ -21,7 +21,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from app.api.logs import request_id_var, trace_id_var
 from app.api.metrics import Metrics
 from app.api.problems import HTTP_TITLES, BodyStalled, BodyTooLarge, problem_body
-from app.errors import OverLimit, ServiceBusy
+from app.errors import OverLimit, ServiceBusy, shortened
 from app.pool import InferencePool
 
 log = logging.getLogger("app.access")
@@ -350,15 +350,14 @@ class AllowedHostsMiddleware:
                    for pattern in self.hosts)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if (scope["type"] not in ("http", "websocket") or scope.get("path", "").startswith(PROBES)
-                or self.allowed(Headers(scope=scope).get("host", ""))):
+        host = Headers(scope=scope).get("host", "") if scope["type"] in ("http", "websocket") else ""
+        if scope["type"] not in ("http", "websocket") or scope.get("path", "").startswith(PROBES) or self.allowed(host):
             await self.app(scope, receive, send)
             return
         if scope["type"] == "websocket":
             await send({"type": "websocket.close", "code": 1008})  # before the handshake: a 403 to the client
             return
         code, title = HTTP_TITLES[400]
-        host = Headers(scope=scope).get("host", "")
-        await _send_problem(send, 400, code, title, f"The Host {host[:60]!r} is not one this service answers to "
+        await _send_problem(send, 400, code, title, f"The Host {shortened(host, 60)!r} is not one this service answers to "
                             "(GESTURE_ALLOWED_HOSTS); use the service's own name.", scope.get("state", {}).get("request_id"),
                             instance=scope.get("path"))

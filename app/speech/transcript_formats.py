@@ -177,7 +177,7 @@ def _read_pipeline_chunks(chunks: list[dict[str, Any]]) -> Read:
                                     'pipeline with return_timestamps="word".')
         if _untimed(span[0]) or _untimed(span[1]):
             which = "end" if not _untimed(span[0]) else "start"
-            notes.append(f'"{text[:40]}" ({where}) has no {which} time and was skipped')
+            notes.append(f'"{shortened(text)}" ({where}) has no {which} time and was skipped')
         elif text:
             words.append(RawWord(text, seconds(span[0], f"start of {where}"), seconds(span[1], f"end of {where}"), where))
     if holds_phrases(w.word for w in words):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import csv
 import re
 
-from app.errors import InvalidTranscript
+from app.errors import InvalidTranscript, shortened
 from app.speech.timed_words import (
     DECIMAL, SUPPORTED, RawWord, Read, holds_phrases, is_phrase, is_silence, most_words, seconds,
 )
@@ -44,7 +44,7 @@ def read_tsv(text: str) -> Read:
             "Text), and send that: start<TAB>end<TAB>word.")
     if content and not any("\t" in line or _starts_with_times(line) or _TIMEISH.search(line) for line in content):
         raise InvalidTranscript(
-            f'The transcript is text without times ("{content[0].strip()[:40]}"). The words\' times are needed: '
+            f'The transcript is text without times ("{shortened(content[0].strip())}"). The words\' times are needed: '
             "align the text to the audio (Montreal Forced Aligner, Gentle, WhisperX) or ask the recogniser for "
             f"word timestamps, and send the result: {SUPPORTED}.")
     words: list[RawWord] = []
@@ -92,7 +92,7 @@ def read_tsv(text: str) -> Read:
                                 "JSON sync map (os_task_file_format=json), which holds each fragment's text.")
     if holds_phrases(w.word for w in words):
         example = next(w.word for w in words if is_phrase(w.word))
-        raise InvalidTranscript(f'The lines of the transcript time whole phrases ("{example[:40]}"), not single '
+        raise InvalidTranscript(f'The lines of the transcript time whole phrases ("{shortened(example)}"), not single '
                                 "words, so the words' times are unknown. Align the audio for word times (Montreal "
                                 "Forced Aligner, WebMAUS, Gentle) and send one word a line.")
     return "genea-tsv", words, notes

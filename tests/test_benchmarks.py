@@ -53,3 +53,11 @@ def test_audio_features_benchmark_prints_the_block_and_fft_steps() -> None:
     assert run.returncode == 0, run.stderr[-2000:]
     for step in ("mfcc in 120-row blocks", "numpy rfft, float32, in blocks", "scipy rfft, for comparison"):
         assert step in run.stdout
+
+
+def test_live_input_benchmark_prints_each_way_of_sending_words() -> None:
+    run = subprocess.run([sys.executable, "-m", "benchmarks.live_input", "--seconds", "6"],
+                         cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    lines = [line for line in run.stdout.splitlines() if "ms per second of audio" in line]
+    assert len(lines) == 4 and all(line.endswith("120 frames") for line in lines), run.stdout

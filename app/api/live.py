@@ -24,8 +24,8 @@ from app.encoding import FrameEncoder, event_json, output_fields
 from app.errors import GestureError, InvalidTranscript, OriginNotAllowed, OverLimit, ServiceBusy, Unauthorized, shortened
 from app.inference.live import LiveGenerator
 from app.service import SEED_LIMIT, GestureOptions, RobotName, Rotation
-from app.speech.timed_words import seconds
-from app.speech.transcripts import END_OVERRUN_TOLERANCE, Word, without_lone_surrogates
+from app.speech.timed_words import RawWord, seconds, word_text
+from app.speech.transcripts import END_OVERRUN_TOLERANCE, without_lone_surrogates
 
 log = logging.getLogger("app.live")
 router = APIRouter(prefix="/v1", tags=["live"])
@@ -119,9 +119,9 @@ def check_origin(headers: Any, allowed: list[str]) -> None:
                            "GESTURE_CORS_ORIGINS, or connect from a client that sends no Origin.")
 
 
-def parse_words(message: dict[str, Any], max_seconds: float, max_words: int) -> list[Word]:
-    """A words message's words; a word past the session's longest audio is refused (its frames could never come,
-    and the text rows up to it would be made at once)."""
+def parse_words(message: dict[str, Any], max_seconds: float, max_words: int, number: int) -> list[RawWord]:
+    """A words message's words (the session's ``number``-th), read as an upload's are; a word past the session's
+    longest audio is refused (its frames could never come, and the text rows up to it would be made at once)."""
     words = message.get("words")
     if not isinstance(words, list):
         raise InvalidTranscript('a words message holds "words": [{"word", "start", "end"}, ...].')
@@ -129,17 +129,19 @@ def parse_words(message: dict[str, Any], max_seconds: float, max_words: int) -> 
         raise OverLimit(f"a words message holds {len(words)} words, over the {max_words} of a session "
                         "(GESTURE_MAX_WORDS); send the words as they are recognised.", limit=max_words)
     out = []
-    for item in words:
+    for index, item in enumerate(words):
         if not (isinstance(item, dict) and isinstance(item.get("word"), str)
                 and all(type(item.get(k)) in (int, float) for k in ("start", "end"))):
             raise InvalidTranscript('each word is {"word": text, "start": seconds, "end": seconds}.')
         if len(item["word"]) > MAX_WORD_LENGTH:
             raise InvalidTranscript(f"a word is over {MAX_WORD_LENGTH} characters.")
-        word = Word(item["word"], seconds(item["start"], "a word's start"), seconds(item["end"], "a word's end"))
+        where = f"words message {number}, word {index}"
+        word = RawWord(word_text(item["word"], where), seconds(item["start"], f"the start of {where}"),
+                       seconds(item["end"], f"the end of {where}"), where)
         if word.end > max_seconds + END_OVERRUN_TOLERANCE:
-            raise OverLimit(f'the word "{word.word[:40]}" ends at {word.end:.3g} s, past the {max_seconds:g} s a session '
-                            "may last (GESTURE_MAX_AUDIO_SECONDS); send word times in seconds from the session's start.",
-                            limit=max_seconds)
+            raise OverLimit(f'the word "{shortened(word.word)}" ends at {word.end:.3g} s, past the {max_seconds:g} s a '
+                            "session may last (GESTURE_MAX_AUDIO_SECONDS); send word times in seconds from the "
+                            "session's start.", limit=max_seconds)
         out.append(word)
     return out
 
@@ -194,6 +196,7 @@ class LiveSession:
                              encoding=start.get("encoding", "pcm_s16le"),
                              max_seconds=self.settings.max_audio_seconds, max_words=self.settings.max_words)
         frames = FrameEncoder(model, FOREVER, options)
+        messages = 0  # words messages, to name a word in an error
         # The stream header without duration and frame_count (unknown yet); words arrive as the session goes.
         await self.send_text(event_json({
             "type": "header", "model": {"name": model.name, "version": model.version}, "fps": options.fps,
@@ -213,7 +216,8 @@ class LiveSession:
                                     limit=self.settings.max_upload_bytes)
                 await self.send(frames, await run_in_threadpool(live.add_audio, message))
             elif message.get("type") == "words":
-                live.add_words(parse_words(message, self.settings.max_audio_seconds, self.settings.max_words))
+                messages += 1
+                live.add_words(parse_words(message, self.settings.max_audio_seconds, self.settings.max_words, messages))
             elif message.get("type") == "end":
                 poses = await run_in_threadpool(live.finish)
                 frames.set_source_frames(live.total_frames or 0)

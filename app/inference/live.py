@@ -12,7 +12,7 @@ words arrive before their frames are due the poses equal the offline rollout.
 
 from __future__ import annotations
 
-import math
+import bisect
 from collections.abc import Sequence
 
 import numpy as np
@@ -26,7 +26,8 @@ from app.speech.audio import (
     HOP, MAX_CHANNELS, MAX_FLOAT_PEAK, MAX_SAMPLE_RATE, MIN_SAMPLE_RATE, SAMPLE_RATE, downmix, frame_count,
 )
 from app.speech.text import WordVectors, frame_words
-from app.speech.transcripts import Word
+from app.speech.timed_words import RawWord, is_silence
+from app.speech.transcripts import MAX_WORDS_PER_SECOND, OVERLAP_TOLERANCE, WORDS_SLACK, Word, validate_words
 
 ENCODINGS = {"pcm_s16le": (np.dtype("<i2"), 1.0 / 32768.0), "float32le": (np.dtype("<f4"), 1.0)}
 
@@ -61,8 +62,12 @@ class LiveGenerator:
         self._audio = Rows(features.audio_dim)  # normalised audio rows made so far
         self._noise_rng = np.random.default_rng(seed)  # the offline noise is one draw; rows are its prefix
         self._noise = Rows(model.noise_dim)
-        self.words: list[Word] = []
+        self.words: list[Word] = []  # sorted by (start, end), none overlapping
+        self._times: list[tuple[float, float]] = []  # (start, end) of each word, for bisect
+        self._last_end = 0.0
         self._vectors: WordVectors | None = None
+        self._stale: WordVectors | None = None  # the vectors before the latest words
+        self._owner: np.ndarray | None = None  # the word at each frame up to the last word's end (-1: none)
         self._loop = PoseLoop(model)
         self._smoother = Smoother(model.smoothing, model.pose_dim)  # holds back its radius of frames
         self.made = 0  # poses made so far
@@ -95,17 +100,56 @@ class LiveGenerator:
         self._samples.extend(mono[:, None])
         return self._advance(final=False)
 
-    def add_words(self, words: Sequence[Word]) -> None:
-        """Words as an ASR emits them (seconds from the first sample); they count for frames not yet made."""
-        if len(self.words) + len(words) > self._max_words:
+    def add_words(self, words: Sequence[RawWord]) -> None:
+        """Words as an ASR emits them (seconds from the first sample); they count for frames not yet made.
+
+        Checked as an upload's words are (app.speech.transcripts.validate_words), against the words of the
+        earlier messages too: no overlap beyond OVERLAP_TOLERANCE, no more words than speech holds. Silence
+        and noise labels are skipped, and a word sent again with the same times (a client's retry) counts once.
+        Each word costs O(log n) and an insertion, not a sort of all.
+        """
+        fresh = [w for w in words if not is_silence(w.word)]
+        unique = {(w.word, w.start, w.end): w for w in reversed(fresh)}  # a word twice in the message: its first
+        fresh = [w for w in reversed(unique.values()) if not self._known(w)]
+        if not fresh:
+            return
+        if len(self.words) + len(fresh) > self._max_words:
             raise OverLimit(f"The session is over {self._max_words} words (GESTURE_MAX_WORDS).", limit=self._max_words)
-        for word in words:
-            if not (math.isfinite(word.start) and math.isfinite(word.end) and 0 <= word.start <= word.end):
-                raise InvalidTranscript(f"word {word.word!r} has times {word.start}..{word.end}; send seconds from "
-                                        "the first sample with 0 ≤ start ≤ end.")
-        if words:
-            self.words = sorted([*self.words, *words], key=lambda w: (w.start, w.end))
-            self._vectors = None  # a new plan of word windows, encoded when a frame needs it
+        checked = validate_words(fresh)  # times, order and overlaps within the message, each named by its `where`
+        span = max(self._last_end, max(w.end for w in checked))
+        if len(self.words) + len(checked) > MAX_WORDS_PER_SECOND * span + WORDS_SLACK:
+            raise InvalidTranscript(f"{len(self.words) + len(checked)} words within {span:.2f} s is more than "
+                                    f"{MAX_WORDS_PER_SECOND} a second anyone speaks; send words, not phones or characters.")
+        where = {(w.word, w.start, w.end): w.where for w in fresh}
+        for word in checked:  # all checked before any is kept: a refused message leaves the words as they were
+            self._check_neighbours(word, where[(word.word, word.start, word.end)])
+        for word in checked:
+            at = bisect.bisect(self._times, (word.start, word.end))
+            self.words.insert(at, word)
+            self._times.insert(at, (word.start, word.end))
+        self._last_end = span
+        self._owner = None  # frames' words and the plan of word windows change; both are made when a frame needs them
+        if self._vectors is not None:  # its batches of windows that still hold the same words are reused
+            self._stale, self._vectors = self._vectors, None
+
+    def _check_neighbours(self, word: Word, where: str) -> None:
+        """The rule of uploads between words in start order: the later starts by the earlier's end (less
+        OVERLAP_TOLERANCE). The known words hold to it, so it holds for all once it holds for the two beside."""
+        at = bisect.bisect(self._times, (word.start, word.end))
+        before = self.words[at - 1] if at else None
+        after = self.words[at] if at < len(self.words) else None
+        for first, second, other in ((before, word, before), (word, after, after)):
+            if first is not None and second is not None and other is not None \
+                    and second.start < first.end - OVERLAP_TOLERANCE:
+                raise InvalidTranscript(
+                    f'the word "{shortened(word.word)}" ({where}, {word.start:.3f}-{word.end:.3f} s) overlaps '
+                    f'"{shortened(other.word)}", sent before ({other.start:.3f}-{other.end:.3f} s), by '
+                    f"{first.end - second.start:.3f} s (more than {OVERLAP_TOLERANCE} s); make each word start at "
+                    "or after the end of the one before.")
+
+    def _known(self, word: RawWord) -> bool:
+        at = bisect.bisect_left(self._times, (word.start, word.end))
+        return at < len(self.words) and self.words[at] == Word(word.word, word.start, word.end)
 
     def finish(self) -> np.ndarray:
         """The end of the audio: the remaining poses (zeros past the last sample, as offline)."""
@@ -135,7 +179,7 @@ class LiveGenerator:
         need = min(rows, stop + self.model.future - 1)
         self._grow_noise(need)
         lo = max(0, self.made - self.model.past)
-        text = _FromRow(lo, self._text_rows(lo, need, rows))
+        text = _FromRow(lo, self._text_rows(lo, need))
         encoded = self.model.encode_range(text, self._audio.view, self._noise.view, self.made, stop, rows)
         self.made = stop
         return self._smoother.push(self._loop.run(encoded))
@@ -152,7 +196,7 @@ class LiveGenerator:
             last = self._noise.view[len(self._noise) - 1] if len(self._noise) else None
             self._noise.extend(correlated(white, self.model.noise_correlation, last))
 
-    def _text_rows(self, first: int, stop: int, frames: int) -> np.ndarray:
+    def _text_rows(self, first: int, stop: int) -> np.ndarray:
         """Normalised text rows [first, stop) from the words known now (offline: TextFrames)."""
         f = self._features
         if not (f.use_text and f.encoder is not None):
@@ -160,13 +204,16 @@ class LiveGenerator:
         silence = f.text_norm(f.encoder.silence_vector.astype(np.float32)[None])[0]
         rows = np.tile(silence, (stop - first, 1))
         if self.words:
-            # Place words as offline would for the whole utterance: no frame count below any word's frames.
-            horizon = max(frames, stop, frame_count(max(w.end for w in self.words), self.model.fps) + 1)
-            owner = frame_words(self.words, horizon, self.model.fps)[first:stop]
+            if self._owner is None:  # as offline places the words; frames past the last word's end have none
+                self._owner = frame_words(self.words, frame_count(self._last_end, self.model.fps) + 1, self.model.fps)
+            owner = np.full(stop - first, -1, dtype=np.int64)
+            known = self._owner[first:stop]
+            owner[: len(known)] = known
             spoken = owner >= 0
             if spoken.any():
                 if self._vectors is None:
-                    self._vectors = f.encoder.lazy_word_vectors([w.word for w in self.words])
+                    self._vectors = f.encoder.lazy_word_vectors([w.word for w in self.words], reuse=self._stale)
+                    self._stale = None
                 rows[spoken] = f.text_norm(self._vectors.get(owner[spoken]))
         return rows
 

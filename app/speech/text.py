@@ -149,9 +149,13 @@ class TextEncoder:
         """(n_words, dim) float32: fillers get the filler vector, the other words are encoded with each other as context."""
         return self.lazy_word_vectors(words).get(np.arange(len(words)))
 
-    def lazy_word_vectors(self, words: Sequence[str]) -> WordVectors:
-        """The same vectors as :meth:`word_vectors`, each window encoded only when one of its words is asked for."""
-        return WordVectors(self, words)
+    def lazy_word_vectors(self, words: Sequence[str], reuse: WordVectors | None = None) -> WordVectors:
+        """The same vectors as :meth:`word_vectors`, each window encoded only when one of its words is asked for.
+
+        ``reuse``: the vectors of an earlier word list (live input, before its latest words): batches of windows
+        that hold the same words are taken from it, not encoded again.
+        """
+        return WordVectors(self, words, reuse)
 
     def contextual_vectors(self, words: Sequence[str]) -> np.ndarray:
         """(n_words, dim): the mean last-layer vector of each word's sub-words, every word seen in context.
@@ -184,9 +188,11 @@ class ContextualPlan:
 
     Windows run in fixed batches, so vectors computed piecemeal are bit-identical to vectors computed
     all at once: the first window alone (the first words are wanted first), then ``windows_per_batch``.
+    A batch's result depends only on the words of its windows, so a plan for more words (a live session's
+    next words) takes the batches it shares with the plan before it from there.
     """
 
-    def __init__(self, encoder: TextEncoder, words: Sequence[str]) -> None:
+    def __init__(self, encoder: TextEncoder, words: Sequence[str], reuse: ContextualPlan | None = None) -> None:
         self._encoder = encoder
         self.vectors = np.tile(encoder.silence_vector, (len(words), 1))
         self._owner = np.zeros(len(words), dtype=np.int64)
@@ -206,21 +212,37 @@ class ContextualPlan:
         self._batch_of = np.zeros(n, dtype=np.int64)
         for index, batch in enumerate(self._batches):
             self._batch_of[batch.start : batch.stop] = index
-        self._batch_done = np.zeros(len(self._batches), dtype=bool)
+        # Each batch's words, window by window: what its result depends on.
+        self._keys = [tuple(tuple(words[a:b]) for a, b in (self._windows[k] for k in batch)) for batch in self._batches]
+        self._means: dict[int, list[np.ndarray]] = {}  # batch -> each window's word vectors, once encoded
+        if reuse is not None:
+            done = {reuse._keys[i]: means for i, means in reuse._means.items()}
+            for index, key in enumerate(self._keys):
+                if key in done:
+                    self._keep(index, done[key])
 
     def get(self, indices: np.ndarray) -> np.ndarray:
         """(len(indices), dim) vectors of the words at ``indices``, encoding the batches they need."""
         indices = np.asarray(indices, dtype=np.int64)
         for batch in np.unique(self._batch_of[self._owner[indices]]) if len(indices) else ():
-            if not self._batch_done[batch]:
-                self._run(self._batches[batch])
-                self._batch_done[batch] = True
+            if batch not in self._means:
+                self._keep(int(batch), self._run(self._batches[batch]))
         return self.vectors[indices]
 
-    def _run(self, batch: range) -> None:
+    def _keep(self, index: int, means: list[np.ndarray]) -> None:
+        """Take a batch's window vectors: each word from the window the plan reads it from."""
+        self._means[index] = means
+        for k, window in zip(self._batches[index], means):
+            start, end = self._windows[k]
+            owned = self._owner[start:end] == k
+            self.vectors[start:end][owned] = window[owned]
+
+    def _run(self, batch: range) -> list[np.ndarray]:
+        """Each window's word vectors: the mean of a word's sub-word vectors (silence: no sub-words)."""
         encoder = self._encoder
         feeds, batch_word_ids = encoder._feeds([self._encodings[k] for k in batch])
         hidden = encoder.forward(feeds)  # (windows, tokens, dim)
+        out = []
         for row, k in enumerate(batch):
             start, end = self._windows[k]
             local = batch_word_ids[row]
@@ -228,20 +250,22 @@ class ContextualPlan:
             sums = np.zeros((end - start, encoder.dim), dtype=np.float64)
             np.add.at(sums, local[valid], hidden[row][valid])
             n_tokens = np.bincount(local[valid], minlength=end - start)
-            for j in range(end - start):
-                if self._owner[start + j] == k and n_tokens[j] > 0:
-                    self.vectors[start + j] = sums[j] / n_tokens[j]
+            means = np.tile(encoder.silence_vector, (end - start, 1))
+            spoken = n_tokens > 0
+            means[spoken] = sums[spoken] / n_tokens[spoken, None]
+            out.append(means)
+        return out
 
 
 class WordVectors:
     """A transcript's word vectors (fillers: the filler vector), encoded window by window when asked for."""
 
-    def __init__(self, encoder: TextEncoder, words: Sequence[str]) -> None:
+    def __init__(self, encoder: TextEncoder, words: Sequence[str], reuse: WordVectors | None = None) -> None:
         self._filler = encoder.filler_vector
         content = [i for i, w in enumerate(words) if not is_filler(w)]
         self._position = np.full(len(words), -1, dtype=np.int64)  # index among the content words
         self._position[content] = np.arange(len(content))
-        self._plan = ContextualPlan(encoder, [words[i] for i in content])
+        self._plan = ContextualPlan(encoder, [words[i] for i in content], reuse._plan if reuse is not None else None)
 
     def get(self, indices: np.ndarray) -> np.ndarray:
         """(len(indices), dim) float32 vectors of the words at ``indices``."""

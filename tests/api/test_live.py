@@ -144,6 +144,13 @@ def test_bad_messages_mid_session_and_limits(make_client) -> None:  # noqa: ANN0
             bad(ws)
             message = ended(ws, code)
             assert message["status"] == status, message
+    with client.websocket_connect("/v1/live?seed=1") as ws:  # words that overlap those of an earlier message
+        ws.send_text(json.dumps(START))
+        assert json.loads(ws.receive_text())["type"] == "header"
+        ws.send_text(json.dumps({"type": "words", "words": [{"word": "so", "start": 0.1, "end": 0.5}]}))
+        ws.send_text(json.dumps({"type": "words", "words": [{"word": " I", "start": 0.3, "end": 0.6}]}))
+        message = ended(ws, 1003)
+        assert message["status"] == 422 and '"I" (words message 2, word 0, 0.300-0.600 s) overlaps "so"' in message["detail"]
 
 
 def test_bad_query_and_unknown_model(make_client) -> None:  # noqa: ANN001

@@ -9,15 +9,16 @@ import numpy as np
 import pytest
 import soundfile as sf
 
-from app.errors import InvalidAudio, OverLimit
+from app.errors import InvalidAudio, InvalidTranscript, OverLimit
 from app.inference import GestureModel
 from app.inference.live import LiveGenerator
 from app.settings import DEFAULT_MODEL_STORE
 from app.speech.audio import decode_wav
-from app.speech.transcripts import Word, parse_transcript
+from app.speech.timed_words import RawWord
+from app.speech.transcripts import parse_transcript
 from benchmarks.timing import speechlike
 
-WORDS = [Word(w, 0.3 + 0.45 * i, 0.3 + 0.45 * i + 0.35) for i, w in
+WORDS = [RawWord(w, 0.3 + 0.45 * i, 0.3 + 0.45 * i + 0.35, f"word {i}") for i, w in
          enumerate("so I think that we should all go there now because it is late".split())]
 
 
@@ -85,3 +86,38 @@ def test_bad_live_input_is_refused_clearly(demo: GestureModel) -> None:
         live.add_audio(np.zeros(17000, "<f4").tobytes())
     with pytest.raises(OverLimit):
         live.add_words(WORDS[:3])
+
+
+def live_poses(model: GestureModel, pcm: bytes, messages: list[list[RawWord]]) -> np.ndarray:
+    live = LiveGenerator(model, 3, sample_rate=16000, channels=1, encoding="pcm_s16le", max_seconds=60, max_words=500)
+    for words in messages:
+        live.add_words(words)
+    step = 1600 * 2  # 100 ms
+    return np.concatenate([live.add_audio(pcm[i : i + step]) for i in range(0, len(pcm), step)] + [live.finish()])
+
+
+def test_words_sent_one_by_one_give_the_poses_of_words_sent_at_once(demo: GestureModel) -> None:
+    """Each words message makes a new plan of word windows, which takes the windows it shares with the plan
+    before; that must change nothing (a long transcript, so there are several windows to share)."""
+    words = [RawWord(("we", "talked", "about", "the", "plan", "for", "next", "year")[i % 8], 0.2 + 0.3 * i,
+                     0.2 + 0.3 * i + 0.25, f"word {i}") for i in range(150)]
+    pcm = (speechlike(46.0, 16000)[:, 0] * 32767).astype("<i2").tobytes()
+    at_once = live_poses(demo, pcm, [words])
+    np.testing.assert_array_equal(live_poses(demo, pcm, [[w] for w in words]), at_once)
+    # Silence labels are no words, and a word sent again (a retry) counts once.
+    noisy = [[w, RawWord("<sil>", w.end, w.end + 0.04, "sil"), w] for w in words]
+    np.testing.assert_array_equal(live_poses(demo, pcm, noisy), at_once)
+
+
+def test_live_words_are_checked_as_uploads_are(demo: GestureModel) -> None:
+    live = LiveGenerator(demo, 1, sample_rate=16000, channels=1, encoding="pcm_s16le", max_seconds=60, max_words=500)
+    live.add_words(WORDS[:4])
+    with pytest.raises(InvalidTranscript, match=r'"late" \(words message 2, word 0, 0.700-1.000 s\) overlaps "I"'):
+        live.add_words([RawWord("late", 0.7, 1.0, "words message 2, word 0"), RawWord("now", 5.0, 5.2, "x")])
+    assert [w.word for w in live.words] == ["so", "I", "think", "that"]  # a refused message keeps nothing
+    live.add_words([RawWord("then", 0.645, 0.755, "y")])  # 5 ms into "so" and "I": aligner rounding, not an overlap
+    with pytest.raises(InvalidTranscript, match="ends before it starts"):
+        live.add_words([RawWord("back", 3.0, 2.0, "z")])
+    with pytest.raises(InvalidTranscript, match="more than 12 a second"):
+        live.add_words([RawWord(f"w{i}", 10 + i * 0.001, 10 + i * 0.001, "d") for i in range(200)])
+    assert [w.word for w in live.words] == ["so", "then", "I", "think", "that"]

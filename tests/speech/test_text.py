@@ -228,3 +228,23 @@ def test_text_frames_computed_in_blocks_equal_all_at_once(real_encoder: TextEnco
         real_encoder.forward = forward  # type: ignore[method-assign]
     assert np.array_equal(np.concatenate(parts), eager)
     assert np.array_equal(np.asarray(lazy), eager)
+
+
+def test_vectors_for_more_words_reuse_the_windows_they_share(real_encoder: TextEncoder) -> None:
+    """Live input re-plans its windows with each words message: the batches of windows that hold the same
+    words are taken from the plan before, not encoded again, and the vectors are exactly a fresh plan's."""
+    names = "so I think that we should all go there now because the whole story is not told".split()
+    words = [names[i % len(names)] for i in range(1200)]  # about ten windows of 256 tokens
+    earlier = real_encoder.lazy_word_vectors(words[:1190])
+    earlier.get(np.arange(1190))
+    calls = []
+    forward = real_encoder.forward
+    real_encoder.forward = lambda feeds: calls.append(feeds["input_ids"].shape) or forward(feeds)  # type: ignore[method-assign]
+    try:
+        later = real_encoder.lazy_word_vectors(words, reuse=earlier).get(np.arange(1200))
+        reused = len(calls)
+        fresh = real_encoder.lazy_word_vectors(words).get(np.arange(1200))
+    finally:
+        real_encoder.forward = forward  # type: ignore[method-assign]
+    assert np.array_equal(later, fresh)
+    assert reused == 1 and len(calls) - reused >= 5  # only the batch with the new words' window ran again

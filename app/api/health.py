@@ -18,6 +18,7 @@ from app.api.schemas import (
     Liveness, OipLive, OipModelMetadata, OipModelReady, OipReady, OipServerMetadata, Readiness, problem_responses,
 )
 from app.errors import shortened
+from app.inference.store import BundleStatus
 
 router = APIRouter(tags=["health"])
 _NOT_READY = problem_responses(503)
@@ -68,19 +69,49 @@ async def oip_ready(request: Request, runtime: RuntimeDep) -> OipReady | JSONRes
     return OipReady(ready=True)
 
 
+def _oip_problem(request: Request, status: int, code: str, title: str, detail: str,
+                 headers: dict[str, str] | None = None, **extra: Any) -> JSONResponse:
+    """A problem whose ``error`` member repeats the detail: the Open Inference Protocol's error body is
+    {"error": message}, and problem+json may carry members of its own."""
+    return problem_response(request, status, code, title, detail, headers, error=detail, **extra)
+
+
+def _oip_bundle(name: str, version: str | None, request: Request, runtime: RuntimeDep,
+                loaded: bool) -> BundleStatus | JSONResponse:
+    """The bundle ``name`` (at ``version``, where a path names one), or the 404 or 503 that says why not.
+
+    ``loaded``: a bundle must have its model to answer (metadata); readiness answers for any state."""
+    status = runtime.store.bundles.get(name)
+    if status is None:
+        return _oip_problem(request, 404, "model-not-found", "No such model",
+                            f"There is no model {shortened(name)!r}; the bundles are listed by GET /v1/models.")
+    served = status.model.version if status.model is not None else None
+    if version is not None and served is not None and version != served:
+        return _oip_problem(request, 404, "model-not-found", "No such model version",
+                            f"Model {name!r} is served at version {served}, not {shortened(version)!r}; a bundle "
+                            "is served at one version (leave versions/... out of the path, or name that one).")
+    if (loaded and status.model is None) or (not loaded and status.state != "ready"):
+        headers = {"Retry-After": "1"} if status.state == "loading" else None
+        return _oip_problem(request, 503, "not-ready", "The model is not ready", f"Model {name!r} is {status.state}.",
+                            headers, name=name, ready=False)
+    return status
+
+
 @router.get("/v2/models/{name}/ready", operation_id="getOipModelReady",
                   summary="One model's readiness (Open Inference Protocol)", response_model=OipModelReady,
                   responses=problem_responses(404, 503))
 async def oip_model_ready(name: str, request: Request, runtime: RuntimeDep) -> OipModelReady | JSONResponse:
-    status = runtime.store.bundles.get(name)
-    if status is None:
-        return problem_response(request, 404, "model-not-found", "No such model",
-                                f"There is no model {shortened(name)!r}; the bundles are listed by GET /v1/models.")
-    if status.state != "ready":
-        headers = {"Retry-After": "1"} if status.state == "loading" else None
-        return problem_response(request, 503, "not-ready", "The model is not ready",
-                                f"Model {name!r} is {status.state}.", headers, name=name, ready=False)
-    return OipModelReady(name=name, ready=True)
+    status = _oip_bundle(name, None, request, runtime, loaded=False)
+    return status if isinstance(status, JSONResponse) else OipModelReady(name=name, ready=True)
+
+
+@router.get("/v2/models/{name}/versions/{version}/ready", operation_id="getOipModelVersionReady",
+            summary="One model version's readiness (Open Inference Protocol)", response_model=OipModelReady,
+            responses=problem_responses(404, 503))
+async def oip_model_version_ready(name: str, version: str, request: Request,
+                                  runtime: RuntimeDep) -> OipModelReady | JSONResponse:
+    status = _oip_bundle(name, version, request, runtime, loaded=False)
+    return status if isinstance(status, JSONResponse) else OipModelReady(name=name, ready=True)
 
 
 @router.get("/v2", operation_id="getOipServerMetadata", summary="Server metadata (Open Inference Protocol)",
@@ -95,14 +126,23 @@ async def oip_server() -> OipServerMetadata:
 async def oip_model(name: str, request: Request, runtime: RuntimeDep) -> OipModelMetadata | JSONResponse:
     """The bundle's inputs and outputs as OIP tensors; inference itself is POST /v1/gestures (audio and a
     transcript are files, not tensors a client could lay out)."""
-    status = runtime.store.bundles.get(name)
-    if status is None:
-        return problem_response(request, 404, "model-not-found", "No such model",
-                                f"There is no model {shortened(name)!r}; the bundles are listed by GET /v1/models.")
-    if status.model is None:
-        return problem_response(request, 503, "not-ready", "The model is not ready", f"Model {name!r} is {status.state}.",
-                                {"Retry-After": "1"} if status.state == "loading" else None, name=name, ready=False)
-    return OipModelMetadata(name=name, versions=[status.model.version], platform="onnxruntime_onnx",
+    return _oip_metadata(_oip_bundle(name, None, request, runtime, loaded=True))
+
+
+@router.get("/v2/models/{name}/versions/{version}", operation_id="getOipModelVersionMetadata",
+            summary="One model version's metadata (Open Inference Protocol)", response_model=OipModelMetadata,
+            responses=problem_responses(404, 503))
+async def oip_model_version(name: str, version: str, request: Request,
+                            runtime: RuntimeDep) -> OipModelMetadata | JSONResponse:
+    return _oip_metadata(_oip_bundle(name, version, request, runtime, loaded=True))
+
+
+def _oip_metadata(status: BundleStatus | JSONResponse) -> OipModelMetadata | JSONResponse:
+    if isinstance(status, JSONResponse):
+        return status
+    model = status.model
+    assert model is not None  # _oip_bundle(loaded=True) answers 503 for a bundle without its model
+    return OipModelMetadata(name=status.name, versions=[model.version], platform="onnxruntime_onnx",
                             inputs=[{"name": "audio", "datatype": "BYTES", "shape": [1]},
                                     {"name": "transcript", "datatype": "BYTES", "shape": [1]}],
-                            outputs=[{"name": "poses", "datatype": "FP32", "shape": [-1, status.model.pose_dim]}])
+                            outputs=[{"name": "poses", "datatype": "FP32", "shape": [-1, model.pose_dim]}])

@@ -88,6 +88,20 @@ def test_oip_model_ready(http: httpx.Client) -> None:
     assert http.get("/v2/models/nope/ready").status_code == 404
 
 
+def test_oip_version_paths_and_error_bodies(http: httpx.Client) -> None:
+    """OIP clients address a model at a version and read {"error"}; the problem carries both."""
+    version = http.get("/v1/models/tiny").json()["version"]
+    assert http.get(f"/v2/models/tiny/versions/{version}/ready").json() == {"name": "tiny", "ready": True}
+    assert http.get(f"/v2/models/tiny/versions/{version}").json() == http.get("/v2/models/tiny").json()
+    for path in ("/v2/models/tiny/versions/9.9.9/ready", "/v2/models/tiny/versions/9.9.9", "/v2/models/nope"):
+        missing = http.get(path)
+        body = missing.json()
+        assert missing.status_code == 404 and body["error"] == body["detail"], path
+    assert f"served at version {version}, not '9.9.9'" in http.get("/v2/models/tiny/versions/9.9.9").json()["error"]
+    broken = http.get("/v2/models/broken/versions/1.0.0/ready").json()
+    assert broken["status"] == 503 and broken["error"] == broken["detail"]
+
+
 def test_metrics_labels_come_from_fixed_sets(http: httpx.Client) -> None:
     for n in range(20):
         refused = http.request(f"BREW{n}", "/v1/models")  # not an HTTP method: the parser refuses it

@@ -10,12 +10,12 @@ from contextlib import asynccontextmanager
 from typing import Any
 
 from fastapi import FastAPI
-from fastapi.staticfiles import StaticFiles
 from fastapi.openapi.utils import get_openapi
 
 from app import __version__
 from app.api import gestures, health, jobs, live, metrics, models, problems, transcripts, viewer
 from app.api.deps import Runtime
+from app.api.file_responses import StaticFilesOrHead
 from app.api.metrics import Metrics
 from app.api.middleware import (
     AdmissionMiddleware,
@@ -121,7 +121,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(metrics.router)
     app.include_router(transcripts.router)
     app.include_router(viewer.router)
-    app.mount("/static", StaticFiles(directory=viewer.STATIC), name="static")
+    app.mount("/static", StaticFilesOrHead(directory=viewer.STATIC), name="static")
 
     # Last added = outermost: request context wraps CORS wraps the body limit wraps admission wraps HEAD-as-GET
     # wraps byte ranges wraps the routes.

@@ -14,7 +14,7 @@ from typing import Annotated, Any, BinaryIO, Iterator
 from urllib.parse import quote, urlencode
 
 from fastapi import APIRouter, Depends, Header, Query, Request
-from fastapi.responses import FileResponse, JSONResponse, Response, StreamingResponse
+from fastapi.responses import JSONResponse, Response, StreamingResponse
 from python_multipart.multipart import parse_options_header
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException
@@ -30,6 +30,7 @@ from app.api.deps import (
     multipart_problem,
     strict_query,
 )
+from app.api.file_responses import FileOrHeadResponse
 from app.api.multipart import MAX_BOUNDARY
 from app.api.schemas import JobList, JobView, multipart_body, problem_responses
 from app.errors import InvalidJob, JobNotFound, OverLimit, ServiceBusy
@@ -213,7 +214,7 @@ async def get_job_item(job_id: str, name: str, jobs: JobsDep, owner: OwnerDep) -
     item, path = await asyncio.to_thread(jobs.result, owner, job_id, name)
     fmt = next(f for f, suffix in RESULT_SUFFIX.items() if item.result and item.result.endswith(suffix))
     headers = dict(item.headers) | {"Content-Disposition": _attachment(item.result or "")}
-    return FileResponse(path, media_type=MEDIA_TYPES[fmt], headers=headers)
+    return FileOrHeadResponse(path, media_type=MEDIA_TYPES[fmt], headers=headers)
 
 
 def _attachment(name: str) -> str:

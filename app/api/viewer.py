@@ -7,9 +7,10 @@ from pathlib import Path
 
 from fastapi import APIRouter, HTTPException
 from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
-from fastapi.responses import FileResponse, HTMLResponse
+from fastapi.responses import HTMLResponse
 
 from app.api.deps import RuntimeDep
+from app.api.file_responses import FileOrHeadResponse
 
 STATIC = Path(__file__).resolve().parent.parent / "static"
 EXAMPLES = {"speech.wav": "audio/wav", "words.json": "application/json", "words.TextGrid": "text/plain"}
@@ -17,8 +18,8 @@ router = APIRouter(include_in_schema=False)
 
 
 @router.get("/")
-async def viewer() -> FileResponse:
-    return FileResponse(STATIC / "viewer" / "index.html", media_type="text/html")
+async def viewer() -> FileOrHeadResponse:
+    return FileOrHeadResponse(STATIC / "viewer" / "index.html", media_type="text/html")
 
 
 @router.get("/docs")
@@ -37,10 +38,10 @@ async def redoc() -> HTMLResponse:
 
 
 @router.get("/examples/{name}")
-async def example(name: str, runtime: RuntimeDep) -> FileResponse:
+async def example(name: str, runtime: RuntimeDep) -> FileOrHeadResponse:
     """The example utterance and its transcripts (GESTURE_EXAMPLES_DIR), for the viewer's "try the example"."""
     path = runtime.settings.examples_dir / name
     if name not in EXAMPLES or not path.is_file():
         raise HTTPException(404, f"There is no example {name[:60]!r}; the examples are {', '.join(EXAMPLES)} "
                                  "(GESTURE_EXAMPLES_DIR).")  # problem+json with the one "not-found" code
-    return FileResponse(path, media_type=EXAMPLES[name])
+    return FileOrHeadResponse(path, media_type=EXAMPLES[name])

@@ -297,6 +297,29 @@ def test_head_is_answered_like_get_without_a_body(http: httpx.Client) -> None:
     assert 'method="HEAD",route="/health/live"' in metrics and 'method="HEAD",route="unmatched"' not in metrics
 
 
+def test_head_reads_no_file(make_client, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: ANN001
+    """A HEAD of the viewer, an example or a vendor script answers from the file's metadata: the file is not
+    opened (the routes see a GET, which would read it all for the body to be dropped)."""
+    import starlette.responses
+
+    opened: list[str] = []
+    real_open = starlette.responses.anyio.open_file
+
+    async def spy(path, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003, ANN202
+        opened.append(str(path))
+        return await real_open(path, *args, **kwargs)
+
+    monkeypatch.setattr(starlette.responses.anyio, "open_file", spy)
+    client = make_client()
+    for path in ("/", "/examples/speech.wav", "/static/vendor/swagger-ui/swagger-ui-bundle.js"):
+        head = client.head(path)
+        assert head.status_code == 200 and head.content == b"" and int(head.headers["content-length"]) > 0, path
+        assert opened == [], path
+        get = client.get(path)
+        assert len(get.content) == int(head.headers["content-length"]) and len(opened) == 1, path
+        opened.clear()
+
+
 def test_the_unread_rest_of_a_refused_body_is_not_taken_for_a_head(strict_server: Server) -> None:
     """An early refusal (here a 422 for the query) leaves 200 KB of body unread on a keep-alive connection."""
     body = b"x" * 200_000

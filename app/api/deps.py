@@ -5,6 +5,7 @@ from __future__ import annotations
 import difflib
 import hashlib
 import hmac
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
@@ -133,7 +134,26 @@ def query_problems(query: QueryParams, allowed: Sequence[str] = OPTION_NAMES) ->
              "msg": f"Give '{key}' once; this request has it {len(values)} times"} for key, values in repeated.items()] + [
             {"loc": ("query", shortened(key)), "type": "extra_forbidden", "input": shortened(query[key]),
              "msg": f"Unknown option '{shortened(key)}'{_did_you_mean(key, allowed)}; the options are {', '.join(allowed)}"}
-            for key in unknown]
+            for key in unknown] + _unplain_values(query, allowed)
+
+
+# Numbers are digits alone: int() and pydantic also read "1_000", " 5", "+5" and "30.0", which are more likely a
+# client's formatting bug than the number meant. An empty model= is a client's empty variable, not "the default".
+PLAIN_NUMBERS = ("seed", "fps", "limit", "offset")
+_DIGITS = re.compile(r"[0-9]{1,20}")
+
+
+def _unplain_values(query: QueryParams, allowed: Sequence[str]) -> list[dict[str, object]]:
+    problems: list[dict[str, object]] = []
+    for key in PLAIN_NUMBERS:
+        value = query.get(key)
+        if key in allowed and value is not None and value != "" and not _DIGITS.fullmatch(value):
+            problems.append({"loc": ("query", key), "type": "int_parsing", "input": shortened(value),
+                             "msg": f"Give '{key}' in plain digits (like 42), not '{shortened(value)}'"})
+    if "model" in allowed and query.get("model") == "":
+        problems.append({"loc": ("query", "model"), "type": "string_too_short", "input": "",
+                         "msg": "'model' is empty; name a bundle (GET /v1/models), or leave model out for the default"})
+    return problems
 
 
 def strict_query(*allowed: str) -> Callable[[Request], None]:

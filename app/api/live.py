@@ -17,6 +17,7 @@ from urllib.parse import urlsplit
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, WebSocket, WebSocketDisconnect
+from pydantic import TypeAdapter, ValidationError
 from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import FrameRate, Runtime, query_problems
@@ -61,6 +62,7 @@ def close_code(error: GestureError) -> int:
 ROTATIONS: tuple[str, ...] = get_args(Rotation)
 ROBOTS: tuple[str, ...] = get_args(RobotName)
 FRAME_RATES: tuple[int, ...] = tuple(int(rate) for rate in FrameRate)
+_BOOLEAN = TypeAdapter(bool)
 
 
 def options_from_query(query: Any) -> GestureOptions:
@@ -88,15 +90,16 @@ def options_from_query(query: Any) -> GestureOptions:
         raise BadMessage(f"query robot={robot[:20]!r} is not valid; use one of {', '.join(ROBOTS)}.")
     if rotation not in ROTATIONS:
         raise BadMessage(f"query rotation={rotation[:20]!r} is not valid; use one of {', '.join(ROTATIONS)}.")
-    positions = query.get("positions", "false").lower()
-    if positions not in ("true", "false", "1", "0"):
-        raise BadMessage("query positions must be true or false.")
+    try:  # the words /v1/gestures takes for a boolean (pydantic's: true, 1, yes, on, ...)
+        positions = _BOOLEAN.validate_python(query.get("positions", "false"))
+    except ValidationError:
+        raise BadMessage("query positions must be true or false.") from None
     model = query.get("model")
     if model is not None and len(model) > 128:
         raise BadMessage("query model is longer than 128 characters.")
     return GestureOptions(format="jsonl", seed=number("seed", range(SEED_LIMIT)), model=model,
                           fps=number("fps", FRAME_RATES) or 20, rotation=rotation,  # type: ignore[arg-type]
-                          positions=positions in ("true", "1"), robot=robot,  # type: ignore[arg-type]
+                          positions=positions, robot=robot,  # type: ignore[arg-type]
                           ).check(rotation_given="rotation" in query)
 
 

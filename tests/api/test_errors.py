@@ -47,6 +47,23 @@ def test_errors_bad_query_is_422_problem(http: httpx.Client, wav_2s: bytes, para
     assert body["errors"][0]["loc"][0] == "query"
 
 
+@pytest.mark.parametrize(("params", "fragment"), [
+    ({"seed": "1_000"}, "Give 'seed' in plain digits (like 42), not '1_000'"),
+    ({"seed": " 5"}, "Give 'seed' in plain digits"),
+    ({"fps": "30.0"}, "Give 'fps' in plain digits (like 42), not '30.0'"),
+    ({"model": ""}, "'model' is empty; name a bundle (GET /v1/models), or leave model out for the default"),
+])
+def test_errors_query_numbers_are_plain_digits_and_names_not_empty(http: httpx.Client, wav_2s: bytes,
+                                                                   params: dict, fragment: str) -> None:
+    """int() and pydantic read "1_000", " 5" and "30.0" as numbers; a client that sends them has a formatting bug."""
+    for path in ("/v1/gestures", "/v1/jobs"):
+        response = http.post(path, files={"audio": ("s.wav", wav_2s, "audio/wav")}, params=params)
+        body = assert_problem(response, 422, "invalid-request")
+        assert fragment in body["errors"][0]["msg"], (path, body)
+    if "seed" in params:
+        assert "plain digits" in http.get("/v1/jobs", params={"limit": params["seed"]}).json()["detail"]
+
+
 def test_errors_repeated_query_option_is_422_not_last_wins(http: httpx.Client, wav_2s: bytes) -> None:
     response = http.post("/v1/gestures", files={"audio": ("s.wav", wav_2s, "audio/wav")},
                          params=[("seed", "1"), ("format", "json"), ("seed", "2")])

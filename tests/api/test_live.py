@@ -330,7 +330,15 @@ def test_connections_that_never_start_take_no_place(make_client) -> None:  # noq
 def test_live_query_is_exact(make_client) -> None:  # noqa: ANN001
     client: TestClient = make_client()
     for query, fragment in (("?foo=1", "Unknown option 'foo'"), ("?format=bvh", "leave format out or give jsonl"),
-                            ("?sede=1", "did you mean 'seed'?")):
+                            ("?sede=1", "did you mean 'seed'?"), ("?seed=1_000", "plain digits"),
+                            ("?fps=30.0", "plain digits"), ("?model=", "'model' is empty"),
+                            ("?positions=maybe", "positions must be true or false")):
         with client.websocket_connect("/v1/live" + query) as ws:
             message = ended(ws, 1003)
             assert message["status"] == 400 and fragment in message["detail"], message
+    with client.websocket_connect("/v1/live?positions=yes&seed=1") as ws:  # the words /v1/gestures takes for true
+        ws.send_text(json.dumps(START))
+        assert json.loads(ws.receive_text())["type"] == "header"
+        ws.send_bytes(np.zeros(32000, "<i2").tobytes())
+        ws.send_text(json.dumps({"type": "end"}))
+        assert "positions" in json.loads(ws.receive_text())

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import asyncio
 import difflib
 import hashlib
 import hmac
 import re
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import TYPE_CHECKING, Annotated
 
@@ -44,7 +45,9 @@ class Runtime:
     jobs: JobManager | None = None  # opened at startup (it touches the data directory or Redis)
     runner: JobRunner | None = None
     live_sessions: int = 0  # open WS /v1/live sessions (touched on the event loop only)
-    live_starting: int = 0  # WS /v1/live connections whose start message is not in yet (same)
+    # WS /v1/live connections whose start message is not in yet, oldest first: each one's signal to give way to a
+    # newer connection, and when it connected (time.monotonic). Touched on the event loop only.
+    live_starting: dict[asyncio.Event, float] = field(default_factory=dict)
 
 
 async def get_runtime(request: Request) -> Runtime:

@@ -12,6 +12,7 @@ import hmac
 import json
 import logging
 import secrets
+import time
 from typing import Any, get_args
 from urllib.parse import urlsplit
 
@@ -33,6 +34,7 @@ router = APIRouter(prefix="/v1", tags=["live"])
 
 POLICY, BAD_DATA, SERVER_FAULT = 1008, 1003, 1011
 START_TIMEOUT_SECONDS = 10.0
+GIVE_WAY_SECONDS = 1.0  # a starting connection that sent nothing for this long gives way when the places are full
 FAIL_TIMEOUT_SECONDS = 2.0  # to say why a session ends, to a client that may not be reading
 MAX_WORD_LENGTH = 100
 FOREVER = 10**9  # FrameEncoder's frame count while the utterance's length is unknown
@@ -236,20 +238,42 @@ class LiveSession:
 
     async def start_message(self) -> object:
         """The first message, from a connection not yet authenticated: a server holds up to one WebSocket message
-        (16 MiB) for each, so only as many may be starting at once as there are places for two sessions each."""
+        (16 MiB) for each, so only as many may be starting at once as there are places for two sessions each.
+
+        When they are all taken, the connection that has waited longest gives way to the new one, once it has
+        waited GIVE_WAY_SECONDS: clients send the start message at once, so connections that send nothing (a
+        client that will never start, or an attack) cannot keep others out, and a burst of real ones is not cut.
+        Not per client address: a backend that opens sessions for many agents, or a proxy, is one address.
+        """
         runtime, limit = self.runtime, 2 * max(1, self.settings.max_live_sessions)
-        # Not per client address: a backend that opens sessions for many agents, or a proxy, is one address.
+        waiting = runtime.live_starting
         counted = not (self.settings.api_keys and self._valid(self._header_token()))  # a key holder is not capped
-        if counted and runtime.live_starting >= limit:
-            raise ServiceBusy(f"{limit} live sessions are starting; retry in a moment, and send the start message at "
-                              "once after connecting.", retry_after=2)
-        runtime.live_starting += counted
+        if counted and len(waiting) >= limit:
+            oldest, since = next(iter(waiting.items()))
+            if time.monotonic() - since < GIVE_WAY_SECONDS:
+                raise ServiceBusy(f"{limit} live sessions are starting; retry in a moment, and send the start message "
+                                  "at once after connecting.", retry_after=2)
+            oldest.set()
+            del waiting[oldest]
+        give_way = asyncio.Event()
+        if counted:
+            waiting[give_way] = time.monotonic()
+        first = asyncio.ensure_future(self.message())
+        displaced = asyncio.ensure_future(give_way.wait())
         try:
-            return await asyncio.wait_for(self.message(), START_TIMEOUT_SECONDS)
-        except TimeoutError:
-            raise BadMessage(f"no start message within {START_TIMEOUT_SECONDS:g} s.") from None
+            done, _ = await asyncio.wait({first, displaced}, timeout=START_TIMEOUT_SECONDS,
+                                         return_when=asyncio.FIRST_COMPLETED)
+            if first in done:
+                return first.result()
+            if displaced in done:
+                raise ServiceBusy(f"this connection sent no start message for over {GIVE_WAY_SECONDS:g} s while every "
+                                  "starting place was taken, and gave its place to a newer one; send the start message "
+                                  "at once after connecting.", retry_after=1)
+            raise BadMessage(f"no start message within {START_TIMEOUT_SECONDS:g} s.")
         finally:
-            runtime.live_starting -= counted
+            first.cancel()
+            displaced.cancel()
+            waiting.pop(give_way, None)
 
     async def message(self) -> bytes | dict[str, Any]:
         """The next message: binary audio as bytes, text as a JSON object."""

@@ -223,7 +223,7 @@ def test_only_so_many_connections_may_be_starting(make_client) -> None:  # noqa:
     runtime = client.app.state.runtime
     with client.websocket_connect("/v1/live") as first, client.websocket_connect("/v1/live") as second:
         deadline = time.monotonic() + 10
-        while runtime.live_starting < 2 and time.monotonic() < deadline:  # both wait for their start message
+        while len(runtime.live_starting) < 2 and time.monotonic() < deadline:  # both wait for their start message
             time.sleep(0.01)
         with client.websocket_connect("/v1/live") as third:
             message = ended(third, 1008)
@@ -238,11 +238,30 @@ def test_only_so_many_connections_may_be_starting(make_client) -> None:  # noqa:
     keyed: TestClient = make_client(max_live_sessions=1, api_keys=["k1"])
     with keyed.websocket_connect("/v1/live"), keyed.websocket_connect("/v1/live"):
         deadline = time.monotonic() + 10
-        while keyed.app.state.runtime.live_starting < 2 and time.monotonic() < deadline:
+        while len(keyed.app.state.runtime.live_starting) < 2 and time.monotonic() < deadline:
             time.sleep(0.01)
         with keyed.websocket_connect("/v1/live", headers={"Authorization": "Bearer k1"}) as holder:  # not capped
             holder.send_text(json.dumps(START))
             assert json.loads(holder.receive_text())["type"] == "header"
+
+
+def test_connections_that_send_nothing_give_way_to_new_ones(make_client) -> None:  # noqa: ANN001
+    """Silent connections that fill the starting places (an attack, or clients that never start) are displaced,
+    oldest first, by new connections once they have waited a second: they cannot keep real clients out."""
+    client: TestClient = make_client(max_live_sessions=1)  # two may be starting
+    runtime = client.app.state.runtime
+    with client.websocket_connect("/v1/live") as first, client.websocket_connect("/v1/live") as second:
+        deadline = time.monotonic() + 10
+        while len(runtime.live_starting) < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(1.1)  # both have sent nothing for over GIVE_WAY_SECONDS
+        with client.websocket_connect("/v1/live") as newcomer:
+            message = ended(first, 1008)  # the oldest gave way
+            assert message["status"] == 503 and "gave its place to a newer one" in message["detail"]
+            newcomer.send_text(json.dumps(START))
+            assert json.loads(newcomer.receive_text())["type"] == "header"
+        second.send_text(json.dumps(START))  # not displaced: it may still start (the one place is free again)
+        assert json.loads(second.receive_text())["type"] == "header"
 
 
 def test_sessions_beyond_the_limit_are_refused_and_counted(make_client) -> None:  # noqa: ANN001

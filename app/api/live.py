@@ -26,7 +26,7 @@ from app.encoding import FrameEncoder, event_json, output_fields
 from app.errors import GestureError, InvalidTranscript, OriginNotAllowed, OverLimit, ServiceBusy, Unauthorized, shortened
 from app.inference.live import LiveGenerator
 from app.service import SEED_LIMIT, GestureOptions, RobotName, Rotation
-from app.speech.timed_words import RawWord, seconds, word_text
+from app.speech.timed_words import MAX_WORD_CHARS, RawWord, seconds, word_text
 from app.speech.transcripts import END_OVERRUN_TOLERANCE, without_lone_surrogates
 
 log = logging.getLogger("app.live")
@@ -36,7 +36,6 @@ POLICY, BAD_DATA, SERVER_FAULT = 1008, 1003, 1011
 START_TIMEOUT_SECONDS = 10.0
 GIVE_WAY_SECONDS = 1.0  # a starting connection that sent nothing for this long gives way when the places are full
 FAIL_TIMEOUT_SECONDS = 2.0  # to say why a session ends, to a client that may not be reading
-MAX_WORD_LENGTH = 100
 FOREVER = 10**9  # FrameEncoder's frame count while the utterance's length is unknown
 
 
@@ -138,8 +137,8 @@ def parse_words(message: dict[str, Any], max_seconds: float, max_words: int, num
         if not (isinstance(item, dict) and isinstance(item.get("word"), str)
                 and all(type(item.get(k)) in (int, float) for k in ("start", "end"))):
             raise InvalidTranscript('each word is {"word": text, "start": seconds, "end": seconds}.')
-        if len(item["word"]) > MAX_WORD_LENGTH:
-            raise InvalidTranscript(f"a word is over {MAX_WORD_LENGTH} characters.")
+        if len(item["word"]) > MAX_WORD_CHARS:  # before any work on it (validate_words says it again, later)
+            raise InvalidTranscript(f"a word is over {MAX_WORD_CHARS} characters.")
         where = f"words message {number}, word {index}"
         word = RawWord(word_text(item["word"], where), seconds(item["start"], f"the start of {where}"),
                        seconds(item["end"], f"the end of {where}"), where)

@@ -25,7 +25,7 @@ from app.speech.acoustic import audio_frames_at
 from app.speech.audio import (
     HOP, MAX_CHANNELS, MAX_FLOAT_PEAK, MAX_SAMPLE_RATE, MIN_SAMPLE_RATE, SAMPLE_RATE, downmix, frame_count,
 )
-from app.speech.text import WordVectors, frame_words
+from app.speech.text import WordVectors, frame_words, token_budget
 from app.speech.timed_words import RawWord, is_silence
 from app.speech.transcripts import MAX_WORDS_PER_SECOND, OVERLAP_TOLERANCE, WORDS_SLACK, Word, validate_words
 
@@ -212,7 +212,8 @@ class LiveGenerator:
             spoken = owner >= 0
             if spoken.any():
                 if self._vectors is None:
-                    self._vectors = f.encoder.lazy_word_vectors([w.word for w in self.words], reuse=self._stale)
+                    self._vectors = f.encoder.lazy_word_vectors([w.word for w in self.words], reuse=self._stale,
+                                                                max_tokens=token_budget(self._last_end))
                     self._stale = None
                 rows[spoken] = f.text_norm(self._vectors.get(owner[spoken]))
         return rows

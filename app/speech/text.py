@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from tokenizers import Encoding, Tokenizer
 
-from app.errors import InvalidBundle
+from app.errors import InvalidBundle, InvalidTranscript
 from app.speech.audio import FPS
 from app.speech.lazy_frames import LazyFrames
 from app.speech.transcripts import Transcript, Word
@@ -31,6 +31,16 @@ from app.speech.transcripts import Transcript, Word
 # more common in spontaneous speech than as a verb, and the price is that the verb loses its context vector.
 FILLER_WORDS = frozenset({"uh", "um", "umm", "uhm", "uhh", "er", "erm", "eh", "ah", "ahh", "hmm", "hm", "mm", "mhm", "like"})
 INPUT_NAMES = ("input_ids", "attention_mask", "token_type_ids")
+# Sub-word tokens a second of speech can hold: fast speech is 6 words a second, and this encoder's vocabulary
+# splits a word of Russian or Arabic into 4-5 pieces (English: 1). A transcript over it holds runs of symbols or
+# text that is not speech, and would cost the text encoder a window for every 128 of them.
+MAX_TOKENS_PER_SECOND = 50
+TOKEN_SLACK = 256
+
+
+def token_budget(seconds: float) -> int:
+    """The most sub-word tokens the words of ``seconds`` of speech are allowed."""
+    return int(MAX_TOKENS_PER_SECOND * seconds) + TOKEN_SLACK
 _PUNCTUATION = string.punctuation + "…“”‘’"
 
 # feeds {input_ids, attention_mask, token_type_ids}: (batch, tokens) int64 -> last hidden state (batch, tokens, dim)
@@ -149,13 +159,15 @@ class TextEncoder:
         """(n_words, dim) float32: fillers get the filler vector, the other words are encoded with each other as context."""
         return self.lazy_word_vectors(words).get(np.arange(len(words)))
 
-    def lazy_word_vectors(self, words: Sequence[str], reuse: WordVectors | None = None) -> WordVectors:
+    def lazy_word_vectors(self, words: Sequence[str], reuse: WordVectors | None = None,
+                          max_tokens: int | None = None) -> WordVectors:
         """The same vectors as :meth:`word_vectors`, each window encoded only when one of its words is asked for.
 
         ``reuse``: the vectors of an earlier word list (live input, before its latest words): batches of windows
-        that hold the same words are taken from it, not encoded again.
+        that hold the same words are taken from it, not encoded again. ``max_tokens``: words that make more
+        sub-word tokens are refused (InvalidTranscript) before any window is encoded (see token_budget).
         """
-        return WordVectors(self, words, reuse)
+        return WordVectors(self, words, reuse, max_tokens)
 
     def contextual_vectors(self, words: Sequence[str]) -> np.ndarray:
         """(n_words, dim): the mean last-layer vector of each word's sub-words, every word seen in context.
@@ -192,7 +204,8 @@ class ContextualPlan:
     next words) takes the batches it shares with the plan before it from there.
     """
 
-    def __init__(self, encoder: TextEncoder, words: Sequence[str], reuse: ContextualPlan | None = None) -> None:
+    def __init__(self, encoder: TextEncoder, words: Sequence[str], reuse: ContextualPlan | None = None,
+                 max_tokens: int | None = None) -> None:
         self._encoder = encoder
         self.vectors = np.tile(encoder.silence_vector, (len(words), 1))
         self._owner = np.zeros(len(words), dtype=np.int64)
@@ -203,6 +216,11 @@ class ContextualPlan:
             probe = encoder.tokenizer.encode(list(words), is_pretokenized=True, add_special_tokens=False)
             word_ids = np.array([-1 if i is None else i for i in probe.word_ids], dtype=np.int64)
             counts = np.bincount(word_ids[word_ids >= 0], minlength=len(words)).tolist()
+            if max_tokens is not None and len(word_ids) > max_tokens:
+                raise InvalidTranscript(
+                    f"The transcript's {len(words)} words make {len(word_ids)} sub-word tokens for the text encoder, "
+                    f"more than the {max_tokens} that speech of this length holds ({MAX_TOKENS_PER_SECOND} a second); "
+                    "send the words that are spoken, not runs of symbols or other text.")
             self._windows, owner = plan_windows(counts, max(1, encoder.max_length - encoder._specials))
             self._owner = np.asarray(owner, dtype=np.int64)
             self._encodings = encoder.tokenizer.encode_batch([list(words[a:b]) for a, b in self._windows],
@@ -260,12 +278,14 @@ class ContextualPlan:
 class WordVectors:
     """A transcript's word vectors (fillers: the filler vector), encoded window by window when asked for."""
 
-    def __init__(self, encoder: TextEncoder, words: Sequence[str], reuse: WordVectors | None = None) -> None:
+    def __init__(self, encoder: TextEncoder, words: Sequence[str], reuse: WordVectors | None = None,
+                 max_tokens: int | None = None) -> None:
         self._filler = encoder.filler_vector
         content = [i for i, w in enumerate(words) if not is_filler(w)]
         self._position = np.full(len(words), -1, dtype=np.int64)  # index among the content words
         self._position[content] = np.arange(len(content))
-        self._plan = ContextualPlan(encoder, [words[i] for i in content], reuse._plan if reuse is not None else None)
+        self._plan = ContextualPlan(encoder, [words[i] for i in content], reuse._plan if reuse is not None else None,
+                                    max_tokens)
 
     def get(self, indices: np.ndarray) -> np.ndarray:
         """(len(indices), dim) float32 vectors of the words at ``indices``."""
@@ -313,7 +333,8 @@ class TextFrames(LazyFrames):
                  transform: Callable[[np.ndarray], np.ndarray] = lambda rows: rows) -> None:
         super().__init__(n_frames, encoder.dim)
         self._owner = frame_words(words, n_frames, fps)
-        self._vectors = encoder.lazy_word_vectors([w.word for w in words]) if words else None
+        budget = token_budget(n_frames / fps)
+        self._vectors = encoder.lazy_word_vectors([w.word for w in words], max_tokens=budget) if words else None
         self._silence = np.asarray(transform(encoder.silence_vector.astype(np.float32)[None]), np.float32)[0]
         self._transform = transform
 

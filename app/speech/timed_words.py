@@ -75,6 +75,9 @@ def is_silence(label: str) -> bool:
 
 
 MAX_SECONDS = 1e7  # about 116 days: any time past it is a mistake, not a recording
+# Longer than any word of any language (German compounds run to about 60): a label past it is a sentence or
+# other text, and a run of symbols there would make a token of each for the text encoder.
+MAX_WORD_CHARS = 100
 
 
 def seconds(value: object, what: str, scale: float = 1.0) -> float:

@@ -27,7 +27,7 @@ from app.speech import transcript_formats as formats
 from app.speech import transcript_subtitles as subtitles
 from app.speech import transcript_tables as tables
 from app.speech import transcript_tiers as tiers
-from app.speech.timed_words import SUPPORTED, RawWord
+from app.speech.timed_words import MAX_WORD_CHARS, SUPPORTED, RawWord
 
 # Aligners round to 10 ms; a touch of overlap at that scale is noise, not a wrong transcript.
 OVERLAP_TOLERANCE = 0.01
@@ -215,8 +215,12 @@ def _time(value: float) -> str:
 
 
 def validate_words(raw: Sequence[RawWord], *, duration: float | None = None) -> tuple[Word, ...]:
-    """Check each word's times, sort by start, reject overlaps and times outside the audio; clamp small overruns."""
+    """Check each word's length and times, sort by start, reject overlaps and times outside the audio; clamp small
+    overruns."""
     for index, item in enumerate(raw):
+        if len(item.word) > MAX_WORD_CHARS:
+            raise InvalidTranscript(f"{_describe(index, item)} is {len(item.word)} characters long, more than any word "
+                                    f"({MAX_WORD_CHARS}); send one word per entry, not phrases or other text.", index=index)
         if not (math.isfinite(item.start) and math.isfinite(item.end)):
             raise InvalidTranscript(f"{_describe(index, item)} has a time that is not a finite number; give times in seconds.", index=index)
         if item.start < 0 or item.end < 0:

@@ -93,6 +93,8 @@ TRANSCRIPTS: dict[str, str | bytes] = {
     "tsv-bad-line": "0.1\t0.4\thello\nnot a line\n",
     "utf-16-garbage": "\ufeff\x00\x01\x02".encode("utf-16"),
     "binary": bytes(range(256)) * 4,
+    # One "word" of 500,000 symbols: the text encoder's tokenizer would make a token of each (seconds of CPU, a GB).
+    "srt-giant-word": "1\n00:00:00,000 --> 00:00:01,500\n" + "<" * 500_000 + "\n",
     "too-many-words": json.dumps([{"word": "w", "start": i * 0.03, "end": i * 0.03 + 0.02} for i in range(51)]),
 }
 

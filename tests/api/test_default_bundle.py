@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -105,6 +106,27 @@ def test_default_bundle_same_seed_same_motion_and_text_matters(served: Server) -
     assert np.array_equal(first, frames(words, 3))
     assert not np.array_equal(first, frames(words, 4))
     assert not np.allclose(first, frames(None, 3))  # the words change the motion
+
+
+def test_words_of_symbols_are_refused_before_the_text_encoder_runs(served: Server) -> None:
+    """Words under the length limit but made of symbols, a token each: 40 make 3960 tokens, over the 356 that
+    2 s of speech may hold, which would have cost the encoder 30 windows. Refused at once, and said why."""
+    words = json.dumps([{"word": "<" * 99, "start": i * 0.04, "end": i * 0.04 + 0.03} for i in range(40)])
+    for path in ("/v1/gestures", "/v1/jobs"):
+        response = httpx.post(served.url + path, files={"audio": ("a.wav", speech_wav(2.0)), "transcript": ("a.json", words)},
+                              params={"format": "json"}, timeout=60)
+        if path == "/v1/jobs":  # accepted (the transcript parses); the item fails with the reason
+            assert response.status_code == 202, response.text
+            job = response.json()["id"]
+            for _ in range(300):
+                item = httpx.get(f"{served.url}/v1/jobs/{job}", timeout=10).json()["items"][0]
+                if item["status"] in ("succeeded", "failed"):
+                    break
+                time.sleep(0.1)
+            assert item["status"] == "failed" and item["error"]["code"] == "invalid-transcript", item
+            assert "3960 sub-word tokens" in item["error"]["detail"]
+        else:
+            assert response.status_code == 422 and "3960 sub-word tokens" in response.json()["detail"], response.text
 
 
 def test_default_bundle_loads_in_the_runtime() -> None:

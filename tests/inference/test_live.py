@@ -121,3 +121,7 @@ def test_live_words_are_checked_as_uploads_are(demo: GestureModel) -> None:
     with pytest.raises(InvalidTranscript, match="more than 12 a second"):
         live.add_words([RawWord(f"w{i}", 10 + i * 0.001, 10 + i * 0.001, "d") for i in range(200)])
     assert [w.word for w in live.words] == ["so", "then", "I", "think", "that"]
+    symbols = LiveGenerator(demo, 1, sample_rate=16000, channels=1, encoding="pcm_s16le", max_seconds=60, max_words=500)
+    symbols.add_words([RawWord("<" * 99, i * 0.04, i * 0.04 + 0.03, f"s{i}") for i in range(30)])  # a token a symbol
+    with pytest.raises(InvalidTranscript, match="30 words make 2970 sub-word tokens"):
+        symbols.add_audio(np.zeros(16000 * 3, "<i2").tobytes())

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from tokenizers import Tokenizer, models, normalizers, pre_tokenizers, processors
 
-from app.errors import InvalidBundle
+from app.errors import InvalidBundle, InvalidTranscript
 from app.speech.text import TextEncoder, frame_words, is_filler, plan_windows, text_frames
 from app.speech.transcripts import Transcript, Word
 
@@ -52,7 +52,7 @@ class FakeEncoder:
     def word_vectors(self, words: list[str]) -> np.ndarray:
         return np.repeat(np.arange(1, len(words) + 1, dtype=np.float32)[:, None], 3, axis=1)
 
-    def lazy_word_vectors(self, words: list[str]) -> Any:
+    def lazy_word_vectors(self, words: list[str], max_tokens: int | None = None) -> Any:
         vectors = self.word_vectors(words)
         return SimpleNamespace(get=lambda indices: vectors[indices])
 
@@ -248,3 +248,14 @@ def test_vectors_for_more_words_reuse_the_windows_they_share(real_encoder: TextE
         real_encoder.forward = forward  # type: ignore[method-assign]
     assert np.array_equal(later, fresh)
     assert reused == 1 and len(calls) - reused >= 5  # only the batch with the new words' window ran again
+
+
+def test_words_that_make_more_tokens_than_speech_holds_are_refused(real_encoder: TextEncoder) -> None:
+    """A run of symbols makes a token of each: 3000 of them in 10 s would cost the encoder 25 windows."""
+    from app.speech.text import TextFrames, token_budget
+
+    spoken = [Word(w, i * 0.5, i * 0.5 + 0.4) for i, w in enumerate("Я думаю что нам всем следует пойти туда".split())]
+    TextFrames(spoken, 80, real_encoder)  # Russian, two words a second: well inside the budget
+    symbols = [Word("<" * 99, i * 0.5, i * 0.5 + 0.4) for i in range(20)]
+    with pytest.raises(InvalidTranscript, match=f"20 words make 1980 sub-word tokens .* more than the {token_budget(10.0)}"):
+        TextFrames(symbols, 200, real_encoder)

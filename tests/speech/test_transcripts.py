@@ -333,3 +333,11 @@ def test_a_bug_in_a_reader_is_not_blamed_on_the_client(monkeypatch: pytest.Monke
     monkeypatch.setattr(transcript_formats, "_read_service", buggy)
     with pytest.raises(KeyError):
         parse_transcript('[{"word": "a", "start": 0, "end": 1}]')
+
+
+def test_a_word_longer_than_any_word_is_refused_before_it_reaches_the_tokenizer() -> None:
+    """A 2-MB "word" would take the text encoder's tokenizer seconds and a gigabyte; no word is 100 characters."""
+    parse_transcript(json.dumps([{"word": "Donaudampfschifffahrtsgesellschaftskapitän", "start": 0, "end": 1}]))
+    with pytest.raises(InvalidTranscript, match=r'word 1 "<<<<<.*is 200000 characters long, more than any word \(100\)'):
+        parse_transcript(json.dumps([{"word": "so", "start": 0, "end": 0.5},
+                                     {"word": "<" * 200_000, "start": 0.5, "end": 1}]))

@@ -81,9 +81,10 @@ class JobRunner:
     def run_item(self, job_id: str, name: str) -> None:
         """The queue's task: claim, run, store the result; every outcome is written to the job store."""
         claimed = self._update(job_id, lambda job: self._claim(job, name))
-        if claimed is None:
-            return  # gone, finished, cancelled, or alive elsewhere
+        if claimed is None or claimed[1] is None:
+            return  # the job is gone, or the item finished, cancelled, or alive elsewhere
         job, item = claimed
+        assert isinstance(item, Item)
         files = self.manager.files
         try:
             with _Lease(self, job_id, name, self._me()) as lease:

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import replace
+
+import pytest
 
 from app.jobs.manager import JobManager
 from app.jobs.models import Job
@@ -101,12 +104,14 @@ def test_a_bad_item_fails_with_its_problem_and_the_others_succeed(manager: JobMa
     assert b.status == "succeeded" and done.status == "failed" and done.counts()["succeeded"] == 1
 
 
-def test_cancel_stops_a_running_item(manager: JobManager, runner: JobRunner) -> None:
-    job, _ = _submit(manager, names=("a",))
+def test_cancel_stops_a_running_item(manager: JobManager, runner: JobRunner, caplog: pytest.LogCaptureFixture) -> None:
+    job, _ = _submit(manager, names=("a", "b"))
     manager.store.update(job.id, lambda j: setattr(j, "cancel_requested", True))
-    _drain(manager)
+    with caplog.at_level(logging.WARNING):
+        _drain(manager)
     assert manager.get("", job.id).status == "cancelled"
     assert not manager.files.result(job.id, "a.json").exists()
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]  # a queued item not to run is no fault
 
 
 def test_shutdown_hands_a_running_item_back(manager: JobManager, tiny_service: GestureService) -> None:

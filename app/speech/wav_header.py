@@ -143,6 +143,9 @@ def _truncated_header(blob: bytes) -> InvalidAudio:
     )
 
 
+MAX_CHUNKS = 1000  # a DAW's WAV holds a dozen or two (fmt, data, LIST, bext, iXML, cue, smpl, PEAK, JUNK...)
+
+
 def normalise_wav(blob: bytes, *, canonical: bool = False) -> bytes:
     """Walk the chunks of a RIFF/RIFX/RF64/BW64 WAVE file: refuse a cut-off one, rewrite a recoverable layout.
 
@@ -155,8 +158,15 @@ def normalise_wav(blob: bytes, *, canonical: bool = False) -> bytes:
     ds64_data: int | None = None
     rewrite, streamed, cut = canonical or blob[:4] == b"BW64", False, False
     previous_odd = False
-    offset = 12
+    offset, chunks = 12, 0
     while offset + 8 <= len(blob):
+        chunks += 1
+        if chunks > MAX_CHUNKS:  # each costs a Python step here and again in libsndfile: 6 M empty ones, 12 s
+            raise InvalidAudio(
+                f"The WAV holds over {MAX_CHUNKS} chunks; real files hold a few (fmt, data, LIST, bext, cue...). "
+                "Re-export it, e.g. `ffmpeg -i in.wav -c:a pcm_s16le out.wav`.",
+                reason="unreadable-header",
+            )
         cid = blob[offset : offset + 4]
         # A writer that forgot the pad byte after an odd-sized chunk: the next id starts one byte earlier. What
         # is read here is then the id's last three letters and a size byte, which may itself be printable

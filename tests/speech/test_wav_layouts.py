@@ -161,3 +161,11 @@ def test_codecs_outside_the_accepted_ones_are_refused_from_the_header_alone(
 
 def test_an_extensible_pcm_header_is_still_read() -> None:
     assert probe_wav(riff(_extensible(0x0001) + chunk(b"data", PCM))).subtype == "PCM_16"
+
+
+def test_a_wav_of_thousands_of_empty_chunks_is_refused_before_it_is_walked() -> None:
+    """6 M empty chunks before the samples cost 12 s of CPU to walk twice; a real file holds a dozen or two."""
+    many = riff(FMT + chunk(b"JUNK", b"") * 300 + chunk(b"data", PCM))
+    assert probe_wav(many).duration == pytest.approx(1.0)  # a padded file is still read
+    with pytest.raises(InvalidAudio, match="holds over 1000 chunks"):
+        probe_wav(riff(FMT + chunk(b"JUNK", b"") * 1001 + chunk(b"data", PCM)))

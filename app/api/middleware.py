@@ -213,8 +213,16 @@ class BodyLimitMiddleware:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        length = Headers(scope=scope).get("content-length")
+        headers = Headers(scope=scope)
+        length = headers.get("content-length")
         request_id = scope.get("state", {}).get("request_id")
+        coding = headers.get("content-encoding", "identity").strip().lower()
+        if coding not in ("", "identity"):  # RFC 9110 §8.4.1: a coding the server does not take is a 415
+            await _send_problem(send, 415, *HTTP_TITLES[415],
+                                f"The request body is sent with Content-Encoding {shortened(coding)!r}, which the service "
+                                "does not decode; send it uncompressed (WAV and transcripts compress little anyway).",
+                                request_id, close=True, instance=scope.get("path"))
+            return
         max_bytes, setting = self.per_path.get(scope.get("path", ""), (self.max_bytes, "GESTURE_MAX_UPLOAD_BYTES"))
         if length is not None and length.isdigit() and int(length) > max_bytes:
             await _send_problem(send, 413, OverLimit.code, OverLimit.title, BodyTooLarge(max_bytes, setting)

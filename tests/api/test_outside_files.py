@@ -52,3 +52,18 @@ def test_options_a_bvh_cannot_hold_are_refused(http: httpx.Client, wav_2s: bytes
         response = http.post("/v1/gestures", params={"format": "bvh", **params}, files=files)
         assert "a BVH always holds Euler angles" in assert_problem(response, 422, "invalid-options")["detail"]
     assert http.post("/v1/gestures", params={"format": "bvh", "rotation": "euler"}, files=files).status_code == 200
+
+
+def test_a_compressed_body_is_a_415_that_says_to_send_it_plain(http: httpx.Client, wav_2s: bytes) -> None:
+    """curl --compressed-request-style clients gzip the body; the service does not decode it (RFC 9110 §8.4.1)."""
+    import gzip
+
+    request = http.build_request("POST", "/v1/gestures", files={"audio": ("s.wav", wav_2s, "audio/wav")})
+    body = gzip.compress(request.read())
+    response = http.post("/v1/gestures", content=body, headers={"Content-Type": request.headers["content-type"],
+                                                                  "Content-Encoding": "gzip"})
+    problem = assert_problem(response, 415, "unsupported-media-type")
+    assert "Content-Encoding 'gzip'" in problem["detail"] and "uncompressed" in problem["detail"]
+    plain = http.post("/v1/gestures", files={"audio": ("s.wav", wav_2s, "audio/wav")},
+                      headers={"Content-Encoding": "identity"})
+    assert plain.status_code == 200

@@ -45,7 +45,7 @@ async def read_transcript(
         body += chunk
         if len(body) > limit:
             raise OverLimit(f"The transcript is over {limit} bytes (GESTURE_MAX_TRANSCRIPT_BYTES).", limit=limit)
-    if not body.strip():
+    if not body.strip(b" \t\r\n\x00\xef\xbb\xbf\xff\xfe"):  # nothing, or only a byte-order mark and blanks
         raise InvalidTranscript("The request body is empty: send the transcript file itself as the body "
                                 "(curl --data-binary @words.json).")
     content_type = request.headers.get("content-type", "")

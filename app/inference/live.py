@@ -40,6 +40,7 @@ class LiveGenerator:
 
     def __init__(self, model: GestureModel, seed: int, *, sample_rate: int, channels: int, encoding: str,
                  max_seconds: float, max_words: int) -> None:
+        sample_rate, channels = _whole(sample_rate), _whole(channels)  # 16000.0: what Python's and JS audio APIs give
         if not isinstance(encoding, str) or encoding not in ENCODINGS:
             raise InvalidAudio(f"encoding {shortened(repr(encoding))} is not supported; send one of {sorted(ENCODINGS)}.")
         if not (type(sample_rate) is int and MIN_SAMPLE_RATE <= sample_rate <= MAX_SAMPLE_RATE):
@@ -217,6 +218,11 @@ class LiveGenerator:
                     self._stale = None
                 rows[spoken] = f.text_norm(self._vectors.get(owner[spoken]))
         return rows
+
+
+def _whole(value: object) -> object:
+    """A float that is a whole number as that int; anything else as it is (the checks say what is wrong)."""
+    return int(value) if isinstance(value, float) and value.is_integer() else value
 
 
 class Rows:

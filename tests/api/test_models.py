@@ -28,7 +28,8 @@ def test_transcripts_are_read_as_the_gestures_endpoint_reads_them(http: httpx.Cl
     late = http.post("/v1/transcripts", params={"duration": 1.0}, content=words_tsv(3, 2.0))
     assert "1.00" in assert_problem(late, 422, "invalid-transcript")["detail"]
     assert_problem(http.post("/v1/transcripts", content=b"\x00\x01 not a transcript"), 422, "invalid-transcript")
-    assert "empty" in assert_problem(http.post("/v1/transcripts", content=b""), 422, "invalid-transcript")["detail"]
+    for nothing in (b"", b"\xef\xbb\xbf\r\n", "\ufeff \n".encode("utf-16")):  # empty, or only a byte-order mark
+        assert "empty" in assert_problem(http.post("/v1/transcripts", content=nothing), 422, "invalid-transcript")["detail"]
     # `curl -d @words.tsv` sends the file form-encoded, its line breaks gone: refused, with the option that keeps them.
     form = {"content-type": "application/x-www-form-urlencoded"}  # what curl sends for -d and --data-binary alike
     flattened = http.post("/v1/transcripts", content=words_tsv(3, 2.0).replace("\n", ""), headers=form)

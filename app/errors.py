@@ -110,6 +110,13 @@ class JobNotFound(GestureError):
     title = "No such job"
 
 
+class JobItemNotFound(JobNotFound):
+    """The job exists but has no item of that name (or result file name)."""
+
+    code = "job-item-not-found"
+    title = "No such job item"
+
+
 class InvalidJob(GestureError):
     """The parts of a batch submission do not pair up, or a name is not usable."""
 

@@ -26,6 +26,7 @@ from app.errors import (
     GestureError,
     IdempotencyKeyReused,
     InvalidJob,
+    JobItemNotFound,
     JobNotFound,
     OverLimit,
     ServiceBusy,
@@ -300,7 +301,7 @@ class JobManager:
         item = job.item(name) or (job.item(name.removesuffix(suffix)) if suffix and name.endswith(suffix) else None)
         if item is None:
             names = ", ".join(i.name for i in job.items[:20])
-            raise JobNotFound(f"Job {job_id} has no item {shortened(name)!r}; its items are: {names}.")
+            raise JobItemNotFound(f"Job {job_id} has no item {shortened(name)!r}; its items are: {names}.")
         if item.status != "succeeded" or item.result is None:
             raise Conflict(f"Item {item.name!r} is {item.status}; its result exists once it has succeeded.",
                            state=item.status)

@@ -259,7 +259,8 @@ def test_jobs_query_and_item_paths_are_exact(http: httpx.Client) -> None:
     job = wait_for(http, http.post("/v1/jobs", params={"format": "json"}, files=job_files(("a",))).json()["id"])
     assert http.get(f"/v1/jobs/{job['id']}/items/a").status_code == 200
     assert http.get(f"/v1/jobs/{job['id']}/items/a.json").status_code == 200  # its result's file name
-    assert_problem(http.get(f"/v1/jobs/{job['id']}/items/a.zip"), 404, "job-not-found")
+    missing = assert_problem(http.get(f"/v1/jobs/{job['id']}/items/a.zip"), 404, "job-item-not-found")
+    assert missing["title"] == "No such job item" and "has no item 'a.zip'; its items are: a" in missing["detail"]
 
 
 def test_transcripts_query_is_exact(http: httpx.Client) -> None:
@@ -285,7 +286,7 @@ def test_jobs_item_by_its_file_name_while_it_runs_is_409_not_404(make_client: Ap
     client = make_client(job_workers=0)
     job = client.post("/v1/jobs", params={"format": "json"}, files=job_files(("a",))).json()
     assert_problem(client.get(f"/v1/jobs/{job['id']}/items/a.json"), 409, "conflict")
-    assert_problem(client.get(f"/v1/jobs/{job['id']}/items/a.bvh"), 404, "job-not-found")
+    assert_problem(client.get(f"/v1/jobs/{job['id']}/items/a.bvh"), 404, "job-item-not-found")
 
 
 def test_items_are_named_as_people_name_recordings_and_say_what_their_transcript_gave(http: httpx.Client) -> None:

@@ -72,6 +72,11 @@ def _read_json_layout(document: object) -> Read:
     if isinstance(document, list):
         if not document:
             return "service-json", [], []
+        if all(isinstance(item, list) for item in document):
+            raise InvalidTranscript(
+                "The JSON is a list of lists: field names are gone (faster-whisper's segments dumped as tuples, "
+                "json.dumps(list(segments)), are such a list). Write objects: [asdict(s) for s in segments] (from "
+                "dataclasses; segment._asdict() before faster-whisper 1.0) with word_timestamps=True.")
         items = _dicts(document, "The top-level list")
         if all(_vosk_words(item) is not None for item in items):  # Vosk: a result per utterance
             return _read_vosk([word for item in items for word in _vosk_words(item) or []])

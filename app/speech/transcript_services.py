@@ -83,23 +83,37 @@ def read_revai(document: dict[str, Any]) -> Read:
 
 def is_deepgram(document: dict[str, Any]) -> bool:
     results = document.get("results")
-    return isinstance(results, dict) and isinstance(results.get("channels"), list)
+    return isinstance(results, dict) and (isinstance(results.get("channels"), list)
+                                          or isinstance(results.get("utterances"), list))
 
 
 def read_deepgram(document: dict[str, Any]) -> Read:
-    """Deepgram: results.channels[].alternatives[0].words[] (start, end in seconds; punctuated_word if asked).
+    """Deepgram: results.channels[].alternatives[0].words[] (start, end in seconds; punctuated_word if asked), or,
+    kept alone, results.utterances[].words[] (utterances=true), each utterance with its channel.
 
     With multichannel each channel has its words: the one with the most is read, and a note says so.
     """
-    channels = _list(document["results"]["channels"], '"results.channels"')
-    return "deepgram-json", *most_words({str(index): _deepgram_words(channel, index)
+    results = document["results"]
+    if not isinstance(results.get("channels"), list):
+        by_channel: dict[str, list[Any]] = {}
+        for u, utterance in enumerate(_list(results["utterances"], '"results.utterances"')):
+            words = _list(utterance.get("words", []), f'"words" of utterance {u}')
+            by_channel.setdefault(str(utterance.get("channel", 0)), []).extend(words)
+        return "deepgram-json", *most_words({channel: _deepgram_words(words, int(channel) if channel.isdigit() else 0)
+                                             for channel, words in by_channel.items()})
+    channels = _list(results["channels"], '"results.channels"')
+    return "deepgram-json", *most_words({str(index): _deepgram_words(_best_words(channel, index), index)
                                          for index, channel in enumerate(channels)})
 
 
-def _deepgram_words(channel: dict[str, Any], index: int) -> tuple[list[RawWord], list[str]]:
+def _best_words(channel: dict[str, Any], index: int) -> list[Any]:
     alternatives = _list(channel.get("alternatives", []), f'"alternatives" of channel {index}')
+    return _list(alternatives[0].get("words", []), '"words"') if alternatives else []
+
+
+def _deepgram_words(items: list[Any], index: int) -> tuple[list[RawWord], list[str]]:
     words: list[RawWord] = []
-    for w, item in enumerate(_list(alternatives[0].get("words", []), '"words"') if alternatives else []):
+    for w, item in enumerate(items):
         text = str(item.get("punctuated_word", item.get("word", ""))).strip()
         where = f"word {w}" if index == 0 else f"channel {index} word {w}"
         if not text:
@@ -111,6 +125,13 @@ def _deepgram_words(channel: dict[str, Any], index: int) -> tuple[list[RawWord],
 def _text_words(document: dict[str, Any]) -> list[dict[str, Any]] | None:
     """words[] of objects with "text" (Whisper's have "word"): AssemblyAI's and ElevenLabs' layout."""
     words = document.get("words")
+    if words is None:  # AssemblyAI's /sentences and /paragraphs: the words within each
+        for key in ("sentences", "paragraphs"):
+            parts = document.get(key)
+            if isinstance(parts, list) and parts and all(isinstance(p, dict) and isinstance(p.get("words"), list)
+                                                         for p in parts):
+                words = [w for p in parts for w in p["words"]]
+                break
     if (isinstance(words, list) and bool(words) and all(isinstance(w, dict) for w in words)
             and all("text" in w and "word" not in w for w in words)):
         return words
@@ -134,7 +155,7 @@ def read_assemblyai(document: dict[str, Any]) -> Read:
 
     The same layout with fractional times (0.2, 1.05) is another tool's, in seconds: read so, with a note.
     """
-    items = _list(document["words"], '"words"')
+    items = _text_words(document) or []
     fractional = any(_fractional(item.get(key)) for item in items for key in ("start", "end"))
     scale = 1.0 if fractional else 1e-3
     words: list[RawWord] = []

@@ -184,6 +184,10 @@ def _read_ctm(lines: list[tuple[int, str]]) -> Read:
         if len(fields) < 5:
             raise InvalidTranscript(f'Line {number} of the CTM file ("{line.strip()[:60]}") does not have the '
                                     "fields recording, channel, start, duration and word.")
+        if len(fields) > 8:  # word, then confidence, type and speaker at most: a longer line is something else
+            raise InvalidTranscript(f'Line {number} ("{line.strip()[:60]}") has {len(fields)} fields; a CTM line has '
+                                    "recording, channel, start, duration, word and up to three more (confidence, "
+                                    "type, speaker). Send Kaldi's word CTM (lattice-align-words, then nbest-to-ctm).")
         for value, what in ((fields[2], "start"), (fields[3], "duration")):
             if not DECIMAL.fullmatch(value):
                 raise InvalidTranscript(f'The {what} on line {number} of the CTM file is "{value[:40]}"; CTM times '
@@ -196,6 +200,9 @@ def _read_ctm(lines: list[tuple[int, str]]) -> Read:
         start = seconds(fields[2], f"the start on {where}")
         if not is_silence(fields[4]):
             words.append(RawWord(fields[4], start, start + seconds(fields[3], f"the duration on {where}"), where))
+    if len(words) > 1 and all(w.word.isdigit() for w in words):
+        raise InvalidTranscript("Every word of the CTM is a number: these are word ids, as Kaldi writes them before "
+                                "mapping them to words; map them with `utils/int2sym.pl -f 5 words.txt` and send that.")
     first, *others = sources
     notes = [f"the CTM holds {len(sources)} recordings or channels: words were read from {' '.join(first)}; "
              + ", ".join(f"{' '.join(o)} ({sources[o]} words)" for o in others[:5]) + " were not"] if others else []

@@ -181,7 +181,8 @@ def _load_json(text: str) -> object:
     surrogates are not text (nothing can encode them), so each becomes U+FFFD here, where the strings enter.
     """
     try:
-        document = json.loads(text)
+        document = _json_lines(text) if "\n" in text.strip() and not text.lstrip().startswith("[") else None
+        document = json.loads(text) if document is None else document
         return without_lone_surrogates(document) if "\\u" in text else document
     except json.JSONDecodeError as exc:
         raise InvalidTranscript(
@@ -193,6 +194,19 @@ def _load_json(text: str) -> object:
             "The transcript JSON has a number with thousands of digits or is nested too deeply to read; "
             'send the words as [{"word", "start", "end"}] with times in seconds.'
         ) from exc
+
+
+def _json_lines(text: str) -> list[object] | None:
+    """JSON Lines (an object a line, as Vosk's rec.Result() printed per chunk writes) as the list of them; None
+    when the text is not that (one pretty-printed document spans lines that are no JSON on their own)."""
+    lines = [line for line in text.splitlines() if line.strip()]
+    if len(lines) < 2 or not lines[0].lstrip().startswith("{") or not lines[0].rstrip().endswith("}"):
+        return None
+    try:
+        items = [json.loads(line) for line in lines]
+    except json.JSONDecodeError:
+        return None
+    return items if all(isinstance(item, dict) for item in items) else None
 
 
 def without_lone_surrogates(value: object) -> object:

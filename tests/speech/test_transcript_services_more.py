@@ -333,3 +333,43 @@ def test_subtitle_times_with_seconds_past_59_are_refused() -> None:
     with pytest.raises(InvalidTranscript, match="minutes and seconds run to 59"):
         parse_transcript("1\n00:00:99,999 --> 00:01:40,500\nhi\n")
     assert spans(parse_transcript("1\n01:00:59,000 --> 01:00:59,500\nhi\n")) == [("hi", 3659.0, 3659.5)]
+
+
+def test_deepgram_utterances_alone_give_the_words_of_the_busiest_channel() -> None:
+    """utterances=true with the channels left out of what was saved: each utterance holds its words."""
+    def utterance(channel: int, words: list[tuple[str, float, float]]) -> dict:
+        return {"start": words[0][1], "end": words[-1][2], "channel": channel, "transcript": " ".join(w for w, *_ in words),
+                "words": [{"word": w.lower(), "punctuated_word": w, "start": s, "end": e} for w, s, e in words]}
+    doc = {"metadata": {}, "results": {"utterances": [utterance(0, EXPECTED[:2]), utterance(1, [("Hi", 0.2, 0.4)]),
+                                                      utterance(0, EXPECTED[2:])]}}
+    transcript = parse_transcript(json.dumps(doc))
+    assert transcript.format == "deepgram-json" and spans(transcript) == EXPECTED
+    assert "2 channels found" in transcript.skipped[0]
+
+
+@pytest.mark.parametrize("key", ["sentences", "paragraphs"])
+def test_assemblyai_sentences_and_paragraphs_hold_the_words(key: str) -> None:
+    """GET /v2/transcript/{id}/sentences (or /paragraphs): each part with its words, times in milliseconds."""
+    parts = [{"text": "Hello world.", "start": 100, "end": 900,
+              "words": [{"text": w, "start": int(s * 1000), "end": int(e * 1000), "confidence": 0.9} for w, s, e in EXPECTED[:2]]},
+             {"text": "Again.", "start": 1200, "end": 1600, "words": [{"text": "again", "start": 1200, "end": 1600}]}]
+    transcript = parse_transcript(json.dumps({key: parts, "id": "abc", "confidence": 0.9}))
+    assert transcript.format == "assemblyai-json" and spans(transcript) == EXPECTED
+
+
+def test_json_lines_of_vosk_results_are_read_as_one_transcript() -> None:
+    """Vosk's examples print rec.Result() for every chunk: one JSON object a line, silence as {"text": ""}."""
+    lines = [{"result": [{"conf": 1.0, "word": w.lower(), "start": s, "end": e}], "text": w.lower()} for w, s, e in EXPECTED]
+    text = "\n".join(json.dumps(line) for line in [lines[0], {"text": ""}, *lines[1:]]) + "\n"
+    transcript = parse_transcript(text)
+    assert transcript.format == "vosk-json" and spans(transcript) == [(w.lower(), s, e) for w, s, e in EXPECTED]
+    service = "\n".join(json.dumps({"word": w, "start": s, "end": e}) for w, s, e in EXPECTED)  # JSON Lines of words
+    assert spans(parse_transcript(service)) == EXPECTED
+    with pytest.raises(InvalidTranscript, match="does not parse: Extra data"):  # two documents, not one a line
+        parse_transcript('{"text": "a"}\n{"text"')
+
+
+def test_segments_dumped_as_tuples_say_how_to_keep_their_field_names() -> None:
+    segments = [[0, 0, 0.1, 0.9, " Hello world", [50364], -0.2, 1.1, 0.01, [[0.1, 0.45, " Hello", 0.9]], 0.0]]
+    with pytest.raises(InvalidTranscript, match=r"list of lists: field names are gone .*asdict"):
+        parse_transcript(json.dumps(segments))

@@ -202,3 +202,13 @@ def test_an_underline_here_and_there_is_emphasis_and_unreadable_textgrid_times_a
     grid = textgrid_text(("words", [(a, b, w) for w, a, b in EXPECTED])).replace("xmin = 1.2\n", "xmin = 1e400\n")
     transcript = parse_transcript(grid, duration=2.0)
     assert [w.word for w in transcript.words] == ["Hello", "world"] and "too large to read" in transcript.skipped[-1]
+
+
+def test_kaldi_outputs_that_are_not_word_ctms_say_what_to_run() -> None:
+    """A CTM of word ids (before utils/int2sym.pl) and an alignment's integers are no transcript, said so."""
+    with pytest.raises(InvalidTranscript, match=r"word ids, .*`utils/int2sym.pl -f 5 words.txt`"):
+        parse_transcript("utt1 1 0.00 0.12 1\nutt1 1 0.12 0.18 45\n")
+    with pytest.raises(InvalidTranscript, match="has 9 fields; a CTM line has"):
+        parse_transcript("utt1 1 1 1 2 2 2 3 3\n")
+    counted = parse_transcript("utt1 1 0.10 0.30 I\nutt1 1 0.50 0.30 2024\n")  # a numeral among words is a word
+    assert [w.word for w in counted.words] == ["I", "2024"]

@@ -56,6 +56,7 @@ _RIFF_IDS = (b"RIFF", b"RIFX", b"RF64", b"BW64")  # BW64: EBU's RF64 (ITU-R BS.2
 # its memory-safety bugs have been. Names as libsndfile gives them, for the common ones.
 _ACCEPTED_TAGS = frozenset({0x0001, 0x0003, 0x0006, 0x0007})
 _EXTENSIBLE = 0xFFFE
+_COMPANDED = frozenset({0x0006, 0x0007})  # A-law, µ-law: one byte a sample
 _TAG_NAMES = {0x0002: "MS_ADPCM", 0x0011: "IMA_ADPCM", 0x0031: "GSM610", 0x0040: "G721_32", 0x0045: "G723_24",
               0x0050: "MPEG_LAYER_II", 0x0055: "MPEG_LAYER_III", 0x0161: "WMA", 0x2000: "AC3", 0x674F: "VORBIS"}
 
@@ -200,6 +201,14 @@ def normalise_wav(blob: bytes, *, canonical: bool = False) -> bytes:
                 )
             fmt = _Span(body, size)
             tag = _codec_tag(blob, fmt, endian)
+            (bits,) = struct.unpack_from(endian + "H", blob, body + 14) if size >= 16 else (8,)
+            if tag in _COMPANDED and bits != 8:  # libsndfile reads a byte a sample whatever the header says
+                raise InvalidAudio(
+                    f"The WAV header says {'A-law' if tag == 0x0006 else 'µ-law'} at {bits} bits a sample, but "
+                    "A-law and µ-law samples are 8 bits: the header is inconsistent, and the length read from it "
+                    "would be wrong. Re-export the file, e.g. `ffmpeg -i in.wav -c:a pcm_s16le out.wav`.",
+                    reason="unreadable-header",
+                )
             if tag not in _ACCEPTED_TAGS | {_EXTENSIBLE}:
                 name = _TAG_NAMES.get(tag, f"0x{tag:04X}")
                 raise InvalidAudio(
@@ -232,6 +241,13 @@ def normalise_wav(blob: bytes, *, canonical: bool = False) -> bytes:
         # The file ended inside a chunk, or after the format with no samples: an interrupted upload.
         if cut or (offset + 8 > len(blob) and (offset < len(blob) or fmt is not None)):
             raise _truncated_header(blob)
+        if data is not None:  # libsndfile would say "No 'data' chunk marker" of a file that has one
+            raise InvalidAudio(
+                "The WAV has samples but no 'fmt ' chunk that says what they are (rate, channels, bits); re-export "
+                "the file, e.g. `ffmpeg -i in.wav -c:a pcm_s16le out.wav`, or for raw samples "
+                "`ffmpeg -f s16le -ar 16000 -ac 1 -i in.raw out.wav`.",
+                reason="unreadable-header",
+            )
         return blob  # libsndfile names what is missing or wrong
     block = max(_block_align(blob, fmt, endian), 1)
     present = len(blob) - data.start

@@ -169,3 +169,13 @@ def test_a_wav_of_thousands_of_empty_chunks_is_refused_before_it_is_walked() -> 
     assert probe_wav(many).duration == pytest.approx(1.0)  # a padded file is still read
     with pytest.raises(InvalidAudio, match="holds over 1000 chunks"):
         probe_wav(riff(FMT + chunk(b"JUNK", b"") * 1001 + chunk(b"data", PCM)))
+
+
+def test_headers_that_contradict_their_samples_say_so() -> None:
+    alaw = chunk(b"fmt ", struct.pack("<HHIIHH", 6, 1, RATE, RATE, 1, 8))
+    assert probe_wav(riff(alaw + chunk(b"data", bytes(RATE)))).duration == pytest.approx(1.0)  # A-law as written
+    alaw_16 = chunk(b"fmt ", struct.pack("<HHIIHH", 6, 1, RATE, RATE * 2, 2, 16))  # read a byte a sample: twice as long
+    with pytest.raises(InvalidAudio, match="A-law at 16 bits a sample, but A-law and µ-law samples are 8 bits"):
+        probe_wav(riff(alaw_16 + chunk(b"data", bytes(RATE))))
+    with pytest.raises(InvalidAudio, match="samples but no 'fmt ' chunk"):
+        probe_wav(riff(chunk(b"data", PCM)))

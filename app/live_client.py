@@ -60,9 +60,11 @@ def stream_live(url: str, audio: Path, transcript: Path | None = None, *, api_ke
                 words_first: bool = False, **params: Any) -> LiveResult:
     """Send ``audio`` (a WAV) as a live session and collect what comes back.
 
-    ``realtime`` paces the chunks at speaking speed; ``words_first`` sends every word before any audio
-    (a TTS knows its text), otherwise each goes ``word_delay`` after its end. ``params``: seed, model, fps,
-    rotation, positions, robot.
+    ``realtime`` paces the chunks at speaking speed; without it they go as fast as the server makes frames,
+    at most AHEAD_SECONDS of audio ahead of the last frame back (a client far ahead of the server fills the
+    connection until the server's keepalive pings go unanswered behind the audio, and it closes). ``words_first``
+    sends every word before any audio (a TTS knows its text), otherwise each goes ``word_delay`` after its end.
+    ``params``: seed, model, fps, rotation, positions, robot.
     """
     pcm, rate = sf.read(str(audio), dtype="int16", always_2d=True)
     duration = len(pcm) / rate
@@ -73,6 +75,7 @@ def stream_live(url: str, audio: Path, transcript: Path | None = None, *, api_ke
     headers = {"Authorization": f"Bearer {api_key}"} if api_key else None
     result = LiveResult()
     step = max(1, int(rate * chunk_seconds))
+    made = threading.Condition()  # the receiver tells the sender each frame's time (result.frames grows)
     with connect(ws_url, additional_headers=headers, max_size=None, open_timeout=30) as ws:
         ws.send(json.dumps({"type": "start", "sample_rate": rate, "channels": pcm.shape[1], "encoding": "pcm_s16le"}))
         started = time.perf_counter()
@@ -92,6 +95,10 @@ def stream_live(url: str, audio: Path, transcript: Path | None = None, *, api_ke
                 end = min(len(pcm), first + step)
                 if realtime:  # the audio up to `end` exists only at that moment of speech
                     time.sleep(max(0.0, started + end / rate - time.perf_counter()))
+                else:  # no further ahead of the server than AHEAD_SECONDS
+                    with made:
+                        made.wait_for(lambda: end / rate - _last_time(result) <= AHEAD_SECONDS or ws.close_code is not None,
+                                      timeout=60)
                 ws.send(pcm[first:end].astype("<i2").tobytes())
                 heard = end / rate
                 due = [w for w in pending if w["end"] + word_delay <= heard]
@@ -111,16 +118,27 @@ def stream_live(url: str, audio: Path, transcript: Path | None = None, *, api_ke
                 if kind == "header":
                     result.header = message
                 elif kind == "frame":
-                    result.frames.append(message)
+                    with made:
+                        result.frames.append(message)
+                        made.notify()
                     if realtime:
                         result.latencies.append(time.perf_counter() - started - message["time"])
                 else:
                     result.last = message
         except ConnectionClosed:
             pass
+        with made:
+            made.notify()  # a sender waiting for frames that will not come
         result.close_code = ws.close_code
         sender.join(5)
     return result
+
+
+AHEAD_SECONDS = 5.0  # audio a fast client sends beyond the last frame it has back (the look-ahead is 1 s)
+
+
+def _last_time(result: LiveResult) -> float:
+    return result.frames[-1]["time"] if result.frames else 0.0
 
 
 def main(argv: list[str]) -> int:
@@ -156,6 +174,10 @@ def main(argv: list[str]) -> int:
         args.output.write_text("".join(json.dumps(f) + "\n" for f in result.frames), encoding="utf-8")
     if result.last.get("type") == "error":
         print(f"error: {result.last.get('status')} {result.last.get('detail')}", file=sys.stderr)
+        return 1
+    if result.last.get("type") != "end":  # closed by the server or the network without a word
+        print(f"error: the session ended after {len(result.frames)} frames without its end message (close code "
+              f"{result.close_code})", file=sys.stderr)
         return 1
     print(result.summary(), file=sys.stderr)
     return 0

@@ -318,6 +318,38 @@ def test_the_readmes_tts_snippet_gets_every_frame_and_the_end(demo_server: Serve
     assert [m["index"] for m in received[1:-1]] == list(range(60))
 
 
+def test_a_fast_client_stays_within_a_few_seconds_of_the_frames(demo_server: Server, speech: tuple[Path, Path],
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without pacing, stream_live sends audio only AHEAD_SECONDS beyond the last frame back: a client far
+    ahead fills the connection until the server's keepalive pings go unanswered and it closes (1011)."""
+    import app.live_client as live_client
+
+    monkeypatch.setattr(live_client, "AHEAD_SECONDS", 1.5)
+    gaps: list[float] = []
+    real_connect = live_client.connect
+
+    def connect(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        ws = real_connect(*args, **kwargs)
+        send, sent = ws.send, [0]
+
+        def counted(data):  # noqa: ANN001, ANN202
+            if isinstance(data, bytes):
+                sent[0] += len(data) // 4  # 16-bit stereo sample frames
+                gaps.append(sent[0] / 44100 - live_client._last_time(result_holder[0]))
+            return send(data)
+        ws.send = counted
+        return ws
+
+    result_holder: list[live_client.LiveResult] = []
+    real_result = live_client.LiveResult
+    monkeypatch.setattr(live_client, "LiveResult", lambda: result_holder.append(real_result()) or result_holder[0])
+    monkeypatch.setattr(live_client, "connect", connect)
+    wav, words = speech
+    result = live_client.stream_live(demo_server.url, wav, words, realtime=False, seed=1)
+    assert len(result.frames) == 120 and result.last["type"] == "end"
+    assert max(gaps) <= 1.5 + 0.1 + 1e-9  # never more than AHEAD_SECONDS and one 100-ms chunk ahead
+
+
 def test_live_command_line_client_writes_the_frames(demo_server: Server, speech: tuple[Path, Path], tmp_path: Path,
                                                     capsys: pytest.CaptureFixture[str]) -> None:
     from app.client import main

@@ -140,10 +140,11 @@ def query_problems(query: QueryParams, allowed: Sequence[str] = OPTION_NAMES) ->
             for key in unknown] + _unplain_values(query, allowed)
 
 
-# Numbers are digits alone: int() and pydantic also read "1_000", " 5", "+5" and "30.0", which are more likely a
-# client's formatting bug than the number meant. An empty model= is a client's empty variable, not "the default".
+# Numbers are digits alone: int() reads "1_000" and " 5" ("+5" in a query), pydantic "30.0" too, which are more
+# likely a client's formatting bug than the number meant. An empty model= is a client's empty variable, not "the
+# default". The range is the route's own check.
 PLAIN_NUMBERS = ("seed", "fps", "limit", "offset")
-_DIGITS = re.compile(r"[0-9]{1,20}")
+_DIGITS = re.compile(r"[0-9]+")
 
 
 def _unplain_values(query: QueryParams, allowed: Sequence[str]) -> list[dict[str, object]]:

@@ -12,7 +12,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 
 from app import __version__
-from app.api.deps import RuntimeDep
+from app.api.deps import Runtime, RuntimeDep
 from app.api.problems import problem_response
 from app.api.schemas import (
     Liveness, OipLive, OipModelMetadata, OipModelReady, OipReady, OipServerMetadata, Readiness, problem_responses,
@@ -65,7 +65,7 @@ async def oip_live() -> OipLive:
 async def oip_ready(request: Request, runtime: RuntimeDep) -> OipReady | JSONResponse:
     ok, why = runtime.store.readiness()
     if not ok:
-        return _not_ready(request, runtime, why, ready=False)
+        return _not_ready(request, runtime, why, ready=False, error=why)  # OIP's error member, as the other /v2 routes
     return OipReady(ready=True)
 
 
@@ -76,7 +76,7 @@ def _oip_problem(request: Request, status: int, code: str, title: str, detail: s
     return problem_response(request, status, code, title, detail, headers, error=detail, **extra)
 
 
-def _oip_bundle(name: str, version: str | None, request: Request, runtime: RuntimeDep,
+def _oip_bundle(name: str, version: str | None, request: Request, runtime: Runtime,
                 loaded: bool) -> BundleStatus | JSONResponse:
     """The bundle ``name`` (at ``version``, where a path names one), or the 404 or 503 that says why not.
 

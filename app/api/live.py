@@ -137,11 +137,13 @@ def parse_words(message: dict[str, Any], max_seconds: float, max_words: int, num
         if not (isinstance(item, dict) and isinstance(item.get("word"), str)
                 and all(type(item.get(k)) in (int, float) for k in ("start", "end"))):
             raise InvalidTranscript('each word is {"word": text, "start": seconds, "end": seconds}.')
-        if len(item["word"]) > MAX_WORD_CHARS:  # before any work on it (validate_words says it again, later)
-            raise InvalidTranscript(f"a word is over {MAX_WORD_CHARS} characters.")
         where = f"words message {number}, word {index}"
-        word = RawWord(word_text(item["word"], where), seconds(item["start"], f"the start of {where}"),
-                       seconds(item["end"], f"the end of {where}"), where)
+        text = word_text(item["word"], where)
+        if len(text) > MAX_WORD_CHARS:  # as uploads refuse it (validate_words), but before the times are read
+            raise InvalidTranscript(f'the word "{shortened(text)}" ({where}) is {len(text)} characters long, more than '
+                                    f"any word ({MAX_WORD_CHARS}); send one word per entry, not phrases or other text.")
+        word = RawWord(text, seconds(item["start"], f"the start of {where}"), seconds(item["end"], f"the end of {where}"),
+                       where)
         if word.end > max_seconds + END_OVERRUN_TOLERANCE:
             raise OverLimit(f'the word "{shortened(word.word)}" ends at {word.end:.3g} s, past the {max_seconds:g} s a '
                             "session may last (GESTURE_MAX_AUDIO_SECONDS); send word times in seconds from the "
@@ -255,11 +257,11 @@ class LiveSession:
             oldest.set()
             del waiting[oldest]
         give_way = asyncio.Event()
-        if counted:
-            waiting[give_way] = time.monotonic()
         first = asyncio.ensure_future(self.message())
         displaced = asyncio.ensure_future(give_way.wait())
         try:
+            if counted:
+                waiting[give_way] = time.monotonic()
             done, _ = await asyncio.wait({first, displaced}, timeout=START_TIMEOUT_SECONDS,
                                          return_when=asyncio.FIRST_COMPLETED)
             if first in done:

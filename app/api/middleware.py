@@ -221,7 +221,8 @@ class BodyLimitMiddleware:
             await _send_problem(send, 415, *HTTP_TITLES[415],
                                 f"The request body is sent with Content-Encoding {shortened(coding)!r}, which the service "
                                 "does not decode; send it uncompressed (WAV and transcripts compress little anyway).",
-                                request_id, close=True, instance=scope.get("path"))
+                                request_id, close=True, instance=scope.get("path"),
+                                headers=[(b"accept-encoding", b"identity")])  # RFC 9110 §15.5.16
             return
         max_bytes, setting = self.per_path.get(scope.get("path", ""), (self.max_bytes, "GESTURE_MAX_UPLOAD_BYTES"))
         if length is not None and length.isdigit() and int(length) > max_bytes:

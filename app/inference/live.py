@@ -118,9 +118,11 @@ class LiveGenerator:
             raise OverLimit(f"The session is over {self._max_words} words (GESTURE_MAX_WORDS).", limit=self._max_words)
         checked = validate_words(fresh)  # times, order and overlaps within the message, each named by its `where`
         span = max(self._last_end, max(w.end for w in checked))
-        if len(self.words) + len(checked) > MAX_WORDS_PER_SECOND * span + WORDS_SLACK:
-            raise InvalidTranscript(f"{len(self.words) + len(checked)} words within {span:.2f} s is more than "
-                                    f"{MAX_WORDS_PER_SECOND} a second anyone speaks; send words, not phones or characters.")
+        # As uploads count against the audio's length: here the audio so far, or the last word if it ends later.
+        if len(self.words) + len(checked) > MAX_WORDS_PER_SECOND * max(span, self.seconds) + WORDS_SLACK:
+            raise InvalidTranscript(f"{len(self.words) + len(checked)} words within {max(span, self.seconds):.2f} s is "
+                                    f"more than {MAX_WORDS_PER_SECOND} a second anyone speaks; send words, not phones or "
+                                    "characters.")
         where = {(w.word, w.start, w.end): w.where for w in fresh}
         for word in checked:  # all checked before any is kept: a refused message leaves the words as they were
             self._check_neighbours(word, where[(word.word, word.start, word.end)])
@@ -149,8 +151,10 @@ class LiveGenerator:
                     "or after the end of the one before.")
 
     def _known(self, word: RawWord) -> bool:
-        at = bisect.bisect_left(self._times, (word.start, word.end))
-        return at < len(self.words) and self.words[at] == Word(word.word, word.start, word.end)
+        times = (word.start, word.end)
+        same = Word(word.word, word.start, word.end)
+        return any(self.words[at] == same for at in range(bisect.bisect_left(self._times, times),
+                                                           bisect.bisect_right(self._times, times)))
 
     def finish(self) -> np.ndarray:
         """The end of the audio: the remaining poses (zeros past the last sample, as offline)."""
@@ -213,8 +217,9 @@ class LiveGenerator:
             spoken = owner >= 0
             if spoken.any():
                 if self._vectors is None:
-                    self._vectors = f.encoder.lazy_word_vectors([w.word for w in self.words], reuse=self._stale,
-                                                                max_tokens=token_budget(self._last_end))
+                    self._vectors = f.encoder.lazy_word_vectors(
+                        [w.word for w in self.words], reuse=self._stale, reusable=True,
+                        max_tokens=token_budget(max(self._last_end, self.seconds)))
                     self._stale = None
                 rows[spoken] = f.text_norm(self._vectors.get(owner[spoken]))
         return rows

@@ -31,6 +31,7 @@ from app.speech.transcripts import Transcript, Word
 # more common in spontaneous speech than as a verb, and the price is that the verb loses its context vector.
 FILLER_WORDS = frozenset({"uh", "um", "umm", "uhm", "uhh", "er", "erm", "eh", "ah", "ahh", "hmm", "hm", "mm", "mhm", "like"})
 INPUT_NAMES = ("input_ids", "attention_mask", "token_type_ids")
+
 # Sub-word tokens a second of speech can hold: fast speech is 6 words a second, and this encoder's vocabulary
 # splits a word of Russian or Arabic into 4-5 pieces (English: 1). A transcript over it holds runs of symbols or
 # text that is not speech, and would cost the text encoder a window for every 128 of them.
@@ -159,15 +160,16 @@ class TextEncoder:
         """(n_words, dim) float32: fillers get the filler vector, the other words are encoded with each other as context."""
         return self.lazy_word_vectors(words).get(np.arange(len(words)))
 
-    def lazy_word_vectors(self, words: Sequence[str], reuse: WordVectors | None = None,
+    def lazy_word_vectors(self, words: Sequence[str], reuse: WordVectors | None = None, reusable: bool = False,
                           max_tokens: int | None = None) -> WordVectors:
         """The same vectors as :meth:`word_vectors`, each window encoded only when one of its words is asked for.
 
         ``reuse``: the vectors of an earlier word list (live input, before its latest words): batches of windows
-        that hold the same words are taken from it, not encoded again. ``max_tokens``: words that make more
-        sub-word tokens are refused (InvalidTranscript) before any window is encoded (see token_budget).
+        that hold the same words are taken from it, not encoded again, where that list was ``reusable`` (which
+        keeps each window's vectors, about twice the words' own). ``max_tokens``: words that make more sub-word
+        tokens are refused (InvalidTranscript) before any window is encoded (see token_budget).
         """
-        return WordVectors(self, words, reuse, max_tokens)
+        return WordVectors(self, words, reuse, reusable, max_tokens)
 
     def contextual_vectors(self, words: Sequence[str]) -> np.ndarray:
         """(n_words, dim): the mean last-layer vector of each word's sub-words, every word seen in context.
@@ -205,7 +207,7 @@ class ContextualPlan:
     """
 
     def __init__(self, encoder: TextEncoder, words: Sequence[str], reuse: ContextualPlan | None = None,
-                 max_tokens: int | None = None) -> None:
+                 reusable: bool = False, max_tokens: int | None = None) -> None:
         self._encoder = encoder
         self.vectors = np.tile(encoder.silence_vector, (len(words), 1))
         self._owner = np.zeros(len(words), dtype=np.int64)
@@ -218,7 +220,7 @@ class ContextualPlan:
             counts = np.bincount(word_ids[word_ids >= 0], minlength=len(words)).tolist()
             if max_tokens is not None and len(word_ids) > max_tokens:
                 raise InvalidTranscript(
-                    f"The transcript's {len(words)} words make {len(word_ids)} sub-word tokens for the text encoder, "
+                    f"The transcript's {len(words)} words (fillers aside) make {len(word_ids)} sub-word tokens for the text encoder, "
                     f"more than the {max_tokens} that speech of this length holds ({MAX_TOKENS_PER_SECOND} a second); "
                     "send the words that are spoken, not runs of symbols or other text.")
             self._windows, owner = plan_windows(counts, max(1, encoder.max_length - encoder._specials))
@@ -232,7 +234,9 @@ class ContextualPlan:
             self._batch_of[batch.start : batch.stop] = index
         # Each batch's words, window by window: what its result depends on.
         self._keys = [tuple(tuple(words[a:b]) for a, b in (self._windows[k] for k in batch)) for batch in self._batches]
-        self._means: dict[int, list[np.ndarray]] = {}  # batch -> each window's word vectors, once encoded
+        self._done: set[int] = set()  # batches encoded
+        self._means: dict[int, list[np.ndarray]] = {}  # batch -> each window's word vectors, kept when reusable
+        self._reusable = reusable
         if reuse is not None:
             done = {reuse._keys[i]: means for i, means in reuse._means.items()}
             for index, key in enumerate(self._keys):
@@ -243,13 +247,15 @@ class ContextualPlan:
         """(len(indices), dim) vectors of the words at ``indices``, encoding the batches they need."""
         indices = np.asarray(indices, dtype=np.int64)
         for batch in np.unique(self._batch_of[self._owner[indices]]) if len(indices) else ():
-            if batch not in self._means:
+            if batch not in self._done:
                 self._keep(int(batch), self._run(self._batches[batch]))
         return self.vectors[indices]
 
     def _keep(self, index: int, means: list[np.ndarray]) -> None:
         """Take a batch's window vectors: each word from the window the plan reads it from."""
-        self._means[index] = means
+        self._done.add(index)
+        if self._reusable:
+            self._means[index] = means
         for k, window in zip(self._batches[index], means):
             start, end = self._windows[k]
             owned = self._owner[start:end] == k
@@ -279,13 +285,13 @@ class WordVectors:
     """A transcript's word vectors (fillers: the filler vector), encoded window by window when asked for."""
 
     def __init__(self, encoder: TextEncoder, words: Sequence[str], reuse: WordVectors | None = None,
-                 max_tokens: int | None = None) -> None:
+                 reusable: bool = False, max_tokens: int | None = None) -> None:
         self._filler = encoder.filler_vector
         content = [i for i, w in enumerate(words) if not is_filler(w)]
         self._position = np.full(len(words), -1, dtype=np.int64)  # index among the content words
         self._position[content] = np.arange(len(content))
         self._plan = ContextualPlan(encoder, [words[i] for i in content], reuse._plan if reuse is not None else None,
-                                    max_tokens)
+                                    reusable, max_tokens)
 
     def get(self, indices: np.ndarray) -> np.ndarray:
         """(len(indices), dim) float32 vectors of the words at ``indices``."""

@@ -99,8 +99,8 @@ def read_deepgram(document: dict[str, Any]) -> Read:
         for u, utterance in enumerate(_list(results["utterances"], '"results.utterances"')):
             words = _list(utterance.get("words", []), f'"words" of utterance {u}')
             by_channel.setdefault(str(utterance.get("channel", 0)), []).extend(words)
-        return "deepgram-json", *most_words({channel: _deepgram_words(words, int(channel) if channel.isdigit() else 0)
-                                             for channel, words in by_channel.items()})
+        return "deepgram-json", *most_words({channel: _deepgram_words(words, index)
+                                             for index, (channel, words) in enumerate(by_channel.items())})
     channels = _list(results["channels"], '"results.channels"')
     return "deepgram-json", *most_words({str(index): _deepgram_words(_best_words(channel, index), index)
                                          for index, channel in enumerate(channels)})

@@ -199,7 +199,7 @@ def _load_json(text: str) -> object:
 def _json_lines(text: str) -> list[object] | None:
     """JSON Lines (an object a line, as Vosk's rec.Result() printed per chunk writes) as the list of them; None
     when the text is not that (one pretty-printed document spans lines that are no JSON on their own)."""
-    lines = [line for line in text.splitlines() if line.strip()]
+    lines = [line for line in text.split("\n") if line.strip()]  # not splitlines: JSON strings may hold U+2028
     if len(lines) < 2 or not lines[0].lstrip().startswith("{") or not lines[0].rstrip().endswith("}"):
         return None
     try:
@@ -220,8 +220,9 @@ def without_lone_surrogates(value: object) -> object:
     return value
 
 
-def _describe(index: int, raw: RawWord) -> str:
-    return f'word {index} "{shortened(str(raw.word))}" ({raw.where}, {_time(raw.start)}-{_time(raw.end)} s)'
+def _describe(raw: RawWord) -> str:
+    """The word as its file places it (``where``: its line, item or cue), not by its index among the words read."""
+    return f'the word "{shortened(str(raw.word))}" ({raw.where}, {_time(raw.start)}-{_time(raw.end)} s)'
 
 
 def _time(value: float) -> str:
@@ -233,27 +234,27 @@ def validate_words(raw: Sequence[RawWord], *, duration: float | None = None) -> 
     overruns."""
     for index, item in enumerate(raw):
         if len(item.word) > MAX_WORD_CHARS:
-            raise InvalidTranscript(f"{_describe(index, item)} is {len(item.word)} characters long, more than any word "
+            raise InvalidTranscript(f"{_describe(item)} is {len(item.word)} characters long, more than any word "
                                     f"({MAX_WORD_CHARS}); send one word per entry, not phrases or other text.", index=index)
         if not (math.isfinite(item.start) and math.isfinite(item.end)):
-            raise InvalidTranscript(f"{_describe(index, item)} has a time that is not a finite number; give times in seconds.", index=index)
+            raise InvalidTranscript(f"{_describe(item)} has a time that is not a finite number; give times in seconds.", index=index)
         if item.start < 0 or item.end < 0:
-            raise InvalidTranscript(f"{_describe(index, item)} has a negative time; times are seconds from the start of the audio.", index=index)
+            raise InvalidTranscript(f"{_describe(item)} has a negative time; times are seconds from the start of the audio.", index=index)
         if item.end < item.start:
             raise InvalidTranscript(
-                f"{_describe(index, item)} ends before it starts; swap the times or fix the end (end must be >= start).", index=index
+                f"{_describe(item)} ends before it starts; swap the times or fix the end (end must be >= start).", index=index
             )
         if duration is not None and item.start >= duration:
             last = max(w.end for w in raw) / 1000  # in milliseconds the words would end within the audio, near its end
             hint = ("the times look like milliseconds: give them in seconds (divide by 1000)"
                     if duration / 10 <= last <= duration + END_OVERRUN_TOLERANCE else "remove it or send the audio it belongs to")
             raise InvalidTranscript(
-                f"{_describe(index, item)} starts at or after the end of the audio ({duration:.3f} s); {hint}.",
+                f"{_describe(item)} starts at or after the end of the audio ({duration:.3f} s); {hint}.",
                 index=index,
             )
         if duration is not None and item.end > duration + END_OVERRUN_TOLERANCE:
             raise InvalidTranscript(
-                f"{_describe(index, item)} ends {item.end - duration:.3f} s after the audio ({duration:.3f} s), more than the "
+                f"{_describe(item)} ends {item.end - duration:.3f} s after the audio ({duration:.3f} s), more than the "
                 f"{END_OVERRUN_TOLERANCE} s tolerated; check that the transcript belongs to this audio.",
                 index=index,
             )
@@ -263,7 +264,7 @@ def validate_words(raw: Sequence[RawWord], *, duration: float | None = None) -> 
         a, b = raw[previous], raw[current]
         if b.start < a.end - OVERLAP_TOLERANCE:
             raise InvalidTranscript(
-                f"{_describe(current, b)} overlaps {_describe(previous, a)} by {a.end - b.start:.3f} s "
+                f"{_describe(b)} overlaps {_describe(a)} by {a.end - b.start:.3f} s "
                 f"(more than {OVERLAP_TOLERANCE} s); make each word start at or after the end of the one before.",
                 index=current,
             )

@@ -38,6 +38,8 @@ def test_health_not_ready_on_empty_store(make_client: AppFactory, tmp_path: Path
     response = client.get("/health/ready")
     assert response.status_code == 503 and "GESTURE_MODEL_STORE" in response.json()["detail"]
     assert str(tmp_path) not in response.text
+    oip = client.get("/v2/health/ready")
+    assert oip.status_code == 503 and oip.json()["error"] == oip.json()["detail"] and oip.json()["ready"] is False
     work = client.post("/v1/gestures", files={"audio": ("a.wav", speech_wav(1.0))})
     assert work.status_code == 503 and work.json()["code"] == "model-not-ready"  # not the client's fault
 

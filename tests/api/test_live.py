@@ -217,8 +217,11 @@ def test_half_an_emoji_in_a_word_is_read_as_the_replacement_character(make_clien
     assert messages[-1] == {"type": "end", "frame_count": 20, "words": 1}
 
 
-def test_only_so_many_connections_may_be_starting(make_client) -> None:  # noqa: ANN001
+def test_only_so_many_connections_may_be_starting(make_client, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: ANN001
     """Each connection that has not sent its start message may hold a 16-MiB message the server buffers."""
+    import app.api.live
+
+    monkeypatch.setattr(app.api.live, "GIVE_WAY_SECONDS", 60.0)  # none is displaced however slow this machine is
     client: TestClient = make_client(max_live_sessions=1)  # two may be starting
     runtime = client.app.state.runtime
     with client.websocket_connect("/v1/live") as first, client.websocket_connect("/v1/live") as second:

@@ -63,6 +63,7 @@ def test_a_compressed_body_is_a_415_that_says_to_send_it_plain(http: httpx.Clien
     response = http.post("/v1/gestures", content=body, headers={"Content-Type": request.headers["content-type"],
                                                                   "Content-Encoding": "gzip"})
     problem = assert_problem(response, 415, "unsupported-media-type")
+    assert response.headers["accept-encoding"] == "identity"  # RFC 9110 §15.5.16: what the server takes
     assert "Content-Encoding 'gzip'" in problem["detail"] and "uncompressed" in problem["detail"]
     plain = http.post("/v1/gestures", files={"audio": ("s.wav", wav_2s, "audio/wav")},
                       headers={"Content-Encoding": "identity"})

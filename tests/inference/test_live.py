@@ -128,5 +128,37 @@ def test_live_words_are_checked_as_uploads_are(demo: GestureModel) -> None:
     assert [w.word for w in live.words] == ["so", "then", "I", "think", "that"]
     symbols = LiveGenerator(demo, 1, sample_rate=16000, channels=1, encoding="pcm_s16le", max_seconds=60, max_words=500)
     symbols.add_words([RawWord("<" * 99, i * 0.04, i * 0.04 + 0.03, f"s{i}") for i in range(30)])  # a token a symbol
-    with pytest.raises(InvalidTranscript, match="30 words make 2970 sub-word tokens"):
+    with pytest.raises(InvalidTranscript, match=r"30 words \(fillers aside\) make 2970 sub-word tokens"):
         symbols.add_audio(np.zeros(16000 * 3, "<i2").tobytes())
+
+
+def test_windows_reused_between_words_messages_change_no_pose(demo: GestureModel, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Words arriving one a message while the audio streams (10 s ahead, so earlier windows are asked for again
+    after the plan changed): the poses are bit for bit those of the same session encoding every plan afresh."""
+    from app.speech.text import TextEncoder
+
+    long_words = ("unbelievably", "extraordinary", "conversations", "misunderstanding", "photosynthesis",
+                  "neighbourhood", "wonderfully", "quarterbacks")  # two sub-words each: 300 tokens, three windows
+    words = [RawWord(long_words[i % 8], 0.2 + 0.3 * i, 0.2 + 0.3 * i + 0.25, f"word {i}") for i in range(150)]
+    pcm = (speechlike(46.0, 16000)[:, 0] * 32767).astype("<i2").tobytes()
+
+    def session() -> tuple[np.ndarray, int]:
+        live = LiveGenerator(demo, 3, sample_rate=16000, channels=1, encoding="pcm_s16le", max_seconds=60, max_words=500)
+        poses, sent, step = [], 0, 3200  # 100-ms chunks
+        for at in range(0, len(pcm), step):
+            while sent < len(words) and words[sent].start < at / 32000 + 10.0:
+                live.add_words([words[sent]])
+                sent += 1
+            poses.append(live.add_audio(pcm[at : at + step]))
+        return np.concatenate([*poses, live.finish()]), len(calls)
+
+    calls: list[object] = []
+    forward = demo.text_encoder.forward
+    monkeypatch.setattr(demo.text_encoder, "forward", lambda feeds: calls.append(1) or forward(feeds))
+    reused, reused_calls = session()
+    plain = TextEncoder.lazy_word_vectors
+    monkeypatch.setattr(TextEncoder, "lazy_word_vectors", lambda self, w, reuse=None, **kw: plain(self, w, **kw))
+    calls.clear()
+    fresh, fresh_calls = session()
+    np.testing.assert_array_equal(reused, fresh)
+    assert reused_calls < fresh_calls, (reused_calls, fresh_calls)  # and the reuse saved encoder runs

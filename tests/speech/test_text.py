@@ -235,7 +235,7 @@ def test_vectors_for_more_words_reuse_the_windows_they_share(real_encoder: TextE
     words are taken from the plan before, not encoded again, and the vectors are exactly a fresh plan's."""
     names = "so I think that we should all go there now because the whole story is not told".split()
     words = [names[i % len(names)] for i in range(1200)]  # about ten windows of 256 tokens
-    earlier = real_encoder.lazy_word_vectors(words[:1190])
+    earlier = real_encoder.lazy_word_vectors(words[:1190], reusable=True)
     earlier.get(np.arange(1190))
     calls = []
     forward = real_encoder.forward
@@ -257,5 +257,5 @@ def test_words_that_make_more_tokens_than_speech_holds_are_refused(real_encoder:
     spoken = [Word(w, i * 0.5, i * 0.5 + 0.4) for i, w in enumerate("Я думаю что нам всем следует пойти туда".split())]
     TextFrames(spoken, 80, real_encoder)  # Russian, two words a second: well inside the budget
     symbols = [Word("<" * 99, i * 0.5, i * 0.5 + 0.4) for i in range(20)]
-    with pytest.raises(InvalidTranscript, match=f"20 words make 1980 sub-word tokens .* more than the {token_budget(10.0)}"):
+    with pytest.raises(InvalidTranscript, match=f"20 words \\(fillers aside\\) make 1980 sub-word tokens .* more than the {token_budget(10.0)}"):
         TextFrames(symbols, 200, real_encoder)

@@ -345,6 +345,8 @@ def test_deepgram_utterances_alone_give_the_words_of_the_busiest_channel() -> No
     transcript = parse_transcript(json.dumps(doc))
     assert transcript.format == "deepgram-json" and spans(transcript) == EXPECTED
     assert "2 channels found" in transcript.skipped[0]
+    doc["results"]["utterances"][1]["channel"] = "²"  # a channel that is no number is still a channel
+    assert spans(parse_transcript(json.dumps(doc))) == EXPECTED
 
 
 @pytest.mark.parametrize("key", ["sentences", "paragraphs"])

@@ -207,8 +207,10 @@ def test_an_underline_here_and_there_is_emphasis_and_unreadable_textgrid_times_a
 def test_kaldi_outputs_that_are_not_word_ctms_say_what_to_run() -> None:
     """A CTM of word ids (before utils/int2sym.pl) and an alignment's integers are no transcript, said so."""
     with pytest.raises(InvalidTranscript, match=r"word ids, .*`utils/int2sym.pl -f 5 words.txt`"):
-        parse_transcript("utt1 1 0.00 0.12 1\nutt1 1 0.12 0.18 45\n")
+        parse_transcript("".join(f"utt1 1 {0.3 * i:.2f} 0.20 {word_id}\n" for i, word_id in enumerate((1, 45, 7, 7, 1203))))
     with pytest.raises(InvalidTranscript, match="has 9 fields; a CTM line has"):
         parse_transcript("utt1 1 1 1 2 2 2 3 3\n")
     counted = parse_transcript("utt1 1 0.10 0.30 I\nutt1 1 0.50 0.30 2024\n")  # a numeral among words is a word
     assert [w.word for w in counted.words] == ["I", "2024"]
+    read_out = parse_transcript("utt1 1 0.10 0.30 3\nutt1 1 0.50 0.30 2\nutt1 1 0.90 0.30 1\n")  # a countdown
+    assert [w.word for w in read_out.words] == ["3", "2", "1"]

@@ -251,7 +251,7 @@ def test_validate_overlap_beyond_tolerance_names_both_words() -> None:
     with pytest.raises(InvalidTranscript) as caught:
         parse_transcript(service(("a", 0.0, 0.6), ("b", 0.5, 1.0)))
     message = caught.value.detail
-    assert 'word 1 "b"' in message and 'word 0 "a"' in message and "overlaps" in message and "0.100 s" in message
+    assert 'the word "b" (item 1' in message and 'the word "a" (item 0' in message and "overlaps" in message and "0.100 s" in message
     assert caught.value.extra == {"index": 1}
 
 
@@ -260,12 +260,12 @@ def test_validate_tiny_overlap_is_tolerated() -> None:
 
 
 def test_validate_negative_time_is_rejected() -> None:
-    with pytest.raises(InvalidTranscript, match=r'word 0 "a" \(item 0, -0.100-0.500 s\) has a negative time'):
+    with pytest.raises(InvalidTranscript, match=r'the word "a" \(item 0, -0.100-0.500 s\) has a negative time'):
         parse_transcript(service(("a", -0.1, 0.5)))
 
 
 def test_validate_reversed_times_are_rejected() -> None:
-    with pytest.raises(InvalidTranscript, match=r'word 1 "b" .*1.000-0.800 s\) ends before it starts; swap'):
+    with pytest.raises(InvalidTranscript, match=r'the word "b" .*1.000-0.800 s\) ends before it starts; swap'):
         parse_transcript(service(("a", 0.0, 0.5), ("b", 1.0, 0.8)))
 
 
@@ -277,7 +277,7 @@ def test_validate_not_finite_is_rejected() -> None:
 
 
 def test_validate_start_after_audio_is_rejected() -> None:
-    with pytest.raises(InvalidTranscript, match=r'word 1 "b" .* starts at or after the end of the audio \(2.000 s\)'):
+    with pytest.raises(InvalidTranscript, match=r'the word "b" .* starts at or after the end of the audio \(2.000 s\)'):
         parse_transcript(service(("a", 0.0, 0.5), ("b", 2.0, 2.2)), duration=2.0)
 
 
@@ -338,6 +338,6 @@ def test_a_bug_in_a_reader_is_not_blamed_on_the_client(monkeypatch: pytest.Monke
 def test_a_word_longer_than_any_word_is_refused_before_it_reaches_the_tokenizer() -> None:
     """A 2-MB "word" would take the text encoder's tokenizer seconds and a gigabyte; no word is 100 characters."""
     parse_transcript(json.dumps([{"word": "Donaudampfschifffahrtsgesellschaftskapitän", "start": 0, "end": 1}]))
-    with pytest.raises(InvalidTranscript, match=r'word 1 "<<<<<.*is 200000 characters long, more than any word \(100\)'):
+    with pytest.raises(InvalidTranscript, match=r'the word "<<<<<.*is 200000 characters long, more than any word \(100\)'):
         parse_transcript(json.dumps([{"word": "so", "start": 0, "end": 0.5},
                                      {"word": "<" * 200_000, "start": 0.5, "end": 1}]))

@@ -61,3 +61,10 @@ def test_live_input_benchmark_prints_each_way_of_sending_words() -> None:
     assert run.returncode == 0, run.stderr[-2000:]
     lines = [line for line in run.stdout.splitlines() if "ms per second of audio" in line]
     assert len(lines) == 4 and all(line.endswith("120 frames") for line in lines), run.stdout
+
+
+def test_quantization_benchmark_prints_int8_speed_and_the_error_it_costs() -> None:
+    run = subprocess.run([sys.executable, "-m", "benchmarks.quantization", "--repeat", "1"],
+                         cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.count("GOP/s") == 3 and "projection alone in int8" in run.stdout, run.stdout

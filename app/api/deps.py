@@ -46,8 +46,8 @@ class Runtime:
     runner: JobRunner | None = None
     live_sessions: int = 0  # open WS /v1/live sessions (touched on the event loop only)
     # WS /v1/live connections whose start message is not in yet, oldest first: each one's signal to give way to a
-    # newer connection, and when it connected (time.monotonic). Touched on the event loop only.
-    live_starting: dict[asyncio.Event, float] = field(default_factory=dict)
+    # newer connection, when it connected (time.monotonic) and its client address. Touched on the event loop only.
+    live_starting: dict[asyncio.Event, tuple[float, str]] = field(default_factory=dict)
 
 
 async def get_runtime(request: Request) -> Runtime:

@@ -240,36 +240,32 @@ class LiveSession:
     async def start_message(self) -> object:
         """The first message, from a connection not yet authenticated: a server holds up to one WebSocket message
         (16 MiB) for each, so only as many may be starting at once as there are places for two sessions each.
-
-        When they are all taken, the connection that has waited longest gives way to the new one, once it has
-        waited GIVE_WAY_SECONDS: clients send the start message at once, so connections that send nothing (a
-        client that will never start, or an attack) cannot keep others out, and a burst of real ones is not cut.
-        Not per client address: a backend that opens sessions for many agents, or a proxy, is one address.
+        When they are all taken, one of them may give way to the new connection (:func:`give_way_to`).
         """
         runtime, limit = self.runtime, 2 * max(1, self.settings.max_live_sessions)
         waiting = runtime.live_starting
         counted = not (self.settings.api_keys and self._valid(self._header_token()))  # a key holder is not capped
         if counted and len(waiting) >= limit:
-            oldest, since = next(iter(waiting.items()))
-            if time.monotonic() - since < GIVE_WAY_SECONDS:
+            victim = give_way_to(waiting, limit, time.monotonic())
+            if victim is None:
                 raise ServiceBusy(f"{limit} live sessions are starting; retry in a moment, and send the start message "
                                   "at once after connecting.", retry_after=2)
-            oldest.set()
-            del waiting[oldest]
+            victim.set()
+            del waiting[victim]
         give_way = asyncio.Event()
         first = asyncio.ensure_future(self.message())
         displaced = asyncio.ensure_future(give_way.wait())
         try:
             if counted:
-                waiting[give_way] = time.monotonic()
+                waiting[give_way] = (time.monotonic(), self.ws.client.host if self.ws.client else "")
             done, _ = await asyncio.wait({first, displaced}, timeout=START_TIMEOUT_SECONDS,
                                          return_when=asyncio.FIRST_COMPLETED)
             if first in done:
                 return first.result()
             if displaced in done:
-                raise ServiceBusy(f"this connection sent no start message for over {GIVE_WAY_SECONDS:g} s while every "
-                                  "starting place was taken, and gave its place to a newer one; send the start message "
-                                  "at once after connecting.", retry_after=1)
+                raise ServiceBusy("this connection sent no start message while every starting place was taken, and "
+                                  "gave its place to a newer one; send the start message at once after connecting.",
+                                  retry_after=1)
             raise BadMessage(f"no start message within {START_TIMEOUT_SECONDS:g} s.")
         finally:
             first.cancel()
@@ -338,6 +334,25 @@ class LiveSession:
             await asyncio.wait_for(self.ws.close(close_code(error)), FAIL_TIMEOUT_SECONDS)
         except (TimeoutError, WebSocketDisconnect, RuntimeError):  # not reading, already gone or closed
             pass
+
+
+def give_way_to(waiting: dict[asyncio.Event, tuple[float, str]], limit: int, now: float) -> asyncio.Event | None:
+    """Which starting connection gives way to a new one when all ``limit`` places are taken (None: refuse it).
+
+    The oldest connection of a client address that holds more than half the places, however young: one
+    address cannot keep the others out, however fast it connects. Else the oldest of all, once it has sent
+    nothing for GIVE_WAY_SECONDS: clients send the start message at once, so a connection that has not is
+    one that never will. A burst of real clients from several addresses is not cut. Not a cap per address: a
+    backend that opens sessions for many agents, or a proxy, is one address, and starts as many as it likes.
+    """
+    by_address: dict[str, list[asyncio.Event]] = {}
+    for event, (_, address) in waiting.items():  # oldest first
+        by_address.setdefault(address, []).append(event)
+    heaviest = max(by_address.values(), key=len)
+    if len(heaviest) > limit // 2:
+        return heaviest[0]
+    oldest, (since, _) = next(iter(waiting.items()))
+    return oldest if now - since >= GIVE_WAY_SECONDS else None
 
 
 @router.websocket("/live")

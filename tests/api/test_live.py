@@ -224,11 +224,12 @@ def test_only_so_many_connections_may_be_starting(make_client, monkeypatch: pyte
     monkeypatch.setattr(app.api.live, "GIVE_WAY_SECONDS", 60.0)  # none is displaced however slow this machine is
     client: TestClient = make_client(max_live_sessions=1)  # two may be starting
     runtime = client.app.state.runtime
-    with client.websocket_connect("/v1/live") as first, client.websocket_connect("/v1/live") as second:
+    other = TestClient(client.app, client=("10.0.0.2", 40000))  # a second client address: neither holds over half
+    with client.websocket_connect("/v1/live") as first, other.websocket_connect("/v1/live") as second:
         deadline = time.monotonic() + 10
         while len(runtime.live_starting) < 2 and time.monotonic() < deadline:  # both wait for their start message
             time.sleep(0.01)
-        with client.websocket_connect("/v1/live") as third:
+        with TestClient(client.app, client=("10.0.0.3", 40000)).websocket_connect("/v1/live") as third:
             message = ended(third, 1008)
             assert message["status"] == 503 and "starting" in message["detail"]
         for ws in (first, second):
@@ -265,6 +266,29 @@ def test_connections_that_send_nothing_give_way_to_new_ones(make_client) -> None
             assert json.loads(newcomer.receive_text())["type"] == "header"
         second.send_text(json.dumps(START))  # not displaced: it may still start (the one place is free again)
         assert json.loads(second.receive_text())["type"] == "header"
+
+
+def test_one_address_cannot_hold_the_starting_places(make_client, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: ANN001
+    """However fast one client address opens connections, a connection from another finds a place: the oldest
+    connection of an address holding over half the places gives way at once, young or not."""
+    import app.api.live
+
+    monkeypatch.setattr(app.api.live, "GIVE_WAY_SECONDS", 60.0)  # the age rule out of the way
+    client: TestClient = make_client(max_live_sessions=2)  # four may be starting
+    runtime = client.app.state.runtime
+    flood = [client.websocket_connect("/v1/live") for _ in range(4)]
+    sockets = [ws.__enter__() for ws in flood]
+    try:
+        deadline = time.monotonic() + 10
+        while len(runtime.live_starting) < 4 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        with TestClient(client.app, client=("10.0.0.9", 40000)).websocket_connect("/v1/live") as real:
+            assert "gave its place to a newer one" in ended(sockets[0], 1008)["detail"]  # the flood's oldest
+            real.send_text(json.dumps(START))
+            assert json.loads(real.receive_text())["type"] == "header"
+    finally:
+        for ws in flood:
+            ws.__exit__(None, None, None)
 
 
 def test_sessions_beyond_the_limit_are_refused_and_counted(make_client) -> None:  # noqa: ANN001

@@ -22,7 +22,7 @@ from typing import Any, TextIO
 
 import httpx
 
-from app.client import default_url
+from app.client import API_KEY_HELP, default_api_key, default_url
 
 TRANSCRIPT_SUFFIXES = (".json", ".tsv", ".textgrid", ".srt", ".vtt", ".txt")
 DONE = ("succeeded", "failed", "cancelled")
@@ -142,7 +142,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--out", type=Path, required=True, help="folder for the results (one file per item)")
     parser.add_argument("--url", default=default_url(), help="service base URL (default: $GESTURE_URL or "
                         "http://127.0.0.1:8000)")
-    parser.add_argument("--api-key", help="Bearer token when the service requires one")
+    parser.add_argument("--api-key", default=default_api_key(), help=API_KEY_HELP)
     parser.add_argument("--format", choices=["bvh", "json", "jsonl"], default="bvh")
     parser.add_argument("--seed", type=int, default=0, help="one seed for every item (default 0: reproducible)")
     parser.add_argument("--model")

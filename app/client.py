@@ -32,6 +32,14 @@ def default_url() -> str:
     return os.environ.get("GESTURE_URL", "http://127.0.0.1:8000")
 
 
+def default_api_key() -> str | None:
+    """The key the command-line clients send unless told: $GESTURE_API_KEY (kept out of the shell history)."""
+    return os.environ.get("GESTURE_API_KEY") or None
+
+
+API_KEY_HELP = "Bearer token when the service requires one (default: $GESTURE_API_KEY)"
+
+
 class GestureServiceError(Exception):
     """An error response from the service (its RFC 9457 problem document is in ``problem``)."""
 
@@ -152,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("-o", "--output", type=Path, help="output file (default: stdout)")
     parser.add_argument("--url", default=default_url(), help="service base URL (default: $GESTURE_URL or "
                         "http://127.0.0.1:8000)")
-    parser.add_argument("--api-key", help="Bearer token when the service requires one")
+    parser.add_argument("--api-key", default=default_api_key(), help=API_KEY_HELP)
     parser.add_argument("--format", choices=["bvh", "json", "jsonl"], default=None,
                         help="default: from the output suffix (.bvh, .json, .jsonl), else bvh")
     parser.add_argument("--seed", type=int)
@@ -174,16 +182,20 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--naoqi and --ros are written from the whole motion: use --format json")
     options = {"seed": args.seed, "model": args.model, "fps": args.fps, "rotation": args.rotation,
                "positions": args.positions, "robot": args.robot}
+    # Written beside the output and renamed over it once all is in: a failed request leaves a file as it was.
+    partial = args.output.with_name(f".{args.output.name}.partial") if args.output else None
     if args.robot and not args.output and (args.naoqi or args.ros):
         out = None  # only the robot files were asked for
     else:
-        out = args.output.open("w", encoding="utf-8") if args.output else sys.stdout
+        out = partial.open("w", encoding="utf-8") if partial else sys.stdout
+    done = False
     try:
         with GestureClient(args.url, api_key=args.api_key) as client:
             if fmt == "jsonl":
                 for event in client.stream(args.audio, args.transcript, **options):
                     out.write(json.dumps(event) + "\n")
                     out.flush()
+                done = True
                 return 0
             response = client.gestures(args.audio, args.transcript, format=fmt, **options)
             if out is not None:
@@ -198,16 +210,24 @@ def main(argv: list[str] | None = None) -> int:
                     args.ros.write_text(json.dumps(joint_trajectory(motion)), encoding="utf-8")
             print(f"seed {response.headers.get('X-Gesture-Seed')}, model {response.headers.get('X-Gesture-Model')}, "
                   f"{response.headers.get('X-Gesture-Frames')} frames", file=sys.stderr)
+            done = True
             return 0
     except GestureServiceError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {exc}{KEY_HINT if exc.status == 401 else ''}", file=sys.stderr)
         return 1
     except httpx.HTTPError as exc:
         print(f"error: cannot reach {args.url}: {exc}", file=sys.stderr)
         return 2
     finally:
-        if args.output and out is not None:
+        if partial is not None and args.output and out is not None:
             out.close()
+            if done:
+                os.replace(partial, args.output)
+            else:
+                partial.unlink(missing_ok=True)
+
+
+KEY_HINT = " (pass the key with --api-key KEY or in $GESTURE_API_KEY)"
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ import soundfile as sf
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from app.client import default_url
+from app.client import API_KEY_HELP, default_api_key, default_url
 
 
 @dataclass
@@ -147,7 +147,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--transcript", type=Path, help="words with times, any format the service reads")
     parser.add_argument("--url", default=default_url(), help="service base URL (default: $GESTURE_URL or "
                         "http://127.0.0.1:8000)")
-    parser.add_argument("--api-key", help="Bearer token when the service requires one")
+    parser.add_argument("--api-key", default=default_api_key(), help=API_KEY_HELP)
     parser.add_argument("--chunk-ms", type=float, default=100.0, help="audio per message (default 100 ms)")
     parser.add_argument("--word-delay", type=float, default=0.3, help="seconds after a word ends that it is sent")
     parser.add_argument("--words-first", action="store_true",

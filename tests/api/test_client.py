@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pytest
 
 from app.client import GestureClient, GestureServiceError, main
 from app.motion.bvh import read_bvh
-from tests.api.conftest import Server, words_tsv
+from tests.api.conftest import SERVER_ENV, Server, words_tsv
 
 
 def test_client_bvh_json_stream_models(server: Server, wav_2s: bytes) -> None:
@@ -33,3 +34,26 @@ def test_client_cli_writes_bvh(server: Server, wav_2s: bytes, tmp_path: Path,
     assert main([str(wav), "--transcript", str(words), "-o", str(out), "--url", server.url, "--seed", "5"]) == 0
     assert read_bvh(out).n_frames == 40
     assert "seed 5" in capsys.readouterr().err
+    kept = out.read_bytes()
+    for failing in (["--model", "nope"], ["--seed", "99999999999"], ["--format", "jsonl", "--model", "nope"]):
+        assert main([str(wav), "-o", str(out), "--url", server.url, *failing]) == 1
+        assert out.read_bytes() == kept, failing  # a failed request leaves the file as it was
+    assert [p.name for p in tmp_path.iterdir() if p.name.endswith(".partial")] == []
+
+
+def test_client_cli_takes_the_key_from_the_environment(model_store: Path, wav_2s: bytes, tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    wav = tmp_path / "speech.wav"
+    wav.write_bytes(wav_2s)
+    keyed = Server([sys.executable, "-m", "app", "--port", "{port}", "--model-store", str(model_store),
+                    "--default-model", "tiny"], SERVER_ENV | {"GESTURE_API_KEYS": "k1secret",
+                                                              "GESTURE_DATA_DIR": str(tmp_path / "data")})
+    try:
+        keyed.wait_ready()
+        assert main([str(wav), "-o", str(tmp_path / "a.bvh"), "--url", keyed.url]) == 1
+        assert "--api-key KEY or in $GESTURE_API_KEY" in capsys.readouterr().err
+        monkeypatch.setenv("GESTURE_API_KEY", "k1secret")
+        assert main([str(wav), "-o", str(tmp_path / "a.bvh"), "--url", keyed.url]) == 0
+    finally:
+        keyed.stop()

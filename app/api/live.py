@@ -36,6 +36,7 @@ POLICY, BAD_DATA, SERVER_FAULT = 1008, 1003, 1011
 START_TIMEOUT_SECONDS = 10.0
 GIVE_WAY_SECONDS = 1.0  # a starting connection that sent nothing for this long gives way when the places are full
 FAIL_TIMEOUT_SECONDS = 2.0  # to say why a session ends, to a client that may not be reading
+DRAIN_SECONDS = 0.1  # what a client sends just before an error is read, so the close does not lose the error
 FOREVER = 10**9  # FrameEncoder's frame count while the utterance's length is unknown
 
 
@@ -208,12 +209,20 @@ class LiveSession:
             "type": "header", "model": {"name": model.name, "version": model.version}, "fps": options.fps,
             "seed": seed, **output_fields(model, options),
             "transcript": {"format": "live", "words": 0, "skipped": []}}))
+        began = time.monotonic()
         while True:
             try:
                 message = await asyncio.wait_for(self.message(), self.settings.body_timeout_seconds)
             except TimeoutError:
                 raise Idle(f"nothing arrived for {self.settings.body_timeout_seconds:g} s "
                            "(GESTURE_BODY_TIMEOUT_SECONDS); send audio, words or end.") from None
+            # A session holds a place: one whose audio falls behind real time by the idle timeout (a byte or a
+            # words message now and then, to keep it open) is ended, as a stalled upload is.
+            behind = time.monotonic() - began - live.seconds
+            if behind > self.settings.body_timeout_seconds:
+                raise Idle(f"the session's audio is {behind:.0f} s behind real time, more than "
+                           f"{self.settings.body_timeout_seconds:g} s (GESTURE_BODY_TIMEOUT_SECONDS); send the audio as "
+                           "it is spoken, and end the session between utterances.")
             if isinstance(message, bytes):
                 self.received += len(message)
                 if self.received > self.settings.max_upload_bytes:
@@ -328,12 +337,28 @@ class LiveSession:
         if self.stalled:  # it reads nothing, so nothing more is sent; the server closes the transport after us
             return
         try:
+            if not await self._drained():
+                return  # the client is gone
             await asyncio.wait_for(self.ws.send_text(json.dumps({"type": "error", "status": error.status,
                                                                   "code": error.code, "detail": error.detail})),
                                    FAIL_TIMEOUT_SECONDS)
-            await asyncio.wait_for(self.ws.close(close_code(error)), FAIL_TIMEOUT_SECONDS)
+            await asyncio.wait_for(self.ws.close(close_code(error), reason=error.code), FAIL_TIMEOUT_SECONDS)
         except (TimeoutError, WebSocketDisconnect, RuntimeError):  # not reading, already gone or closed
             pass
+
+    async def _drained(self) -> bool:
+        """Read what the client sent before it could know of the error (its start message, when the query was
+        refused on connecting): closing with it unread resets the connection, and the error message is lost.
+        False if the client left."""
+        deadline = time.monotonic() + DRAIN_SECONDS
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                message = await asyncio.wait_for(self.ws.receive(), left)
+            except TimeoutError:
+                return True
+            if message["type"] == "websocket.disconnect":
+                return False
+        return True
 
 
 def give_way_to(waiting: dict[asyncio.Event, tuple[float, str]], limit: int, now: float) -> asyncio.Event | None:

@@ -220,7 +220,7 @@ class BodyLimitMiddleware:
         if coding not in ("", "identity"):  # RFC 9110 §8.4.1: a coding the server does not take is a 415
             await _send_problem(send, 415, *HTTP_TITLES[415],
                                 f"The request body is sent with Content-Encoding {shortened(coding)!r}, which the service "
-                                "does not decode; send it uncompressed (WAV and transcripts compress little anyway).",
+                                "does not decode; send it uncompressed.",
                                 request_id, close=True, instance=scope.get("path"),
                                 headers=[(b"accept-encoding", b"identity")])  # RFC 9110 §15.5.16
             return

@@ -37,7 +37,10 @@ SUPPORTED = (
 # Silence and the aligners' and recognisers' tokens for unknown speech or noise: none is a word the text encoder
 # could read (MFA's "spn", Kaldi's "<unk>", "[noise]").
 SILENCE_LABELS = frozenset({"", "sil", "sp", "<sil>", "<eps>", "<p:>", "#", "spn", "<unk>", "<spn>", "[unk]",
-                             "<noise>", "[noise]", "[laughter]", "<v-noise>"})
+                             "<noise>", "[noise]", "[laughter]", "<v-noise>",
+                             # Kaldi and CMU Sphinx recipes' sentence marks and noise words, Switchboard's tags
+                             "<s>", "</s>", "!sil", "!sil!", "{ns}", "++noise++", "++laugh++", "[laugh]", "[music]",
+                             "[vocalized-noise]", "<music>", "<laugh>"})
 # A plain decimal time: no underscores, hex, "inf" or "nan", which float() would also take. Each digit can be
 # matched one way only (no "\d+\.?\d*"), so a long run of digits costs linear time, not quadratic.
 DECIMAL = re.compile(r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?")

@@ -27,7 +27,7 @@ from app.speech import transcript_formats as formats
 from app.speech import transcript_subtitles as subtitles
 from app.speech import transcript_tables as tables
 from app.speech import transcript_tiers as tiers
-from app.speech.timed_words import MAX_WORD_CHARS, SUPPORTED, RawWord
+from app.speech.timed_words import MAX_WORD_CHARS, SUPPORTED, RawWord, is_silence
 
 # Aligners round to 10 ms; a touch of overlap at that scale is noise, not a wrong transcript.
 OVERLAP_TOLERANCE = 0.01
@@ -127,6 +127,11 @@ def parse_transcript(data: bytes | str, *, duration: float | None = None, max_wo
         raise OverLimit(f"The transcript has {lines} lines, more than {LINES_PER_WORD} for each of the {max_words} "
                         "words it may hold (GESTURE_MAX_WORDS); split the speech into shorter clips.", limit=max_words)
     fmt, raw, skipped = _read(stripped, text)
+    spoken = [w for w in raw if not is_silence(w.word)]  # whatever the format: "<s>", "!SIL", "[noise]" are no words
+    if len(spoken) < len(raw):
+        labels = sorted({w.word for w in raw if is_silence(w.word)})[:3]
+        skipped = [*skipped, f"{len(raw) - len(spoken)} silence or noise labels ({', '.join(map(repr, labels))}) were skipped"]
+        raw = spoken
     if max_words is not None and len(raw) > max_words:
         raise OverLimit(f"The transcript has {len(raw)} words; the limit is {max_words}. "
                         "Split the speech into shorter clips.", limit=max_words)

@@ -325,6 +325,17 @@ def test_quiet_and_vanished_clients_free_their_session(make_client) -> None:  # 
     with client.websocket_connect("/v1/live") as ws:
         ws.send_text(json.dumps(START))
         assert json.loads(ws.receive_text())["type"] == "header"
+    # A client that keeps its place with a message now and then, under the idle timeout, but sends no audio
+    # (or far less than real time): ended once its audio is the idle timeout behind.
+    with client.websocket_connect("/v1/live") as ws:
+        ws.send_text(json.dumps(START))
+        ws.receive_text()
+        for _ in range(6):  # 0.9 s: a message each 0.15 s, 2 bytes of audio (62 µs) each
+            time.sleep(0.15)
+            ws.send_text(json.dumps({"type": "words", "words": []}))
+            ws.send_bytes(b"\0\0")
+        message = ended(ws, 1008)
+        assert message["status"] == 408 and "behind real time, more than 0.3 s" in message["detail"], message
 
 
 def test_the_readmes_tts_snippet_gets_every_frame_and_the_end(demo_server: Server) -> None:
@@ -375,6 +386,23 @@ def test_a_fast_client_stays_within_a_few_seconds_of_the_frames(demo_server: Ser
     result = live_client.stream_live(demo_server.url, wav, words, realtime=False, seed=1)
     assert len(result.frames) == 120 and result.last["type"] == "end"
     assert max(gaps) <= 1.5 + 0.1 + 1e-9  # never more than AHEAD_SECONDS and one 100-ms chunk ahead
+
+
+def test_a_refused_query_is_said_to_a_client_that_sends_its_start_at_once(demo_server: Server) -> None:
+    """The README's client sends the start message right after connecting; the server refuses the query at
+    once. Closing with that message unread reset the connection, and the client saw a bare close instead of
+    the error (0-5 times in 20 here): the server now reads it first, and names the code in the close."""
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
+
+    for _ in range(10):
+        with connect(demo_server.url.replace("http://", "ws://") + "/v1/live?format=json") as ws:
+            ws.send(json.dumps(START))
+            message = json.loads(ws.recv(timeout=10))
+            with pytest.raises(ConnectionClosed) as closed:
+                ws.recv(timeout=10)
+        assert message["type"] == "error" and message["code"] == "bad-message", message
+        assert closed.value.rcvd is not None and (closed.value.rcvd.code, closed.value.rcvd.reason) == (1003, "bad-message")
 
 
 def test_live_command_line_client_writes_the_frames(demo_server: Server, speech: tuple[Path, Path], tmp_path: Path,

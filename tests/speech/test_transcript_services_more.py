@@ -152,8 +152,8 @@ def test_ctm_whose_first_word_is_a_numeral() -> None:
 
 
 def test_webvtt_character_references_are_decoded() -> None:
-    text = "WEBVTT\n\n00:00:00.100 --> 00:00:00.450\nrock&amp;roll\n\n00:00:00.500 --> 00:00:00.900\n&lt;laugh&gt;\n"
-    assert [w.word for w in parse_transcript(text).words] == ["rock&roll", "<laugh>"]
+    text = "WEBVTT\n\n00:00:00.100 --> 00:00:00.450\nrock&amp;roll\n\n00:00:00.500 --> 00:00:00.900\n&lt;3\n"
+    assert [w.word for w in parse_transcript(text).words] == ["rock&roll", "<3"]
 
 
 def test_utf16_without_byte_order_mark_is_read_with_a_note() -> None:

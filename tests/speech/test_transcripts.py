@@ -341,3 +341,10 @@ def test_a_word_longer_than_any_word_is_refused_before_it_reaches_the_tokenizer(
     with pytest.raises(InvalidTranscript, match=r'the word "<<<<<.*is 200000 characters long, more than any word \(100\)'):
         parse_transcript(json.dumps([{"word": "so", "start": 0, "end": 0.5},
                                      {"word": "<" * 200_000, "start": 0.5, "end": 1}]))
+
+
+def test_recognisers_sentence_marks_and_noise_words_are_no_words() -> None:
+    """Kaldi and Sphinx write <s>, </s>, !SIL, {NS}, ++NOISE++; Switchboard-style tags [laugh], [vocalized-noise]."""
+    lines = ["0.0\t0.1\t<s>", "0.1\t0.4\thello", "0.4\t0.6\t!SIL", "0.6\t0.7\t{NS}", "0.7\t0.9\t[laugh]",
+             "0.9\t1.2\tworld", "1.2\t1.3\t++NOISE++", "1.3\t1.4\t</s>"]
+    assert [w.word for w in parse_transcript("\n".join(lines) + "\n").words] == ["hello", "world"]

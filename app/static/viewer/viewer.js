@@ -269,6 +269,7 @@ async function generate(audio, transcript) {
 }
 
 $('generate').addEventListener('click', () => generate($('audio').files[0] || state.recorded, $('transcript').files[0]));
+$('audio').addEventListener('change', () => { state.recorded = null; });  // a file chosen after a recording wins
 
 $('download-json').addEventListener('click', async () => {
   if (!state.lastBody) return;
@@ -343,6 +344,9 @@ $('record').addEventListener('click', async () => {
     const samples = new Float32Array(chunks.reduce((n, c) => n + c.length, 0));
     chunks.reduce((offset, c) => { samples.set(c, offset); return offset + c.length; }, 0);
     state.recorded = new File([wavFromSamples(samples, mic.rate)], 'recording.wav', { type: 'audio/wav' });
+    // The newest audio is the one meant: a file chosen before, and its transcript, are dropped.
+    $('audio').value = '';
+    $('transcript').value = '';
     say(`Recorded ${(samples.length / mic.rate).toFixed(1)} s; press Generate gestures.`);
     return;
   }
@@ -461,7 +465,7 @@ $('load-job').addEventListener('click', async () => {
       }
       return entry;
     }));
-    say(`Job ${job.status}: ${job.items.length} items${job.options.format === 'bvh' ? '' : ` (format ${job.options.format}: downloads only)`}.`);
+    say(`Job ${job.status}: ${job.items.length} item${job.items.length === 1 ? '' : 's'}${job.options.format === 'bvh' ? '' : ` (format ${job.options.format}: downloads only)`}.`);
   } catch (error) {
     showError(error);
   }

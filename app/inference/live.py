@@ -27,7 +27,7 @@ from app.speech.audio import (
 )
 from app.speech.text import WordVectors, frame_words, token_budget
 from app.speech.timed_words import RawWord, is_silence
-from app.speech.transcripts import MAX_WORDS_PER_SECOND, OVERLAP_TOLERANCE, WORDS_SLACK, Word, validate_words
+from app.speech.transcripts import OVERLAP_TOLERANCE, Word, check_word_rate, validate_words
 
 ENCODINGS = {"pcm_s16le": (np.dtype("<i2"), 1.0 / 32768.0), "float32le": (np.dtype("<f4"), 1.0)}
 
@@ -118,11 +118,7 @@ class LiveGenerator:
             raise OverLimit(f"The session is over {self._max_words} words (GESTURE_MAX_WORDS).", limit=self._max_words)
         checked = validate_words(fresh)  # times, order and overlaps within the message, each named by its `where`
         span = max(self._last_end, max(w.end for w in checked))
-        # As uploads count against the audio's length: here the audio so far, or the last word if it ends later.
-        if len(self.words) + len(checked) > MAX_WORDS_PER_SECOND * max(span, self.seconds) + WORDS_SLACK:
-            raise InvalidTranscript(f"{len(self.words) + len(checked)} words within {max(span, self.seconds):.2f} s is "
-                                    f"more than {MAX_WORDS_PER_SECOND} a second anyone speaks; send words, not phones or "
-                                    "characters.")
+        check_word_rate(len(self.words) + len(checked), max(span, self.seconds))  # the audio so far, or up to the last word
         where = {(w.word, w.start, w.end): w.where for w in fresh}
         for word in checked:  # all checked before any is kept: a refused message leaves the words as they were
             self._check_neighbours(word, where[(word.word, word.start, word.end)])
@@ -139,11 +135,10 @@ class LiveGenerator:
         """The rule of uploads between words in start order: the later starts by the earlier's end (less
         OVERLAP_TOLERANCE). The known words hold to it, so it holds for all once it holds for the two beside."""
         at = bisect.bisect(self._times, (word.start, word.end))
-        before = self.words[at - 1] if at else None
-        after = self.words[at] if at < len(self.words) else None
-        for first, second, other in ((before, word, before), (word, after, after)):
-            if first is not None and second is not None and other is not None \
-                    and second.start < first.end - OVERLAP_TOLERANCE:
+        pairs = ([(self.words[at - 1], word)] if at else []) + ([(word, self.words[at])] if at < len(self.words) else [])
+        for first, second in pairs:
+            if second.start < first.end - OVERLAP_TOLERANCE:
+                other = first if second is word else second
                 raise InvalidTranscript(
                     f'the word "{shortened(word.word)}" ({where}, {word.start:.3f}-{word.end:.3f} s) overlaps '
                     f'"{shortened(other.word)}", sent before ({other.start:.3f}-{other.end:.3f} s), by '

@@ -31,21 +31,20 @@ from app.speech.transcripts import Transcript, Word
 # more common in spontaneous speech than as a verb, and the price is that the verb loses its context vector.
 FILLER_WORDS = frozenset({"uh", "um", "umm", "uhm", "uhh", "er", "erm", "eh", "ah", "ahh", "hmm", "hm", "mm", "mhm", "like"})
 INPUT_NAMES = ("input_ids", "attention_mask", "token_type_ids")
-
+_PUNCTUATION = string.punctuation + "…“”‘’"
 # Sub-word tokens a second of speech can hold: fast speech is 6 words a second, and this encoder's vocabulary
 # splits a word of Russian or Arabic into 4-5 pieces (English: 1). A transcript over it holds runs of symbols or
 # text that is not speech, and would cost the text encoder a window for every 128 of them.
 MAX_TOKENS_PER_SECOND = 50
 TOKEN_SLACK = 256
 
+# feeds {input_ids, attention_mask, token_type_ids}: (batch, tokens) int64 -> last hidden state (batch, tokens, dim)
+Forward = Callable[[dict[str, np.ndarray]], np.ndarray]
+
 
 def token_budget(seconds: float) -> int:
     """The most sub-word tokens the words of ``seconds`` of speech are allowed."""
     return int(MAX_TOKENS_PER_SECOND * seconds) + TOKEN_SLACK
-_PUNCTUATION = string.punctuation + "…“”‘’"
-
-# feeds {input_ids, attention_mask, token_type_ids}: (batch, tokens) int64 -> last hidden state (batch, tokens, dim)
-Forward = Callable[[dict[str, np.ndarray]], np.ndarray]
 
 
 def is_filler(word: str) -> bool:
@@ -232,8 +231,9 @@ class ContextualPlan:
         self._batch_of = np.zeros(n, dtype=np.int64)
         for index, batch in enumerate(self._batches):
             self._batch_of[batch.start : batch.stop] = index
-        # Each batch's words, window by window: what its result depends on.
-        self._keys = [tuple(tuple(words[a:b]) for a, b in (self._windows[k] for k in batch)) for batch in self._batches]
+        # Each batch's words, window by window: what its result depends on (made only where plans are shared).
+        self._keys = ([tuple(tuple(words[a:b]) for a, b in (self._windows[k] for k in batch)) for batch in self._batches]
+                      if reusable or reuse is not None else [])
         self._done: set[int] = set()  # batches encoded
         self._means: dict[int, list[np.ndarray]] = {}  # batch -> each window's word vectors, kept when reusable
         self._reusable = reusable

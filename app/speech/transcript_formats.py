@@ -14,7 +14,7 @@ from typing import Any
 from app.errors import InvalidTranscript, shortened
 from app.speech import transcript_services as services
 from app.speech.transcript_tiers import read_mfa_json
-from app.speech.timed_words import SUPPORTED, RawWord, Read, holds_phrases, is_silence, most_words, seconds, word_text
+from app.speech.timed_words import SUPPORTED, RawWord, Read, holds_phrases, most_words, seconds, word_text
 
 # Google writes durations as "1.500s"; protobuf JSON may also give {"seconds": "1", "nanos": 500000000}.
 _GOOGLE_START = ("start_time", "startTime", "startOffset", "start_offset")
@@ -148,12 +148,10 @@ def _read_service(items: list[dict[str, Any]]) -> Read:
 
 
 def _read_vosk(items: object) -> Read:
-    """Vosk: result[] of {"word", "start", "end", "conf"}, the service's own word layout; its "[unk]" is no word."""
+    """Vosk: result[] of {"word", "start", "end", "conf"}, the service's own word layout (its "[unk]" is skipped
+    with the other noise labels, by parse_transcript)."""
     _, words, notes = _read_service(_dicts(items, '"result"'))
-    known = [w for w in words if not is_silence(w.word)]
-    if len(known) < len(words):
-        notes.append(f"{len(words) - len(known)} unknown-speech or noise tokens ([unk]) were skipped")
-    return "vosk-json", known, notes
+    return "vosk-json", words, notes
 
 
 def _vosk_words(item: dict[str, Any]) -> list[Any] | None:

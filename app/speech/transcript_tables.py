@@ -198,8 +198,7 @@ def _read_ctm(lines: list[tuple[int, str]]) -> Read:
             continue
         where = f"line {number}"
         start = seconds(fields[2], f"the start on {where}")
-        if not is_silence(fields[4]):
-            words.append(RawWord(fields[4], start, start + seconds(fields[3], f"the duration on {where}"), where))
+        words.append(RawWord(fields[4], start, start + seconds(fields[3], f"the duration on {where}"), where))
     if len(words) >= 5 and all(w.word.isdigit() for w in words):  # not a few numerals someone read out
         raise InvalidTranscript("Every word of the CTM is a number: these are word ids, as Kaldi writes them before "
                                 "mapping them to words; map them with `utils/int2sym.pl -f 5 words.txt` and send that.")

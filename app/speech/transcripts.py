@@ -135,12 +135,19 @@ def parse_transcript(data: bytes | str, *, duration: float | None = None, max_wo
     if max_words is not None and len(raw) > max_words:
         raise OverLimit(f"The transcript has {len(raw)} words; the limit is {max_words}. "
                         "Split the speech into shorter clips.", limit=max_words)
-    if duration is not None and len(raw) > MAX_WORDS_PER_SECOND * duration + WORDS_SLACK:
-        raise InvalidTranscript(
-            f"The transcript has {len(raw)} words for {duration:.2f} s of audio, more than {MAX_WORDS_PER_SECOND} "
-            "a second anyone speaks; check that it belongs to this audio and holds words, not phones or characters.")
+    if duration is not None:
+        check_word_rate(len(raw), duration)
     words = validate_words(raw, duration=duration)
     return Transcript(words=words, format=fmt, skipped=_bounded(notes + skipped))
+
+
+def check_word_rate(count: int, seconds: float) -> None:
+    """Refuse ``count`` words for ``seconds`` of speech when that is more than anyone speaks (uploads: the audio's
+    length; live input: the audio so far, or the time up to the last word)."""
+    if count > MAX_WORDS_PER_SECOND * seconds + WORDS_SLACK:
+        raise InvalidTranscript(
+            f"The transcript has {count} words for {seconds:.2f} s of audio, more than {MAX_WORDS_PER_SECOND} a second "
+            "anyone speaks; check that it belongs to this audio and holds words, not phones or characters.")
 
 
 MAX_NOTES = 20  # a note per skipped word of a 2-MB transcript would make a reply larger than the upload

@@ -65,15 +65,8 @@ async def oip_live() -> OipLive:
 async def oip_ready(request: Request, runtime: RuntimeDep) -> OipReady | JSONResponse:
     ok, why = runtime.store.readiness()
     if not ok:
-        return _not_ready(request, runtime, why, ready=False, error=why)  # OIP's error member, as the other /v2 routes
+        return _not_ready(request, runtime, why, ready=False)
     return OipReady(ready=True)
-
-
-def _oip_problem(request: Request, status: int, code: str, title: str, detail: str,
-                 headers: dict[str, str] | None = None, **extra: Any) -> JSONResponse:
-    """A problem whose ``error`` member repeats the detail: the Open Inference Protocol's error body is
-    {"error": message}, and problem+json may carry members of its own."""
-    return problem_response(request, status, code, title, detail, headers, error=detail, **extra)
 
 
 def _oip_bundle(name: str, version: str | None, request: Request, runtime: Runtime,
@@ -83,16 +76,16 @@ def _oip_bundle(name: str, version: str | None, request: Request, runtime: Runti
     ``loaded``: a bundle must have its model to answer (metadata); readiness answers for any state."""
     status = runtime.store.bundles.get(name)
     if status is None:
-        return _oip_problem(request, 404, "model-not-found", "No such model",
+        return problem_response(request, 404, "model-not-found", "No such model",
                             f"There is no model {shortened(name)!r}; the bundles are listed by GET /v1/models.")
     served = status.model.version if status.model is not None else None
     if version is not None and served is not None and version != served:
-        return _oip_problem(request, 404, "model-not-found", "No such model version",
+        return problem_response(request, 404, "model-not-found", "No such model version",
                             f"Model {name!r} is served at version {served}, not {shortened(version)!r}; a bundle "
                             "is served at one version (leave versions/... out of the path, or name that one).")
     if (loaded and status.model is None) or (not loaded and status.state != "ready"):
         headers = {"Retry-After": "1"} if status.state == "loading" else None
-        return _oip_problem(request, 503, "not-ready", "The model is not ready", f"Model {name!r} is {status.state}.",
+        return problem_response(request, 503, "not-ready", "The model is not ready", f"Model {name!r} is {status.state}.",
                             headers, name=name, ready=False)
     return status
 

@@ -64,11 +64,14 @@ def job_view(job: Job) -> JobView:
                    links={"self": base, "results": f"{base}/results.zip"})
 
 
-def _idempotency_key(raw: str | None) -> str | None:
-    """The header is a structured-field string ("..."); bare tokens are accepted too."""
-    if raw is None:
+def _idempotency_key(values: list[str]) -> str | None:
+    """The header is a structured-field string ("..."); bare tokens are accepted too. Sent twice, it names no
+    one job, so it is refused rather than one of the two guessed."""
+    if not values:
         return None
-    key = raw.strip()
+    if len(values) > 1:
+        raise InvalidJob(f"The request has {len(values)} Idempotency-Key headers; send exactly one.")
+    key = values[0].strip()
     if len(key) >= 2 and key[0] == key[-1] == '"':
         key = key[1:-1]
     if not key or len(key) > 255 or not all(32 < ord(c) < 127 for c in key):
@@ -150,7 +153,7 @@ async def create_job(request: Request, options: OptionsDep, jobs: JobsDep, owner
                          description="Same key and payload: the same job; another payload: 422.")] = None,
                      ) -> JSONResponse:
     """Audio parts (and transcripts paired by file stem) with the query options of /v1/gestures."""
-    key = _idempotency_key(idempotency_key)
+    key = _idempotency_key(request.headers.getlist("idempotency-key"))
     await asyncio.to_thread(jobs.check_capacity)  # before the body is read
     parts, form = await _parts(request, jobs.limits.max_items)
     try:

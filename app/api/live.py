@@ -243,6 +243,9 @@ class LiveSession:
                 except TimeoutError:  # every frame went out; a client that stopped reading need not see the close
                     self.stalled = True
                 return
+            elif message.get("type") == "start":
+                raise BadMessage("the session has already started; send audio (binary messages), words or end, "
+                                 "and open a new connection for another session.")
             else:
                 raise BadMessage(f"unknown message type {str(message.get('type'))[:40]!r}; send words or end.")
 

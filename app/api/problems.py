@@ -91,6 +91,9 @@ def problem_response(
 ) -> ProblemResponse:
     request_id = getattr(request.state, "request_id", None) if request is not None else None
     instance = request.url.path if request is not None else None
+    if instance is not None and (instance == "/v2" or instance.startswith("/v2/")):
+        # The Open Inference Protocol's error body is {"error": message}; problem+json may carry members of its own.
+        extra.setdefault("error", detail)
     return ProblemResponse(problem_body(status, code, title, detail, request_id, instance, **extra), status,
                            headers=headers)
 

@@ -95,13 +95,17 @@ def test_oip_version_paths_and_error_bodies(http: httpx.Client) -> None:
     version = http.get("/v1/models/tiny").json()["version"]
     assert http.get(f"/v2/models/tiny/versions/{version}/ready").json() == {"name": "tiny", "ready": True}
     assert http.get(f"/v2/models/tiny/versions/{version}").json() == http.get("/v2/models/tiny").json()
-    for path in ("/v2/models/tiny/versions/9.9.9/ready", "/v2/models/tiny/versions/9.9.9", "/v2/models/nope"):
+    for path in ("/v2/models/tiny/versions/9.9.9/ready", "/v2/models/tiny/versions/9.9.9", "/v2/models/nope",
+                 "/v2/repository/index", "/v2/models/tiny/infer"):  # routes this service does not have
         missing = http.get(path)
         body = missing.json()
         assert missing.status_code == 404 and body["error"] == body["detail"], path
     assert f"served at version {version}, not '9.9.9'" in http.get("/v2/models/tiny/versions/9.9.9").json()["error"]
     broken = http.get("/v2/models/broken/versions/1.0.0/ready").json()
     assert broken["status"] == 503 and broken["error"] == broken["detail"]
+    wrong_method = http.post("/v2/health/ready").json()
+    assert wrong_method["status"] == 405 and wrong_method["error"] == wrong_method["detail"]
+    assert "error" not in http.get("/v1/models/nope").json()  # the member is the v2 protocol's, not the API's
 
 
 def test_metrics_labels_come_from_fixed_sets(http: httpx.Client) -> None:

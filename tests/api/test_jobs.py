@@ -184,6 +184,11 @@ def test_jobs_idempotency_key_three_cases(make_client: AppFactory) -> None:
                    409, "conflict")
     assert_problem(client.post("/v1/jobs", files=job_files(), headers={"Idempotency-Key": "bad key"}),
                    422, "invalid-job")
+    twice = client.post("/v1/jobs", files=job_files(), headers=[("Idempotency-Key", "order-44"),
+                                                                 ("Idempotency-Key", "order-45")])
+    assert_problem(twice, 422, "invalid-job")
+    assert "2 Idempotency-Key headers" in twice.json()["detail"]
+    assert client.get("/v1/jobs").json()["total"] == 1  # neither key made a job
 
 
 def test_jobs_limits(make_client: AppFactory) -> None:

@@ -144,6 +144,12 @@ def test_bad_messages_mid_session_and_limits(make_client) -> None:  # noqa: ANN0
             bad(ws)
             message = ended(ws, code)
             assert message["status"] == status, message
+    with client.websocket_connect("/v1/live?seed=1") as ws:  # a second start says what to do instead
+        ws.send_text(json.dumps(START))
+        assert json.loads(ws.receive_text())["type"] == "header"
+        ws.send_text(json.dumps(START))
+        message = ended(ws, 1003)
+        assert message["status"] == 400 and "already started" in message["detail"]
     with client.websocket_connect("/v1/live?seed=1") as ws:  # words that overlap those of an earlier message
         ws.send_text(json.dumps(START))
         assert json.loads(ws.receive_text())["type"] == "header"

@@ -32,6 +32,7 @@ import numpy as np
 from app.motion.bvh import Motion
 from app.motion.kinematics import FeatureKinematics
 
+SENT_PRECISION = 1e-6  # radians: the angles are sent rounded to 6 decimals (app.encoding.DECIMALS)
 Arm = tuple[str, str, str, str]  # the human's Arm, ForeArm, Hand joints and the robot's side prefix
 
 
@@ -226,7 +227,9 @@ class RobotRetargeter:
         self._columns = {name: k for k, name in enumerate(robot.joints)}
         limits = np.array([robot.limits[j] for j in robot.joints])
         self._lo, self._hi = limits[:, 0], limits[:, 1]
-        self._step = np.array([robot.speeds[j] for j in robot.joints]) * self.dt
+        # The most a joint moves in a frame, less the rounding of the angles sent (two ends of half a unit each),
+        # so the speed between two rounded frames stays inside the limit too.
+        self._step = np.array([robot.speeds[j] for j in robot.joints]) * self.dt - SENT_PRECISION
 
     def push(self, expmaps: np.ndarray) -> np.ndarray:
         """(n, joints, 3) or (n, joints·3) expmap frames → (n, robot joints) angles in radians."""
@@ -331,7 +334,8 @@ class RobotRetargeter:
         if "HeadPitch" in stage and head_yaw is not None:  # NAO's pitch range depends on the head's yaw
             k = list(stage).index("HeadPitch")
             low, high = self.robot.head_pitch_range(np.array([head_yaw]))
-            lo[k], hi[k] = low[0], high[0]
+            # inside by the rounding of pitch and of the yaw that sets the range, so the angles sent hold it too
+            lo[k], hi[k] = low[0] + 2 * SENT_PRECISION, high[0] - 2 * SENT_PRECISION
         started = self._started[cols]
         # The nearest 2π-equivalent of the target, blended towards the last where the pose leaves it open
         # (on a joint's first frame such an angle starts at zero).

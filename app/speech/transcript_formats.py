@@ -31,14 +31,16 @@ def _dicts(items: object, what: str) -> list[dict[str, Any]]:
 def read_json(document: object) -> Read:
     """Dispatch a parsed JSON document to its format by the keys it has.
 
-    A recogniser's result that holds text but not one timed word gets a note that says so: the motion then
-    follows the audio alone, and the client is told why (a hallucination on silence is not refused).
+    A recogniser's result that holds text but not one timed word is refused with how to ask for word times:
+    run on it, the motion would follow the audio alone while the reply named a transcript as used. A result
+    of silence (no text, or only punctuation) holds no words and is read as such.
     """
     fmt, words, notes = _read_json_layout(document)
     text = _spoken_text(document) if not words and not notes else None
     if text:
-        notes = [f'the transcript holds text ("{text[:40]}") but no word with its own times, so none was used; '
-                 f"ask the recogniser for word timestamps{_WORD_TIMES_HINT.get(fmt, '')}"]
+        raise InvalidTranscript(
+            f'The transcript holds text ("{text[:40]}") but no word with its own times; ask the recogniser for word '
+            f"timestamps{_WORD_TIMES_HINT.get(fmt, '')}, or leave the transcript out to run on the audio alone.")
     return fmt, words, notes
 
 
@@ -288,6 +290,10 @@ def _read_gentle(items: list[dict[str, Any]]) -> Read:
             continue
         if word:
             words.append(RawWord(word, seconds(item["start"], f"start of word {i}"), seconds(item["end"], f"end of word {i}"), f"word {i}"))
+    if notes and not words:
+        raise InvalidTranscript(f"Gentle aligned none of the transcript's {len(notes)} words to the audio ({notes[0]}); "
+                                "check that the transcript belongs to this audio, or leave it out to run on the audio "
+                                "alone.")
     return "gentle-json", words, notes
 
 

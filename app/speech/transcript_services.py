@@ -146,6 +146,8 @@ def is_elevenlabs(document: dict[str, Any]) -> bool:
 
 def is_assemblyai(document: dict[str, Any]) -> bool:
     """AssemblyAI: text words without a type (ElevenLabs' have one), times in milliseconds."""
+    if document.get("words") == []:  # nothing recognised: AssemblyAI's own keys tell its result apart
+        return bool({"audio_url", "status", "acoustic_model", "audio_duration"} & set(document))
     words = _text_words(document)
     return words is not None and not all("type" in w for w in words)
 
@@ -198,6 +200,8 @@ def read_elevenlabs(document: dict[str, Any]) -> Read:
 def is_speechmatics(document: dict[str, Any]) -> bool:
     """Speechmatics json-v2: results[] of typed items with start_time / end_time and alternatives[].content."""
     results = document.get("results")
+    if isinstance(results, list) and not results:  # nothing recognised: the envelope tells the format apart
+        return isinstance(document.get("job"), dict) and "format" in document
     return (isinstance(results, list) and bool(results) and all(isinstance(r, dict) for r in results)
             and all("type" in r and "start_time" in r for r in results))
 

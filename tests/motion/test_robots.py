@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from app.encoding import DECIMALS
 from app.motion.bvh import Motion
 from app.motion.features import motion_features
 from app.motion.joints import UPPER_BODY_JOINTS as J
@@ -171,6 +172,7 @@ def test_limits_and_speed_limits_hold_on_random_motion(robot: Robot, fps: int) -
     swings = np.sin(2 * np.pi * rng.uniform(0.2, 3.0, 3 * len(J)) * t + rng.uniform(0, 6, 3 * len(J))) * 2.5
     angles = RobotRetargeter(robot, _template(), J, fps).push(np.concatenate([jumps, swings]))
     _check_limits(robot, angles, fps)
+    _check_limits(robot, np.round(angles, DECIMALS), fps)  # as sent: rounding must not push a speed over its limit
     assert np.ptp(angles, axis=0).min() > 0.01  # every joint moved
 
 

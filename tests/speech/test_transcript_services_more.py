@@ -266,12 +266,30 @@ def test_text_words_with_fractional_times_are_seconds_not_assemblyai_millisecond
     {"id": "x", "status": "completed", "text": "hello world", "words": []},  # AssemblyAI
     {"text": " hello world", "segments": [{"start": 0, "end": 1, "text": " hello world", "words": []}]},  # Whisper
 ])
-def test_a_result_with_text_but_no_timed_word_says_so(doc: dict) -> None:
-    transcript = parse_transcript(json.dumps(doc), duration=2.0)
-    assert transcript.words == ()
-    hint = " (Whisper: word_timestamps=True)" if transcript.format == "whisper-json" else ""
-    assert transcript.skipped == ('the transcript holds text ("hello world") but no word with its own times, so none '
-                                  f"was used; ask the recogniser for word timestamps{hint}",)
+def test_a_result_with_text_but_no_timed_word_is_refused_with_how_to_get_them(doc: dict) -> None:
+    """Read as no words, the reply would name the transcript as used while the motion followed the audio alone."""
+    with pytest.raises(InvalidTranscript) as refused:
+        parse_transcript(json.dumps(doc), duration=2.0)
+    assert refused.value.detail.startswith('The transcript holds text ("hello world") but no word with its own times; '
+                                           "ask the recogniser for word timestamps")
+    assert "leave the transcript out" in refused.value.detail
+    assert ("word_timestamps=True" in refused.value.detail) == ("segments" in doc)
+
+
+def test_gentle_with_no_word_aligned_is_refused() -> None:
+    doc = {"transcript": "hello world", "words": [
+        {"case": "not-found-in-audio", "word": w, "startOffset": 0, "endOffset": 5} for w in ("hello", "world")]}
+    with pytest.raises(InvalidTranscript, match=r"Gentle aligned none of the transcript's 2 words .*belongs to this audio"):
+        parse_transcript(json.dumps(doc), duration=2.0)
+    doc["words"][1] |= {"case": "success", "start": 0.5, "end": 0.9}  # one aligned word is a transcript
+    assert [w.word for w in parse_transcript(json.dumps(doc), duration=2.0).words] == ["world"]
+
+
+def test_empty_results_are_named_by_their_envelope() -> None:
+    assembly = {"id": "x", "status": "completed", "audio_url": "https://x/a.wav", "text": "", "words": []}
+    speechmatics = {"format": "2.9", "job": {"id": "x"}, "metadata": {}, "results": []}
+    assert parse_transcript(json.dumps(assembly), duration=2.0).format == "assemblyai-json"
+    assert parse_transcript(json.dumps(speechmatics), duration=2.0).format == "speechmatics-json"
 
 
 def test_silence_transcribed_as_silence_is_no_words_and_no_note() -> None:

@@ -6,6 +6,9 @@ clients can branch on it; the message is written for the user and says what to c
 
 from __future__ import annotations
 
+import errno
+import sqlite3
+
 
 def shortened(text: str, limit: int = 40) -> str:
     """A client's text as a message echoes it, cut short: a 60-KB name or a 400-digit number need not come back."""
@@ -147,6 +150,29 @@ class JobsUnavailable(GestureError):
     status = 503
     code = "jobs-unavailable"
     title = "Batch jobs are not available"
+
+
+class StorageFull(JobsUnavailable):
+    """The data directory's disk is full: nothing more can be stored until space is freed."""
+
+    code = "storage-full"
+    title = "The service's storage is full"
+
+
+STORAGE_RETRY_SECONDS = 30
+_FULL_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT})
+
+
+def storage_full(exc: BaseException) -> StorageFull | None:
+    """The client's error for a write that failed because the disk is full (a file, or SQLite's), else None."""
+    full = (isinstance(exc, OSError) and exc.errno in _FULL_ERRNOS) or (
+        isinstance(exc, sqlite3.OperationalError) and getattr(exc, "sqlite_errorcode", None) == sqlite3.SQLITE_FULL)
+    if not full:
+        return None
+    return StorageFull("The service's data directory (GESTURE_DATA_DIR) is full, so nothing can be stored; retry "
+                       f"after {STORAGE_RETRY_SECONDS} s, delete finished jobs you no longer need, or ask the operator "
+                       "to free space (GESTURE_JOB_RETENTION_SECONDS keeps jobs for less time).",
+                       retry_after=STORAGE_RETRY_SECONDS)
 
 
 class InvalidOptions(GestureError):

@@ -21,7 +21,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from app.api.logs import request_id_var, trace_id_var
 from app.api.metrics import Metrics
 from app.api.problems import HTTP_TITLES, BodyStalled, BodyTooLarge, problem_body
-from app.errors import OverLimit, ServiceBusy, shortened
+from app.errors import STORAGE_RETRY_SECONDS, OverLimit, ServiceBusy, shortened, storage_full
 from app.pool import InferencePool
 
 log = logging.getLogger("app.access")
@@ -82,7 +82,14 @@ class RequestContextMiddleware:
             await self.app(scope, receive, send_wrapper)
         except ClientDisconnect:  # the client hung up during its upload: its doing, not ours (nginx's 499)
             status = 499
-        except Exception:
+        except Exception as exc:
+            full = storage_full(exc)
+            if full is not None and not started:  # the disk, not a bug: a 503 to retry and one log line
+                log.warning("storage full", extra={"path": scope.get("path"), "error": str(exc)[:200]})
+                await _send_problem(send, full.status, full.code, full.title, full.detail, request_id,
+                                    instance=scope.get("path"), headers=[(b"retry-after", str(STORAGE_RETRY_SECONDS).encode())])
+                status = full.status
+                return
             log.exception("unhandled error", extra={"path": scope.get("path")})
             if not started:
                 await _send_problem(send, 500, "internal-error", "Internal error",

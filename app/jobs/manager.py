@@ -161,8 +161,11 @@ class JobManager:
         """503 before the upload is read when the queue already holds the most jobs allowed."""
         active = sum(row.status in ACTIVE for row in self.store.index())
         if active >= self.limits.max_active_jobs:
-            raise ServiceBusy(f"{active} jobs are queued or running, the most this service holds; retry after "
-                              f"{self.limits.retry_after} s.", retry_after=self.limits.retry_after)
+            raise self._busy(active)
+
+    def _busy(self, active: int) -> ServiceBusy:
+        return ServiceBusy(f"{active} jobs are queued or running, the most this service holds; retry after "
+                           f"{self.limits.retry_after} s.", retry_after=self.limits.retry_after)
 
     def accept(self, owner: str, options: GestureOptions, parts: list[Part],
                idempotency_key: str | None = None) -> tuple[Job, bool]:
@@ -234,10 +237,13 @@ class JobManager:
         folder.parent.mkdir(parents=True, exist_ok=True)
         staging.rename(folder)
         try:
-            self.store.insert(job)
+            inserted = self.store.insert(job, max_active=self.limits.max_active_jobs)
         except BaseException:
             self.files.remove(job.id)
             raise
+        if not inserted:  # other submissions filled the queue while this one was read
+            self.files.remove(job.id)
+            raise self._busy(self.limits.max_active_jobs)
         # The job exists from here on: a failure below must not turn into an error (a retry would make a
         # second job). An item that was not enqueued is enqueued by the reaper; an unbound key is retried.
         try:

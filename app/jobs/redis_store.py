@@ -11,7 +11,7 @@ from typing import Any, TypeVar
 import redis
 
 from app.errors import JobsUnavailable
-from app.jobs.models import Job
+from app.jobs.models import ACTIVE, Job
 from app.jobs.store import IndexRow, KeyRecord
 
 T = TypeVar("T")
@@ -63,11 +63,23 @@ class RedisJobStore:
         return json.dumps({"owner": job.owner, "status": job.status, "created": job.created,
                            "finished": job.finished})
 
-    def insert(self, job: Job) -> None:
+    def insert(self, job: Job, max_active: int | None = None) -> bool:
         with self.redis.pipeline() as pipe:
-            pipe.set(self._doc(job.id), json.dumps(job.to_dict()), nx=True)
-            pipe.hset(self._index, job.id, self._index_row(job))
-            pipe.execute()
+            while True:
+                try:
+                    if max_active is not None:  # the count holds until EXEC: any change to the index retries
+                        pipe.watch(self._index)
+                        rows = pipe.hvals(self._index)
+                        if sum(json.loads(row)["status"] in ACTIVE for row in rows) >= max_active:
+                            pipe.unwatch()
+                            return False
+                        pipe.multi()
+                    pipe.set(self._doc(job.id), json.dumps(job.to_dict()), nx=True)
+                    pipe.hset(self._index, job.id, self._index_row(job))
+                    pipe.execute()
+                    return True
+                except redis.WatchError:  # another replica added or changed a job first: count again
+                    continue
 
     def get(self, job_id: str) -> Job | None:
         raw = self.redis.get(self._doc(job_id))

@@ -18,7 +18,7 @@ import uuid
 from collections.abc import Callable
 from dataclasses import replace
 
-from app.errors import Cancelled, GestureError, JobsUnavailable
+from app.errors import Cancelled, GestureError, JobsUnavailable, storage_full
 from app.jobs.files import RESULT_SUFFIX
 from app.jobs.manager import JobManager
 from app.jobs.models import TERMINAL, Item, Job
@@ -103,7 +103,14 @@ class JobRunner:
             self._finish(job_id, name, "failed", error={"status": exc.status, "code": exc.code, "title": exc.title,
                                                          "detail": exc.detail})
             return
-        except Exception as exc:  # a bug: the item fails with a reason, the worker lives on
+        except Exception as exc:  # a bug (or a full disk): the item fails with a reason, the worker lives on
+            if (full := storage_full(exc)) is not None:
+                log.warning("job item failed: storage full", extra={"job": job_id, "item": name, "error": str(exc)[:200]})
+                self._finish(job_id, name, "failed", error={
+                    "status": full.status, "code": full.code, "title": full.title,
+                    "detail": "The item's result could not be stored: the service's data directory is full. Submit "
+                              "the item again once space is freed."})
+                return
             log.exception("job item failed", extra={"job": job_id, "item": name, "worker": self._me()})
             self._finish(job_id, name, "failed", error={"status": 500, "code": "internal-error",
                                                          "title": "Internal error",

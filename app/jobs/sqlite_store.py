@@ -10,7 +10,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TypeVar
 
-from app.jobs.models import Job
+from app.jobs.models import ACTIVE, Job
 from app.jobs.store import IndexRow, KeyRecord
 
 T = TypeVar("T")
@@ -64,9 +64,15 @@ class SqliteJobStore:
     def _row(job: Job) -> tuple[str, str, str, float, float | None, str]:
         return (job.id, job.owner, job.status, job.created, job.finished, json.dumps(job.to_dict()))
 
-    def insert(self, job: Job) -> None:
+    def insert(self, job: Job, max_active: int | None = None) -> bool:
         with self._write() as db:
+            if max_active is not None:
+                marks = ", ".join("?" * len(ACTIVE))
+                (active,) = db.execute(f"select count(*) from jobs where status in ({marks})", sorted(ACTIVE)).fetchone()
+                if active >= max_active:
+                    return False
             db.execute("insert into jobs values (?, ?, ?, ?, ?, ?)", self._row(job))
+        return True
 
     def get(self, job_id: str) -> Job | None:
         row = self._db().execute("select doc from jobs where id = ?", (job_id,)).fetchone()

@@ -38,8 +38,9 @@ class KeyRecord:
 
 
 class JobStore(Protocol):
-    def insert(self, job: Job) -> None:
-        """Add a new job (its id is fresh)."""
+    def insert(self, job: Job, max_active: int | None = None) -> bool:
+        """Add a new job (its id is fresh); False, and nothing added, when ``max_active`` jobs are already
+        queued or running (counted and added as one atomic step, so parallel submissions cannot pass it)."""
 
     def get(self, job_id: str) -> Job | None: ...
 

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import httpx
+import pytest
 
 from app.settings import Settings
 from tests.api.conftest import REPO, SERVER_ENV, Server, speech_wav
@@ -109,3 +110,53 @@ def test_a_corrupt_or_missing_store_is_not_ready_and_does_not_crash(tmp_path: Pa
             [failed] = [r for r in records if r.get("message") == "bundle not served"]
             assert failed["bundle"] == "only" and "pose_decoder.onnx" in failed["error"]
         assert any(r.get("message") == "readiness" and r.get("ready") is False for r in records)
+
+
+def _disk_full(*_: object) -> None:
+    """A write as it fails on a full disk: the kernel's own ENOSPC, from /dev/full."""
+    with open("/dev/full", "wb") as full:
+        full.write(b"x")
+        full.flush()
+
+
+def test_a_full_disk_is_a_503_to_retry_and_fails_items_with_that_reason(make_client, monkeypatch) -> None:  # noqa: ANN001
+    from app.jobs import manager as job_manager
+    from tests.api.test_jobs import job_files, wait_for
+
+    client = make_client(job_workers=1)
+    with monkeypatch.context() as patch:  # the upload cannot be copied into the data directory
+        patch.setattr(job_manager, "_copy", _disk_full)
+        refused = client.post("/v1/jobs", files=job_files())
+    body = assert_problem(refused, 503, "storage-full")
+    assert refused.headers["Retry-After"] == "30" and "GESTURE_DATA_DIR" in body["detail"]
+    assert client.get("/v1/jobs").json()["total"] == 0  # nothing half-stored
+    runtime = client.app.state.runtime
+    with monkeypatch.context() as patch:  # accepted, but the results find the disk full
+        patch.setattr(runtime.jobs.files, "write_atomic", _disk_full)
+        job = wait_for(client, client.post("/v1/jobs", files=job_files()).json()["id"])
+    assert job["status"] == "failed"
+    for item in job["items"]:
+        assert item["error"]["code"] == "storage-full" and "data directory is full" in item["error"]["detail"]
+    assert client.post("/v1/gestures", files={"audio": ("s.wav", speech_wav(1.0))}).status_code == 200
+
+
+def test_storage_full_knows_a_full_file_system_and_a_full_database(tmp_path: Path) -> None:
+    import errno
+    import sqlite3
+
+    from app.errors import storage_full
+
+    with pytest.raises(OSError) as raised:
+        _disk_full()
+    assert raised.value.errno == errno.ENOSPC and storage_full(raised.value) is not None
+    db = sqlite3.connect(tmp_path / "small.sqlite3")
+    db.execute("PRAGMA max_page_count = 2")  # SQLite's own "database or disk is full", as on a full disk
+    db.execute("CREATE TABLE t (blob BLOB)")
+    try:
+        db.execute("INSERT INTO t VALUES (?)", (b"x" * 100_000,))
+    except sqlite3.OperationalError as exc:
+        assert storage_full(exc) is not None
+    else:
+        raise AssertionError("SQLite took 100 KB into 2 pages")
+    assert storage_full(OSError(errno.EACCES, "Permission denied")) is None
+    assert storage_full(sqlite3.OperationalError("no such table: jobs")) is None

@@ -52,6 +52,24 @@ def test_store_updates_are_atomic_under_contention(store: JobStore) -> None:
     assert store.get("a" * 32).items[0].attempts == 200  # type: ignore[union-attr]
 
 
+def test_store_insert_keeps_to_the_active_limit_under_contention(store: JobStore) -> None:
+    """Twenty submissions at once against a limit of three: three are added, whatever the interleaving;
+    finished jobs do not count."""
+    done = _job("f" * 32)
+    for item in done.items:
+        item.status = "succeeded"
+    assert store.insert(done, max_active=1)
+    results: list[bool] = []
+    threads = [threading.Thread(target=lambda n=n: results.append(store.insert(_job(f"{n:032d}"), max_active=3)))
+               for n in range(20)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert results.count(True) == 3 and len(store.index()) == 4
+    assert store.insert(_job("e" * 32))  # no limit given: added
+
+
 def test_store_index_is_newest_first_and_delete_removes(store: JobStore) -> None:
     store.insert(_job("1" * 32, created=1.0))
     store.insert(_job("2" * 32, created=3.0, owner="k"))

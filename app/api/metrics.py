@@ -19,6 +19,7 @@ from prometheus_client import (
 )
 
 from app.api.deps import Runtime, RuntimeDep
+from app.errors import JobsUnavailable
 
 # Seconds: from a health check (~1 ms) to a long utterance streamed at 60 FPS (~tens of seconds).
 LATENCY_BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 120.0)
@@ -83,5 +84,7 @@ def _observe_jobs(runtime: Runtime) -> None:
         for state, count in runtime.jobs.counts().items():
             runtime.metrics.jobs.labels(state).set(count)
         runtime.metrics.job_queue_depth.set(runtime.jobs.queue.pending())
-    except Exception:  # the store is down: the rest of the metrics still answer
+    except JobsUnavailable as exc:  # the store is down (said once per scrape, not with a traceback)
+        logging.getLogger("app.api").warning("job metrics unavailable", extra={"error": exc.detail[:200]})
+    except Exception:  # a bug: the rest of the metrics still answer
         logging.getLogger("app.api").warning("job metrics unavailable", exc_info=True)

@@ -7,6 +7,7 @@ lease ran out.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from pathlib import Path
 
@@ -14,9 +15,11 @@ import redis
 from huey import RedisHuey, SqliteHuey
 from huey.api import Huey
 
+from app.errors import JobsUnavailable
 from app.jobs.redis_store import REDIS_TIMEOUTS, reported_when_down
 
 QUEUE_NAME = "gesture-items"
+log = logging.getLogger("app.jobs")
 
 
 class ItemQueue:
@@ -37,7 +40,11 @@ class ItemQueue:
     def _dispatch(self, job_id: str, item: str) -> None:
         if self.handler is None:
             raise RuntimeError("this process runs no job workers")
-        self.handler(job_id, item)
+        try:
+            self.handler(job_id, item)
+        except JobsUnavailable as exc:  # the store went away mid-item: its lease runs out and the reaper retries it
+            log.warning("job item left to the reaper: the job store is unavailable",
+                        extra={"job": job_id, "item": item, "error": exc.detail[:200]})
 
     @reported_when_down
     def put(self, job_id: str, item: str) -> None:

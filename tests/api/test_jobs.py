@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import logging
 import shutil
 import time
 import zipfile
@@ -334,13 +335,18 @@ def test_item_names_equal_but_for_case_are_refused(http: httpx.Client, pair: tup
     assert "differ only in case" in assert_problem(http.post("/v1/jobs", files=files), 422, "invalid-job")["detail"]
 
 
-def test_an_unreachable_job_store_is_a_503_that_names_it(make_client: AppFactory) -> None:
+def test_an_unreachable_job_store_is_a_503_that_names_it(make_client: AppFactory,
+                                                          caplog: pytest.LogCaptureFixture) -> None:
     client = make_client(jobs_url="redis://127.0.0.1:1/0", job_workers=0)  # nothing listens on port 1
     for response in (client.get("/v1/jobs"), client.post("/v1/jobs", files=job_files(("a",))),
                      client.get("/v1/jobs/" + "0" * 32)):
         body = assert_problem(response, 503, "jobs-unavailable")
         assert "GESTURE_JOBS_URL" in body["detail"] and response.headers["Retry-After"] == "5"
     assert client.post("/v1/gestures", files={"audio": ("a.wav", speech_wav(1.0))}).status_code == 200  # serves on
+    with caplog.at_level(logging.WARNING):
+        assert client.get("/metrics").status_code == 200  # every scrape says so in a line, not a traceback
+    said = [r for r in caplog.records if r.getMessage() == "job metrics unavailable"]
+    assert said and all(r.exc_info is None for r in said)
 
 
 def test_a_job_store_that_never_answers_is_a_503_within_seconds(make_client: AppFactory) -> None:

@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import pytest
 
+from app.errors import JobsUnavailable
 from app.jobs.manager import JobManager
 from app.jobs.models import Job
 from app.jobs.runner import MAX_ATTEMPTS, JobRunner
@@ -81,6 +82,31 @@ def test_reaper_requeues_an_item_whose_message_was_lost(manager: JobManager, run
     assert manager.queue.pending() == 0  # young job: its message may still be on the way
     runner.reap(now=time.time() + 2 * runner.lease)
     assert manager.queue.pending() == 1
+
+
+def test_a_store_lost_as_an_item_finishes_leaves_it_to_the_reaper(manager: JobManager, runner: JobRunner,
+                                                                  caplog: pytest.LogCaptureFixture,
+                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """Redis gone between writing the result and recording it: a warning line, no traceback, and the item
+    runs again once the store is back and its lease has run out."""
+    job, _ = _submit(manager, names=("a",))
+    update, result = manager.store.update, manager.files.result(job.id, "a.json")
+
+    def store_gone_once_the_result_is_written(job_id: str, change):  # noqa: ANN001, ANN202
+        if result.exists():
+            raise JobsUnavailable("The job store (Redis, GESTURE_JOBS_URL) cannot be reached.")
+        return update(job_id, change)
+
+    with monkeypatch.context() as patch, caplog.at_level(logging.WARNING):
+        patch.setattr(manager.store, "update", store_gone_once_the_result_is_written)
+        _drain(manager)
+    assert "left to the reaper" in caplog.text and not any(r.exc_info for r in caplog.records)
+    assert manager.get("", job.id).items[0].status == "running"
+    manager.store.update(job.id, lambda j: setattr(j.items[0], "lease_until", time.time() - 1))
+    runner.reap()
+    _drain(manager)
+    item = manager.get("", job.id).items[0]
+    assert (item.status, item.attempts) == ("succeeded", 2)
 
 
 def test_an_item_that_keeps_killing_its_worker_fails(manager: JobManager, runner: JobRunner) -> None:

@@ -11,6 +11,7 @@ import asyncio
 import hmac
 import json
 import logging
+import re
 import secrets
 import time
 from typing import Any, get_args
@@ -37,6 +38,8 @@ START_TIMEOUT_SECONDS = 10.0
 GIVE_WAY_SECONDS = 1.0  # a starting connection that sent nothing for this long gives way when the places are full
 FAIL_TIMEOUT_SECONDS = 2.0  # to say why a session ends, to a client that may not be reading
 DRAIN_SECONDS = 0.1  # what a client sends just before an error is read, so the close does not lose the error
+# A JSON message sent in a binary frame (audio starting with these bytes is vanishingly unlikely).
+CONTROL_AS_BINARY = re.compile(rb'\s*\{\s*"type"\s*:')
 FOREVER = 10**9  # FrameEncoder's frame count while the utterance's length is unknown
 
 
@@ -193,6 +196,9 @@ class LiveSession:
         check_origin(self.ws.headers, self.settings.cors_origins)
         options = options_from_query(self.ws.query_params)
         start = await self.start_message()
+        if isinstance(start, bytes):
+            raise BadMessage('the first message is a text message (JSON), not binary: send {"type": "start", '
+                             '"sample_rate", "channels", "encoding"} as text, then the audio as binary messages.')
         if not isinstance(start, dict) or start.get("type") != "start":
             raise BadMessage('the first message is {"type": "start", "sample_rate", "channels", "encoding"}.')
         self.authenticate(start.get("api_key"))
@@ -224,6 +230,8 @@ class LiveSession:
                            f"{self.settings.body_timeout_seconds:g} s (GESTURE_BODY_TIMEOUT_SECONDS); send the audio as "
                            "it is spoken, and end the session between utterances.")
             if isinstance(message, bytes):
+                if CONTROL_AS_BINARY.match(message):  # {"type": "end"} sent as binary would play as 15 bytes of audio
+                    raise BadMessage("a binary message holds audio samples; send words and end as text messages.")
                 self.received += len(message)
                 if self.received > self.settings.max_upload_bytes:
                     raise OverLimit(f"The session sent over {self.settings.max_upload_bytes} bytes of audio "

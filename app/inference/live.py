@@ -43,6 +43,9 @@ class LiveGenerator:
         sample_rate, channels = _whole(sample_rate), _whole(channels)  # 16000.0: what Python's and JS audio APIs give
         if not isinstance(encoding, str) or encoding not in ENCODINGS:
             raise InvalidAudio(f"encoding {shortened(repr(encoding))} is not supported; send one of {sorted(ENCODINGS)}.")
+        if sample_rate is None:
+            raise InvalidAudio(f'the start message has no "sample_rate"; send the audio\'s samples a second, '
+                               f"{MIN_SAMPLE_RATE} to {MAX_SAMPLE_RATE}.")
         if not (type(sample_rate) is int and MIN_SAMPLE_RATE <= sample_rate <= MAX_SAMPLE_RATE):
             raise InvalidAudio(f"sample_rate {shortened(repr(sample_rate))} is not supported; send {MIN_SAMPLE_RATE} to "
                                f"{MAX_SAMPLE_RATE} Hz.")

@@ -110,13 +110,19 @@ def ended(ws, expect_code: int) -> dict:  # noqa: ANN001
     (json.dumps(START | {"channels": 0}), 1003, 422),
     (json.dumps(START | {"encoding": ["pcm_s16le"]}), 1003, 422),  # not a TypeError and a 1011
     (json.dumps(START | {"encoding": {"a": 1}}), 1003, 422),
+    (json.dumps({k: v for k, v in START.items() if k != "sample_rate"}), 1003, 422),
+    (json.dumps(START).encode(), 1003, 400),  # the start as a binary message
 ])
 def test_bad_start_messages_end_the_session_clearly(make_client, first: str, code: int, status: int) -> None:  # noqa: ANN001
     client: TestClient = make_client()
     with client.websocket_connect("/v1/live") as ws:
-        ws.send_text(first)
+        ws.send_bytes(first) if isinstance(first, bytes) else ws.send_text(first)
         message = ended(ws, code)
     assert message["type"] == "error" and message["status"] == status and message["detail"]
+    if isinstance(first, bytes):
+        assert "text message (JSON), not binary" in message["detail"]
+    elif first.startswith('{"type": "start"') and "sample_rate" not in first:
+        assert 'has no "sample_rate"' in message["detail"]
     assert client.get("/health/live").status_code == 200  # and the service keeps serving
 
 
@@ -131,6 +137,7 @@ def test_bad_messages_mid_session_and_limits(make_client) -> None:  # noqa: ANN0
         (lambda ws: ws.send_bytes(np.zeros(17000, "<i2").tobytes()), 1008, 413),  # over 1 s of audio
         (lambda ws: [ws.send_bytes(np.zeros(4000, "<f4").tobytes()) for _ in range(2)], 1008, 413),  # over the bytes
         (lambda ws: ws.send_text(json.dumps({"type": "pause"})), 1003, 400),
+        (lambda ws: ws.send_bytes(b'{"type": "end"}'), 1003, 400),  # not 15 bytes of audio, then an idle timeout
         (lambda ws: ws.send_text('{"type": "words", "words": [{"word": "a", "start": 0, "end": 1%s}]}' % ("0" * 400)),
          1003, 422),  # a time of 400 digits: not an OverflowError
         (lambda ws: ws.send_text('{"type": "words", "words": ' + "[" * 50_000 + "]" * 50_000 + "}"), 1003, 400),

@@ -83,11 +83,12 @@ MAX_SECONDS = 1e7  # about 116 days: any time past it is a mistake, not a record
 MAX_WORD_CHARS = 100
 
 
-def seconds(value: object, what: str, scale: float = 1.0) -> float:
+def seconds(value: object, what: str, per_second: float = 1.0) -> float:
     """A client's time as finite seconds: the one door every transcript number comes in by.
 
     Takes a number, a numeric string ("0.4", "0.400s") or a protobuf Duration ({"seconds", "nanos"}),
-    times ``scale`` (1e-3 for milliseconds). A 400-digit integer, NaN or Infinity is a 422, never an
+    in units of which ``per_second`` make a second (1000 for milliseconds; divided, not multiplied by 1e-3,
+    so 1300 ms is 1.3 s and not 1.3000000000000003). A 400-digit integer, NaN or Infinity is a 422, never an
     OverflowError.
     """
     if isinstance(value, bool):
@@ -112,7 +113,7 @@ def seconds(value: object, what: str, scale: float = 1.0) -> float:
     except OverflowError as exc:  # float(10**400)
         raise InvalidTranscript(f"{what} is {shortened(str(value))}, which is not a time within a recording; "
                                 "give it in seconds.") from exc
-    number *= scale
+    number /= per_second
     if not math.isfinite(number) or abs(number) > MAX_SECONDS:
         raise InvalidTranscript(f"{what} is {shortened(str(value))}, which is not a time within a recording; "
                                 "give it in seconds.")

@@ -159,14 +159,14 @@ def read_assemblyai(document: dict[str, Any]) -> Read:
     """
     items = _text_words(document) or []
     fractional = any(_fractional(item.get(key)) for item in items for key in ("start", "end"))
-    scale = 1.0 if fractional else 1e-3
+    per_second = 1.0 if fractional else 1000.0
     words: list[RawWord] = []
     for w, item in enumerate(items):
         text = str(item.get("text", "")).strip()
         where = f"word {w}"
         if text:
-            words.append(RawWord(text, seconds(item.get("start"), f"start of {where}", scale),
-                                 seconds(item.get("end"), f"end of {where}", scale), where))
+            words.append(RawWord(text, seconds(item.get("start"), f"start of {where}", per_second),
+                                 seconds(item.get("end"), f"end of {where}", per_second), where))
     if fractional:
         return "words-json", words, ["the word times have fractions, so they were read as seconds (AssemblyAI's "
                                      "whole numbers are read as milliseconds)"]
@@ -265,9 +265,9 @@ def read_azure_fast(document: dict[str, Any]) -> Read:
         for w, item in enumerate(_list(phrase.get("words", []), f'"words" of phrase {p}')):
             text, where = str(item.get("text", "")).strip(), f"phrase {p} word {w}"
             if text:
-                start = seconds(item.get("offsetMilliseconds"), f"offsetMilliseconds of {where}", 1e-3)
-                words.append(RawWord(text, start, start + seconds(item.get("durationMilliseconds"),
-                                                                  f"durationMilliseconds of {where}", 1e-3), where))
+                start = seconds(item.get("offsetMilliseconds"), f"offsetMilliseconds of {where}", 1000.0)
+                length = seconds(item.get("durationMilliseconds"), f"durationMilliseconds of {where}", 1000.0)
+                words.append(RawWord(text, start, round(start + length, 3), where))  # whole ms, without float noise
     words, notes = most_words(by_channel)
     if not words and any(str(p.get("text", "")).strip() for p in phrases):
         raise InvalidTranscript('The Azure fast transcription has no word times; ask for them ("wordLevelTimestampsEnabled").')
@@ -292,12 +292,12 @@ def read_whisper_cpp(document: dict[str, Any]) -> Read:
                                     "with --max-len 1 --split-on-word (-ml 1 -sow) so each segment is one word.")
         if not isinstance(offsets, dict):
             raise InvalidTranscript(f'"offsets" of {where} must be {{"from": ms, "to": ms}}; send the file unchanged.')
-        words.append(RawWord(text, seconds(offsets.get("from"), f"offsets.from of {where}", 1e-3),
-                             seconds(offsets.get("to"), f"offsets.to of {where}", 1e-3), where))
+        words.append(RawWord(text, seconds(offsets.get("from"), f"offsets.from of {where}", 1000.0),
+                             seconds(offsets.get("to"), f"offsets.to of {where}", 1000.0), where))
     return "whisper-cpp-json", words, []
 
 
-TICK = 1e-7  # Azure times are in ticks of 100 ns
+TICKS_PER_SECOND = 10_000_000  # Azure times are in ticks of 100 ns
 
 
 def is_azure(document: dict[str, Any]) -> bool:
@@ -332,6 +332,7 @@ def read_azure(document: dict[str, Any]) -> Read:
             if offset is None or duration is None:
                 notes.append(f'"{text}" ({where}) has no times and was skipped')
                 continue
-            start = seconds(offset, f"offset of {where}", TICK)
-            words.append(RawWord(text, start, start + seconds(duration, f"duration of {where}", TICK), where))
+            start = seconds(offset, f"offset of {where}", TICKS_PER_SECOND)
+            length = seconds(duration, f"duration of {where}", TICKS_PER_SECOND)
+            words.append(RawWord(text, start, round(start + length, 7), where))  # whole ticks, without float noise
     return "azure-speech-json", *most_words(by_channel)

@@ -31,6 +31,20 @@ def test_azure_batch_transcription_reads_the_best_words_in_ticks() -> None:
     assert transcript.format == "azure-speech-json" and spans(transcript) == EXPECTED
 
 
+def test_ticks_and_milliseconds_become_the_seconds_they_are_without_float_noise() -> None:
+    """1,000,000 ticks is 0.1 s, not 0.09999999999999999 (ticks times 1e-7): the times a client reads back."""
+    ticks = {"recognizedPhrases": [{"channel": 0, "nBest": [{"words": [
+        {"word": w, "offsetInTicks": a, "durationInTicks": b - a}
+        for w, a, b in (("hello", 1_000_000, 4_000_000), ("world", 4_100_000, 7_300_000))]}]}]}
+    words = parse_transcript(json.dumps(ticks), duration=2.0).words
+    assert [(w.start, w.end) for w in words] == [(0.1, 0.4), (0.41, 0.73)]
+    fast = {"combinedPhrases": [{"text": "hello world"}], "phrases": [{"channel": 0, "words": [
+        {"text": "hello", "offsetMilliseconds": 100, "durationMilliseconds": 300},
+        {"text": "world", "offsetMilliseconds": 410, "durationMilliseconds": 320}]}]}
+    words = parse_transcript(json.dumps(fast), duration=2.0).words
+    assert [(w.start, w.end) for w in words] == [(0.1, 0.4), (0.41, 0.73)]
+
+
 def test_azure_sdk_results_read_nbest_words_and_say_when_times_are_missing() -> None:
     def result(words: list[tuple[str, float, float]]) -> dict[str, object]:
         return {"Id": "x", "RecognitionStatus": "Success", "Offset": 1e6, "Duration": 1e7, "DisplayText": "Hi.",

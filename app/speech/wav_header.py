@@ -199,6 +199,14 @@ def normalise_wav(blob: bytes, *, canonical: bool = False) -> bytes:
                     "damaged; re-export the file, e.g. `ffmpeg -i in.wav -c:a pcm_s16le out.wav`.",
                     reason="unreadable-header",
                 )
+            if fmt is not None:  # a second description of the samples: which one holds is anyone's guess
+                if blob[fmt.start : fmt.start + fmt.size] != blob[body : body + size]:
+                    raise InvalidAudio(
+                        "The WAV holds two 'fmt ' chunks that describe the samples differently, so its rate and "
+                        "length are unknown; re-export the file, e.g. `ffmpeg -i in.wav -c:a pcm_s16le out.wav`.",
+                        reason="unreadable-header",
+                    )
+                rewrite = True  # the same twice: libsndfile would read the second; keep one
             fmt = _Span(body, size)
             tag = _codec_tag(blob, fmt, endian)
             (bits,) = struct.unpack_from(endian + "H", blob, body + 14) if size >= 16 else (8,)
@@ -228,6 +236,18 @@ def normalise_wav(blob: bytes, *, canonical: bool = False) -> bytes:
                         raise _truncated_header(blob)
                     data, streamed = _Span(body, present), True
                     break
+            if data is not None and data.size and size:  # libsndfile reads only the last: the rest would be lost
+                raise InvalidAudio(
+                    "The WAV holds two 'data' chunks of samples; a WAV has one, and only part of the audio would be "
+                    "read. Re-export the file, e.g. `ffmpeg -i in.wav -c:a pcm_s16le out.wav`.",
+                    reason="unreadable-header",
+                )
+            if data is not None:
+                rewrite = True  # an empty 'data' beside the one with the samples: keep that one
+                if not size:
+                    offset = body + size + (size & 1)
+                    previous_odd = False
+                    continue
             data = _Span(body, size)
             if fmt is None:
                 rewrite = True  # 'data' before 'fmt ' (rare writers): libsndfile gives up, so reorder

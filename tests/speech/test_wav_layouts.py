@@ -42,6 +42,8 @@ LAYOUTS = {
     "odd chunk with pad byte": riff(FMT + chunk(b"junk", b"abc") + chunk(b"data", PCM)),
     "odd chunk without pad byte": riff(FMT + chunk(b"junk", b"abc", pad=False) + chunk(b"data", PCM)),
     "data before fmt": riff(chunk(b"data", PCM) + FMT),
+    "fmt written twice, the same": riff(FMT + FMT + chunk(b"data", PCM)),
+    "an empty data chunk before the samples": riff(FMT + chunk(b"data", b"") + chunk(b"data", PCM)),
     "junk after the last chunk": riff(FMT + chunk(b"data", PCM)) + b"\x00\x01garbage",
     "ffmpeg to a pipe (0xFFFFFFFF)": streamed(0xFFFFFFFF, 0xFFFFFFFF),
     "sox / arecord to a pipe (0x7FFFF000)": streamed(0x7FFFF000, 0x7FFFF024),
@@ -179,3 +181,13 @@ def test_headers_that_contradict_their_samples_say_so() -> None:
         probe_wav(riff(alaw_16 + chunk(b"data", bytes(RATE))))
     with pytest.raises(InvalidAudio, match="samples but no 'fmt ' chunk"):
         probe_wav(riff(chunk(b"data", PCM)))
+
+
+def test_two_descriptions_or_two_runs_of_samples_are_refused() -> None:
+    """libsndfile reads the last of each: a second fmt at 8 kHz doubled a 16-kHz file's length, a second data
+    chunk dropped the first part of the audio."""
+    slow = chunk(b"fmt ", struct.pack("<HHIIHH", 1, 1, RATE // 2, RATE, 2, 16))
+    with pytest.raises(InvalidAudio, match="two 'fmt ' chunks that describe the samples differently"):
+        probe_wav(riff(FMT + slow + chunk(b"data", PCM)))
+    with pytest.raises(InvalidAudio, match="two 'data' chunks"):
+        probe_wav(riff(FMT + chunk(b"data", PCM) + chunk(b"data", PCM[:RATE])))

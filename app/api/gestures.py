@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 
 from fastapi import APIRouter, Request
 from fastapi.responses import Response, StreamingResponse
@@ -13,19 +14,34 @@ from app.errors import NotAcceptable
 from app.service import MEDIA_TYPES
 
 
+_QVALUE = re.compile(r"0(\.\d{0,3})?|1(\.0{0,3})?")  # RFC 9110 §12.4.2
+
+
 def require_acceptable(accept: str | None, media_type: str, fmt: str) -> None:
-    """406 when Accept names types and none of them covers what ``format`` produces (q=0 excludes)."""
+    """406 when Accept excludes what ``format`` produces: the most specific range that matches it decides
+    (type/subtype over type/* over */*, RFC 9110 §12.5.1), and q=0 excludes; no range matching is a 406 too."""
     if not accept or not accept.strip():
         return
     wanted = media_type.split(";")[0].strip().lower()
+    ranks = {"*/*": 0, wanted.split("/")[0] + "/*": 1, wanted: 2}
+    best: tuple[int, float] | None = None  # (specificity, q) of the most specific matching range
     for entry in accept.lower().split(","):
         kind, *params = [p.strip() for p in entry.split(";")]
-        if any(p.replace(" ", "") in ("q=0", "q=0.0", "q=0.00", "q=0.000") for p in params):
+        if kind not in ranks:
             continue
-        if kind in ("*/*", wanted, wanted.split("/")[0] + "/*"):
-            return
+        q = 1.0
+        for param in params:
+            name, _, value = param.partition("=")
+            if name.strip() == "q":
+                value = value.strip()
+                q = float(value + "0" if value.endswith(".") else value) if _QVALUE.fullmatch(value) else 1.0
+        if best is None or ranks[kind] > best[0]:
+            best = (ranks[kind], q)
+    if best is not None and best[1] > 0:
+        return
     raise NotAcceptable(f"format={fmt} produces {wanted}, which the Accept header ({accept[:100]}) excludes; "
                         f"accept {wanted} or */*, or ask for another format.")
+
 
 router = APIRouter(prefix="/v1", tags=["gestures"], dependencies=[Authorized])
 

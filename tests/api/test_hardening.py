@@ -447,6 +447,9 @@ def test_admission_comes_before_the_body_is_read(make_client: AppFactory) -> Non
     ("application/xml", "bvh", 406), ("application/json", "bvh", 406), ("text/plain", "bvh", 200),
     ("text/*", "bvh", 200), ("*/*", "json", 200), ("application/json;q=0, text/html", "json", 406),
     ("application/x-ndjson", "jsonl", 200), ("text/event-stream", "json", 406),
+    # the most specific range decides (RFC 9110 §12.5.1): a q=0 type is out even beside */*, and "0." is 0
+    ("text/plain;q=0, */*", "bvh", 406), ("text/*;q=0, */*", "bvh", 406), ("text/plain;q=0.", "bvh", 406),
+    ("*/*;q=0, text/plain;q=0.5", "bvh", 200), ("text/*;q=0, text/plain", "bvh", 200),
 ])
 def test_accept_that_excludes_the_format_is_406(http: httpx.Client, wav_2s: bytes, accept: str, fmt: str,
                                                  status: int) -> None:

@@ -182,12 +182,19 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--naoqi and --ros are written from the whole motion: use --format json")
     options = {"seed": args.seed, "model": args.model, "fps": args.fps, "rotation": args.rotation,
                "positions": args.positions, "robot": args.robot}
+    if (missing := missing_input(args.audio, args.transcript)) is not None:
+        print(f"error: {missing}", file=sys.stderr)
+        return 2
     # Written beside the output and renamed over it once all is in: a failed request leaves a file as it was.
     partial = args.output.with_name(f".{args.output.name}.partial") if args.output else None
     if args.robot and not args.output and (args.naoqi or args.ros):
         out = None  # only the robot files were asked for
     else:
-        out = partial.open("w", encoding="utf-8") if partial else sys.stdout
+        try:
+            out = partial.open("w", encoding="utf-8") if partial else sys.stdout
+        except OSError as exc:
+            print(f"error: cannot write {args.output}: {exc.strerror}", file=sys.stderr)
+            return 2
     done = False
     try:
         with GestureClient(args.url, api_key=args.api_key) as client:
@@ -218,6 +225,9 @@ def main(argv: list[str] | None = None) -> int:
     except httpx.HTTPError as exc:
         print(f"error: cannot reach {args.url}: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a file that could not be read or written (permissions, a full disk)
+        print(f"error: {exc.filename or 'a file'}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     finally:
         if partial is not None and args.output and out is not None:
             out.close()
@@ -228,6 +238,14 @@ def main(argv: list[str] | None = None) -> int:
 
 
 KEY_HINT = " (pass the key with --api-key KEY or in $GESTURE_API_KEY)"
+
+
+def missing_input(audio: Path, transcript: Path | None) -> str | None:
+    """What is wrong with the files to send, said before any request (not a traceback), else None."""
+    for path, what in ((audio, "audio"), (transcript, "transcript")):
+        if path is not None and not path.is_file():
+            return f"cannot read the {what} file {path}: {'it is a folder' if path.is_dir() else 'no such file'}"
+    return None
 
 
 if __name__ == "__main__":

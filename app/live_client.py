@@ -23,7 +23,8 @@ import soundfile as sf
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from app.client import API_KEY_HELP, default_api_key, default_url
+from app.client import API_KEY_HELP, default_api_key, default_url, missing_input
+from app.errors import GestureError
 
 
 @dataclass
@@ -161,6 +162,9 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--positions", action="store_true", help="joint positions (cm) in each frame too")
     parser.add_argument("--robot", choices=["nao", "pepper"], help="the robot's joint angles instead of the skeleton")
     args = parser.parse_args(argv)
+    if (missing := missing_input(args.audio, args.transcript)) is not None:
+        print(f"error: {missing}", file=sys.stderr)
+        return 2
     try:
         result = stream_live(args.url, args.audio, args.transcript, api_key=args.api_key,
                              chunk_seconds=args.chunk_ms / 1000, word_delay=args.word_delay, realtime=not args.fast,
@@ -169,6 +173,13 @@ def main(argv: list[str]) -> int:
                              positions=args.positions or None, robot=args.robot)
     except (OSError, ConnectionClosed) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except sf.SoundFileError as exc:  # read here, before sending: the service reads more WAV layouts
+        print(f"error: cannot read {args.audio} as audio ({exc}); convert it, e.g. `ffmpeg -i {args.audio} "
+              "-c:a pcm_s16le out.wav`", file=sys.stderr)
+        return 2
+    except GestureError as exc:  # the transcript, read here to send its words as they are spoken
+        print(f"error: {args.transcript}: {exc.detail}", file=sys.stderr)
         return 2
     if args.output:
         args.output.write_text("".join(json.dumps(f) + "\n" for f in result.frames), encoding="utf-8")

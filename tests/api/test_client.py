@@ -57,3 +57,27 @@ def test_client_cli_takes_the_key_from_the_environment(model_store: Path, wav_2s
         assert main([str(wav), "-o", str(tmp_path / "a.bvh"), "--url", keyed.url]) == 0
     finally:
         keyed.stop()
+
+
+def test_clients_say_what_is_wrong_with_local_files(server: Server, wav_2s: bytes, tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """A missing file, a folder, an output folder that does not exist: one error line each, no traceback,
+    and no request sent (or file left) for them."""
+    from app.live_client import main as live_main
+
+    wav = tmp_path / "a.wav"
+    wav.write_bytes(wav_2s)
+    (tmp_path / "bad.json").write_text("hello")
+    for run, argv, said in (
+        (main, [str(tmp_path / "nope.wav")], "cannot read the audio file"),
+        (main, [str(tmp_path)], "it is a folder"),
+        (main, [str(wav), "--transcript", str(tmp_path / "nope.json")], "cannot read the transcript file"),
+        (main, [str(wav), "-o", str(tmp_path / "no" / "such" / "a.bvh")], "cannot write"),
+        (live_main, [str(tmp_path / "nope.wav")], "cannot read the audio file"),
+        (live_main, [str(wav), "--transcript", str(tmp_path / "bad.json")], "text without times"),
+        (live_main, [str(tmp_path / "bad.json")], "as audio"),
+    ):
+        assert run([*argv, "--url", server.url]) == 2, argv
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and said in err and "Traceback" not in err, err
+    assert not (tmp_path / "no").exists()

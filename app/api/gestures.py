@@ -96,7 +96,7 @@ REQUEST_BODY = multipart_body({
                                                                                   "events named header, frame, end."}},
             },
         },
-        **problem_responses(400, 401, 404, 406, 413, 415, 422, 503),
+        **problem_responses(400, 401, 404, 406, 408, 413, 415, 422, 503),
     },
 )
 async def create_gestures(request: Request, upload: UploadDep, options: OptionsDep, service: ServiceDep) -> Response:

@@ -146,7 +146,7 @@ async def _parts(request: Request, max_items: int) -> tuple[list[Part], Any]:
     responses={202: {"description": "Accepted; poll Location.",
                      "headers": {"Location": {"schema": {"type": "string"}},
                                  "Retry-After": {"schema": {"type": "integer"}}}},
-               **problem_responses(400, 401, 404, 409, 413, 415, 422, 503)},
+               **problem_responses(400, 401, 404, 408, 409, 413, 415, 422, 503)},
 )
 async def create_job(request: Request, options: OptionsDep, jobs: JobsDep, owner: OwnerDep,
                      idempotency_key: Annotated[str | None, Header(

@@ -207,9 +207,10 @@ def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
         401: "Missing or wrong Bearer token.",
         404: "No such model or job.",
         406: "The Accept header excludes the media type of the requested format.",
+        408: "The request body stalled or arrived too slowly (GESTURE_BODY_TIMEOUT_SECONDS).",
         409: "The resource's state does not allow it (a job already finished, a key still being accepted).",
         413: "Upload, audio duration or word count over a limit.",
-        415: "The body is not of a media type the route takes (uploads: multipart/form-data).",
+        415: "The body is not of a media type the route takes (uploads: multipart/form-data), or is compressed.",
         422: "Invalid parameters, audio or transcript.",
         503: "Busy (queue full) or the model is not ready; see Retry-After.",
     }

@@ -29,7 +29,7 @@ router = APIRouter(prefix="/v1", tags=["transcripts"], dependencies=[Authorized]
         "type": "string", "format": "binary",
         "description": "The transcript file as the body, in any format /v1/gestures reads, or multipart/form-data "
                        "with a 'transcript' part as /v1/gestures takes it."}}}}},
-    responses=problem_responses(400, 401, 413, 422),
+    responses=problem_responses(400, 401, 408, 413, 415, 422, 503),
     dependencies=[Depends(strict_query("duration"))],
 )
 async def read_transcript(

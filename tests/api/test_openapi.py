@@ -28,7 +28,7 @@ def test_openapi_documents_inputs_media_types_and_problems() -> None:
     assert {"Problem", "GestureMotion"} <= set(spec["components"]["schemas"])
     ids = [op["operationId"] for path in spec["paths"].values() for op in path.values()]
     assert len(ids) == len(set(ids)) and "createGestures" in ids
-    # every route that reads a body is admitted by the pool (503 busy) and drops a stalled body (408)
+    # every route that reads a body may be busy (503) and drops a stalled body (408)
     for path in ("/v1/gestures", "/v1/transcripts", "/v1/jobs"):
         assert {"408", "413", "415", "503"} <= set(spec["paths"][path]["post"]["responses"]), path
 

@@ -165,6 +165,8 @@ def _vosk_words(item: dict[str, Any]) -> list[Any] | None:
     if isinstance(alternatives, list) and alternatives and isinstance(alternatives[0], dict):
         result = alternatives[0].get("result")
         return result if isinstance(result, list) else None
+    if item and set(item) <= {"partial", "partial_result"} and isinstance(item.get("partial"), str):
+        return []  # PartialResult(): a guess whose words come again, timed, in the next Result()
     text = item.get("text", item.get("partial"))
     return [] if item and set(item) <= {"text", "partial"} and isinstance(text, str) and not text.strip() else None
 

@@ -193,8 +193,7 @@ def _load_json(text: str) -> object:
     surrogates are not text (nothing can encode them), so each becomes U+FFFD here, where the strings enter.
     """
     try:
-        document = _json_lines(text) if "\n" in text.strip() and not text.lstrip().startswith("[") else None
-        document = json.loads(text) if document is None else document
+        document = _json_values(text)
         return without_lone_surrogates(document) if "\\u" in text else document
     except json.JSONDecodeError as exc:
         raise InvalidTranscript(
@@ -208,17 +207,25 @@ def _load_json(text: str) -> object:
         ) from exc
 
 
-def _json_lines(text: str) -> list[object] | None:
-    """JSON Lines (an object a line, as Vosk's rec.Result() printed per chunk writes) as the list of them; None
-    when the text is not that (one pretty-printed document spans lines that are no JSON on their own)."""
-    lines = [line for line in text.split("\n") if line.strip()]  # not splitlines: JSON strings may hold U+2028
-    if len(lines) < 2 or not lines[0].lstrip().startswith("{") or not lines[0].rstrip().endswith("}"):
-        return None
-    try:
-        items = [json.loads(line) for line in lines]
-    except json.JSONDecodeError:
-        return None
-    return items if all(isinstance(item, dict) for item in items) else None
+_JSON_SPACE = re.compile(r"[ \t\n\r]*")
+
+
+def _json_values(text: str) -> object:
+    """One JSON document, or objects one after another as the list of them: JSON Lines, or Vosk's results as a
+    script that prints each pretty-printed Result() writes them."""
+    decoder = json.JSONDecoder()
+    first, at = decoder.raw_decode(text, _JSON_SPACE.match(text).end())  # type: ignore[union-attr]
+    at = _JSON_SPACE.match(text, at).end()  # type: ignore[union-attr]
+    if at == len(text):
+        return first
+    items = [first]
+    while at < len(text):
+        if not isinstance(items[-1], dict) or text[at] != "{":
+            return json.loads(text)  # not a sequence of objects: json's own "Extra data at line ..." says where
+        item, at = decoder.raw_decode(text, at)
+        items.append(item)
+        at = _JSON_SPACE.match(text, at).end()  # type: ignore[union-attr]
+    return items
 
 
 def without_lone_surrogates(value: object) -> object:

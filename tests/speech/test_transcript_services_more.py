@@ -385,8 +385,23 @@ def test_json_lines_of_vosk_results_are_read_as_one_transcript() -> None:
     assert transcript.format == "vosk-json" and spans(transcript) == [(w.lower(), s, e) for w, s, e in EXPECTED]
     service = "\n".join(json.dumps({"word": w, "start": s, "end": e}) for w, s, e in EXPECTED)  # JSON Lines of words
     assert spans(parse_transcript(service)) == EXPECTED
-    with pytest.raises(InvalidTranscript, match="does not parse: Extra data"):  # two documents, not one a line
-        parse_transcript('{"text": "a"}\n{"text"')
+    with pytest.raises(InvalidTranscript, match="does not parse: Expecting ':' delimiter at line 2"):
+        parse_transcript('{"text": "a"}\n{"text"')  # the second object is cut short
+    with pytest.raises(InvalidTranscript, match="does not parse: Extra data at line 1 column 15"):
+        parse_transcript('{"text": "a"} [1]')
+
+
+def test_vosk_results_as_its_example_script_prints_them_are_one_transcript() -> None:
+    """rec.Result() is pretty-printed, and a script printing each one writes them one after another, with
+    PartialResult() guesses between them; the guesses' words come again, timed, in the results."""
+    def pretty(words: list[tuple[str, float, float]]) -> str:
+        items = ",".join('{\n      "conf" : 1.000000,\n      "end" : %f,\n      "start" : %f,\n      "word" : "%s"\n    }'
+                         % (e, s, w.lower()) for w, s, e in words)
+        return '{\n  "result" : [%s],\n  "text" : "%s"\n}' % (items, " ".join(w.lower() for w, _, _ in words))
+    printed = ('{\n  "partial" : "hello"\n}\n' + pretty(EXPECTED[:2]) + "\n"
+               + '{\n  "partial" : ""\n}\n' + pretty(EXPECTED[2:]) + "\n")
+    transcript = parse_transcript(printed)
+    assert transcript.format == "vosk-json" and spans(transcript) == [(w.lower(), s, e) for w, s, e in EXPECTED]
 
 
 def test_segments_dumped_as_tuples_say_how_to_keep_their_field_names() -> None:

@@ -21,7 +21,7 @@ from starlette.exceptions import HTTPException
 
 from app.api.multipart import FieldTooLarge, MultipartError, Part, parse_multipart, text_of
 from app.errors import JobsUnavailable, OverLimit, Unauthorized, shortened
-from app.speech.transcripts import transcript_too_large
+from app.speech.transcripts import as_declared, transcript_too_large
 from app.inference.store import ModelStore
 from app.jobs import JobManager, JobRunner
 from app.pool import InferencePool, Ticket
@@ -279,12 +279,13 @@ def form_parts(body: bytes, content_type: str, max_parts: int, max_transcript: i
 
 
 def transcript_of(part: Part, content_type: str, max_transcript: int) -> bytes | str:
-    """A transcript part's content: a file's bytes (its format is detected), or a text field's text."""
+    """A transcript part's content: a file's bytes (its format is detected), or its text where the part
+    declares a charset (curl -F 'transcript=@w.txt;type=text/plain;charset=shift_jis'), or a text field's text."""
     if part.filename is None and not bytes(part.data[:3]).startswith((b"\xff\xfe", b"\xfe\xff", b"\xef\xbb\xbf")):
         return text_of(part, content_type)  # a field with a byte-order mark (curl -F 'transcript=<f') stays bytes
     if len(part.data) > max_transcript:
         raise transcript_too_large(len(part.data), max_transcript)
-    return bytes(part.data)
+    return as_declared(bytes(part.data), part.content_type)
 
 
 UploadDep = Annotated[Upload, Depends(read_upload)]

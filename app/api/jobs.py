@@ -136,7 +136,7 @@ async def _parts(request: Request, max_items: int) -> tuple[list[Part], Any]:
             await form.close()
             raise InvalidJob(f"'{field}' must be a file part with a file name (curl -F {field}=@name.ext); "
                              "the name pairs audio with its transcript.")
-        parts.append(Part(field, value.filename or "", value.file))
+        parts.append(Part(field, value.filename or "", value.file, value.headers.get("content-type", "")))
     return parts, form
 
 

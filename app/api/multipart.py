@@ -10,7 +10,9 @@ a size cap on text fields, the part names and file names decoded as the request'
 from __future__ import annotations
 
 import codecs
+import re
 from dataclasses import dataclass, field
+from urllib.parse import unquote
 
 from python_multipart.exceptions import FormParserError
 from python_multipart.multipart import MultipartParser, MultipartState, parse_options_header
@@ -33,6 +35,7 @@ class Part:
     name: str
     filename: str | None
     data: bytearray = field(default_factory=bytearray)
+    content_type: str = ""  # the part's own Content-Type header, where it has one (a charset may be in it)
 
 
 def _decode(raw: bytes, charset: str) -> str:
@@ -40,6 +43,21 @@ def _decode(raw: bytes, charset: str) -> str:
         return raw.decode(charset)
     except (UnicodeDecodeError, LookupError):
         return raw.decode("latin-1")
+
+
+_EXTENDED_FILENAME = re.compile(rb"""filename\*\s*=\s*([^';\s]*)'[^']*'([^;\s]*)""", re.IGNORECASE)
+
+
+def _extended_filename(disposition: bytes | None) -> str | None:
+    """RFC 5987's filename*=UTF-8''name (RFC 7578 says forms do not use it, but some clients send only it)."""
+    found = _EXTENDED_FILENAME.search(disposition or b"")
+    if found is None:
+        return None
+    charset = _decode(found.group(1), "latin-1") or "utf-8"
+    try:
+        return unquote(_decode(found.group(2), "latin-1"), encoding=charset, errors="replace")
+    except LookupError:
+        return unquote(_decode(found.group(2), "latin-1"), encoding="latin-1")
 
 
 def parse_multipart(body: bytes, content_type: str, *, max_files: int, max_fields: int,
@@ -60,11 +78,12 @@ def parse_multipart(body: bytes, content_type: str, *, max_files: int, max_field
     parts: list[Part] = []
     header_name, header_value = bytearray(), bytearray()
     disposition: bytes | None = None
+    part_type = ""
     counts = {"files": 0, "fields": 0}
 
     def on_part_begin() -> None:
-        nonlocal disposition
-        disposition = None
+        nonlocal disposition, part_type
+        disposition, part_type = None, ""
 
     def on_header_field(data: bytes, start: int, end: int) -> None:
         header_name.extend(data[start:end])
@@ -73,9 +92,12 @@ def parse_multipart(body: bytes, content_type: str, *, max_files: int, max_field
         header_value.extend(data[start:end])
 
     def on_header_end() -> None:
-        nonlocal disposition
-        if bytes(header_name).lower() == b"content-disposition":
+        nonlocal disposition, part_type
+        name = bytes(header_name).lower()
+        if name == b"content-disposition":
             disposition = bytes(header_value)
+        elif name == b"content-type":
+            part_type = _decode(bytes(header_value), "latin-1")
         header_name.clear()
         header_value.clear()
 
@@ -83,12 +105,12 @@ def parse_multipart(body: bytes, content_type: str, *, max_files: int, max_field
         _, options = parse_options_header(disposition or b"")
         if b"name" not in options:
             raise MultipartError('The Content-Disposition header field "name" must be provided.')
-        kind, limit = ("files", max_files) if b"filename" in options else ("fields", max_fields)
+        filename = _decode(options[b"filename"], charset) if b"filename" in options else _extended_filename(disposition)
+        kind, limit = ("files", max_files) if filename is not None else ("fields", max_fields)
         counts[kind] += 1
         if counts[kind] > limit:
             raise MultipartError(f"Too many {kind}. Maximum number of {kind} is {limit}.")
-        filename = _decode(options[b"filename"], charset) if b"filename" in options else None
-        parts.append(Part(_decode(options[b"name"], charset), filename))
+        parts.append(Part(_decode(options[b"name"], charset), filename, content_type=part_type))
 
     def on_part_data(data: bytes, start: int, end: int) -> None:
         part = parts[-1]

@@ -12,10 +12,17 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Query, Request
 from fastapi.exceptions import RequestValidationError
 
-from app.api.deps import Authorized, RuntimeDep, form_parts, media_type, strict_query, transcript_of
+from app.api.deps import (
+    Authorized,
+    RuntimeDep,
+    form_parts,
+    media_type,
+    strict_query,
+    transcript_of,
+)
 from app.api.schemas import TranscriptWords, problem_responses
 from app.errors import InvalidTranscript, OverLimit
-from app.speech.transcripts import Transcript, parse_transcript
+from app.speech.transcripts import Transcript, as_declared, parse_transcript
 
 router = APIRouter(prefix="/v1", tags=["transcripts"], dependencies=[Authorized])
 
@@ -55,7 +62,8 @@ async def read_transcript(
     multipart = media_type(request) == "multipart/form-data"  # the form /v1/gestures takes, without the audio
 
     def read() -> Transcript:
-        transcript = _transcript_part(bytes(body), content_type, limit) if multipart else bytes(body)
+        transcript = (_transcript_part(bytes(body), content_type, limit) if multipart
+                      else as_declared(bytes(body), content_type))
         return parse_transcript(transcript, duration=duration, max_words=runtime.settings.max_words)
 
     parsed = await runtime.pool.run(read, ticket=request.state.ticket)  # the place admission took for it

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import io
 import json
 import logging
 import secrets
@@ -38,7 +39,7 @@ from app.jobs.queue import ItemQueue
 from app.jobs.store import JobStore
 from app.service import SEED_LIMIT, GestureOptions
 from app.speech.audio import probe_wav
-from app.speech.transcripts import transcript_too_large
+from app.speech.transcripts import as_declared, transcript_too_large
 
 log = logging.getLogger("app.jobs")
 # A stem is a file name without its folder, as people name recordings ("Take 1 (final)", "entrevista_José",
@@ -86,6 +87,7 @@ class Part:
     field: str  # "audio" or "transcript"
     filename: str
     file: BinaryIO
+    content_type: str = ""  # the part's Content-Type: a transcript's may declare its charset
 
 
 def stem_of(filename: str) -> str:
@@ -181,7 +183,7 @@ class JobManager:
                 digest.update(b"\0item\0" + name.encode())
                 digest.update(_copy(audio.file, staging / "input" / f"{name}.wav"))
                 if transcript is not None:
-                    digest.update(b"\0transcript\0" + _copy(transcript.file, staging / "input" / f"{name}.transcript"))
+                    digest.update(b"\0transcript\0" + _copy(_as_utf8(transcript), staging / "input" / f"{name}.transcript"))
             fingerprint = digest.hexdigest()
             if idempotency_key is not None:
                 earlier = self._claim_key(owner, idempotency_key, fingerprint)
@@ -318,6 +320,19 @@ class JobManager:
         for row in self.store.index():
             out[row.status] = out.get(row.status, 0) + 1
         return out
+
+
+def _as_utf8(transcript: Part) -> BinaryIO:
+    """A transcript whose part declares a charset (type=text/plain;charset=shift_jis), as the UTF-8 the worker
+    reads; any other as it is (its size was checked before)."""
+    if "charset" not in transcript.content_type.lower():
+        return transcript.file
+    try:
+        text = as_declared(transcript.file.read(), transcript.content_type)
+    except GestureError as exc:
+        raise type(exc)(f"Transcript {transcript.filename!r}: {exc.detail}") from exc
+    transcript.file.seek(0)
+    return transcript.file if isinstance(text, bytes) else io.BytesIO(text.encode("utf-8"))
 
 
 def _looks_like_id(job_id: str) -> bool:

@@ -16,11 +16,13 @@ because one frame cannot show two words and an overlap means the times are wrong
 
 from __future__ import annotations
 
+import codecs
 import json
 import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
+from email.message import Message
 
 from app.errors import InvalidTranscript, OverLimit, shortened
 from app.speech import transcript_formats as formats
@@ -64,8 +66,14 @@ WORDS_SLACK = 20
 _LONE_SURROGATE = re.compile("[\ud800-\udfff]")  # half a UTF-16 pair: not text, nothing encodes it
 
 
+# Charsets HTTP libraries put on text they did not encode themselves (Java's once defaulted to ISO-8859-1): bytes
+# declared so that are valid UTF-8 with non-ASCII characters in them are UTF-8, which Latin-1 text almost never is.
+_DEFAULT_LABELS = frozenset({"ascii", "iso8859-1", "cp1252"})
+
+
 def decode_text(data: bytes | str) -> tuple[str, list[str]]:
-    """Bytes to text: UTF-8 (BOM or not), UTF-16 with a BOM (Praat's choice), else Windows-1252 with a note."""
+    """Bytes to text: UTF-8 (BOM or not), UTF-16 with a BOM (Praat's choice), else Windows-1252 with a note.
+    (A charset the client declares is applied before, by :func:`as_declared`.)"""
     if isinstance(data, str):  # a form field: already text, but it may carry lone surrogates
         return _LONE_SURROGATE.sub("\ufffd", data.removeprefix("\ufeff")), []
     if data.startswith(b"\xef\xbb\xbf"):
@@ -90,6 +98,39 @@ def decode_text(data: bytes | str) -> tuple[str, list[str]]:
             return data.decode("cp1252"), [note]
         except UnicodeDecodeError:
             return data.decode("latin-1"), [note.replace("Windows-1252", "Latin-1")]
+
+
+def as_declared(data: bytes, content_type: str | None) -> bytes | str:
+    """A transcript as its client declared it: the text in the charset its Content-Type names, where the
+    detection of :func:`decode_text` would not read it as meant; else the bytes as they are."""
+    message = Message()
+    message["content-type"] = content_type or ""
+    charset = message.get_param("charset")
+    if not isinstance(charset, str) or not charset:
+        return data
+    try:
+        codec = codecs.lookup(charset).name
+    except LookupError:
+        raise InvalidTranscript(f"The transcript is declared as charset {shortened(charset)!r}, which is not an "
+                                "encoding this service knows; send it as UTF-8 (or declare its real encoding).") from None
+    if codec == "utf-8" or (codec in _DEFAULT_LABELS and not data.isascii() and _is_utf8(data)):
+        return data
+    try:
+        return _LONE_SURROGATE.sub("\ufffd", data.decode(codec).removeprefix("\ufeff"))
+    except UnicodeDecodeError as exc:
+        raise InvalidTranscript(f"The transcript is declared as {shortened(charset)!r} but byte {exc.start} is not "
+                                f"{shortened(charset)}; send it as UTF-8, or declare the encoding it is in.") from None
+    except (LookupError, UnicodeError):  # "rot13", "zlib": codecs that are no text encodings
+        raise InvalidTranscript(f"The transcript is declared as charset {shortened(charset)!r}, which is not a text "
+                                "encoding; send it as UTF-8 (or declare its real encoding).") from None
+
+
+def _is_utf8(data: bytes) -> bool:
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return True
 
 
 def _utf16_without_mark(data: bytes) -> str | None:

@@ -68,3 +68,37 @@ def test_a_compressed_body_is_a_415_that_says_to_send_it_plain(http: httpx.Clien
     plain = http.post("/v1/gestures", files={"audio": ("s.wav", wav_2s, "audio/wav")},
                       headers={"Content-Encoding": "identity"})
     assert plain.status_code == 200
+
+
+TSV = "0.10\t0.40\t{}\n0.50\t0.90\t{}\n"
+
+
+def test_a_declared_charset_is_how_the_transcript_is_read(http: httpx.Client, wav_2s: bytes) -> None:
+    """Shift_JIS, GBK, Windows-1251 and BOM-less UTF-16 declared in the Content-Type are read so (they came
+    out as Latin-1 garbage, or were refused); UTF-8 labelled ISO-8859-1, as some HTTP libraries label any
+    text, is still UTF-8; an unknown or wrong charset says so."""
+    for charset, first, second in (("shift_jis", "こんにちは", "世界"), ("gbk", "你好", "世界"),
+                                   ("windows-1251", "Привет", "мир"), ("utf-16le", "héllo", "wörld"),
+                                   ("iso-8859-1", "héllo", "wörld")):
+        data = TSV.format(first, second).encode("utf-8" if charset == "iso-8859-1" else charset)
+        content_type = f"text/tab-separated-values; charset={charset}"
+        read = http.post("/v1/transcripts", content=data, headers={"Content-Type": content_type})
+        assert [w["word"] for w in read.json()["words"]] == [first, second], (charset, read.text)
+        motion = http.post("/v1/gestures", params={"format": "json", "seed": 1},
+                           files={"audio": ("s.wav", wav_2s), "transcript": ("w.tsv", data, content_type)})
+        assert motion.status_code == 200 and motion.json()["transcript"]["words"] == 2, charset
+    for charset, said in (("klingon", "not an encoding this service knows"), ("rot13", "not a text encoding"),
+                          ("shift_jis", "byte 0 is not shift_jis")):
+        data = b"\x80\x80" + TSV.format("a", "b").encode() if charset == "shift_jis" else TSV.format("a", "b").encode()
+        refused = http.post("/v1/transcripts", content=data, headers={"Content-Type": f"text/plain; charset={charset}"})
+        assert said in assert_problem(refused, 422, "invalid-transcript")["detail"]
+
+
+def test_a_file_part_named_only_by_filename_star_is_a_file(http: httpx.Client, wav_2s: bytes) -> None:
+    """RFC 5987's filename*= alone (RFC 7578 says forms do not use it; some clients do): the audio is read."""
+    boundary = "b0undary"
+    body = (f"--{boundary}\r\nContent-Disposition: form-data; name=\"audio\"; filename*=UTF-8''sp%C3%A9ech.wav\r\n"
+            "Content-Type: audio/wav\r\n\r\n").encode() + wav_2s + f"\r\n--{boundary}--\r\n".encode()
+    response = http.post("/v1/gestures", content=body,
+                         headers={"Content-Type": f"multipart/form-data; boundary={boundary}"})
+    assert response.status_code == 200, response.text

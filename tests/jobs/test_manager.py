@@ -7,7 +7,16 @@ from pathlib import Path
 
 import pytest
 
-from app.errors import Conflict, IdempotencyKeyReused, InvalidAudio, InvalidJob, JobNotFound, OverLimit, ServiceBusy
+from app.errors import (
+    Conflict,
+    IdempotencyKeyReused,
+    InvalidAudio,
+    InvalidJob,
+    InvalidTranscript,
+    JobNotFound,
+    OverLimit,
+    ServiceBusy,
+)
 from app.jobs.manager import JobManager, Part, pair_parts, stem_of
 from app.service import GestureOptions, GestureService
 from tests.api.conftest import speech_wav, words_json
@@ -148,3 +157,15 @@ def test_item_names_are_file_names_without_what_breaks_urls_zips_and_headers() -
                  "会" * 70 + ".wav", "\u0301a.wav", "a\u202eb.wav", "a\uff0fb.wav", "COM¹.wav", "ＣＯＮ.wav"):  # too long in UTF-8, a lone mark
         with pytest.raises(InvalidJob):
             pair_parts([part("audio", name)], 10)
+
+
+def test_a_transcript_declaring_its_charset_is_stored_as_utf8(manager: JobManager) -> None:
+    """The worker reads the stored file as any transcript: one in Shift_JIS is kept as the UTF-8 it means."""
+    words = "0.10\t0.40\tこんにちは\n0.50\t0.90\t世界\n"
+    declared = Part("transcript", "a.tsv", io.BytesIO(words.encode("shift_jis")), "text/plain; charset=Shift_JIS")
+    job, _ = manager.accept("", GestureOptions(format="json", seed=1),
+                            [part("audio", "a.wav", speech_wav(1.0)), declared])
+    assert manager.files.transcript(job.id, "a").read_text(encoding="utf-8") == words
+    wrong = Part("transcript", "a.tsv", io.BytesIO(b"\x80\x80"), "text/plain; charset=shift_jis")
+    with pytest.raises(InvalidTranscript, match="Transcript 'a.tsv': The transcript is declared as 'shift_jis'"):
+        manager.accept("", GestureOptions(), [part("audio", "a.wav", speech_wav(1.0)), wrong])

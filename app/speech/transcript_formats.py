@@ -91,6 +91,8 @@ def _read_json_layout(document: object) -> Read:
         if all("NBest" in item for item in items):  # Azure Speech SDK: one detailed result per utterance
             return services.read_azure({"recognizedPhrases": items})
     elif isinstance(document, dict):
+        if (why := services.unfinished(document)) is not None:
+            raise InvalidTranscript(why)
         if isinstance(document.get("response"), dict):  # a long-running recognize operation
             document = document["response"]
         for test, read in ((services.is_aws, services.read_aws), (services.is_deepgram, services.read_deepgram),

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from app.errors import InvalidTranscript
+from app.errors import InvalidTranscript, shortened
 from app.speech.timed_words import RawWord, Read, is_phrase, most_words, seconds
 
 
@@ -18,6 +18,34 @@ def _list(value: object, what: str) -> list[dict[str, Any]]:
     if not isinstance(value, list) or not all(isinstance(item, dict) for item in value):
         raise InvalidTranscript(f"{what} must be a list of objects as the service writes it; send the file unchanged.")
     return value
+
+
+def unfinished(document: dict[str, Any]) -> str | None:
+    """Why a recogniser's document holds no transcript yet: a job still running or failed, or an error reply
+    (what a script saves when it writes whatever the API answered); None for anything else."""
+    status = document.get("status")
+    if isinstance(status, str) and status.lower() in ("queued", "processing", "error") and not document.get("words"):
+        if status.lower() == "error":  # AssemblyAI's transcript object
+            return (f"The AssemblyAI transcript failed ({shortened(str(document.get('error', 'no reason given')), 200)}); "
+                    "send the JSON of a completed transcript.")
+        return f"The AssemblyAI transcript is still {status}; poll it until its status is completed, then send that JSON."
+    job = document.get("TranscriptionJob")
+    if isinstance(job, dict) and "TranscriptionJobStatus" in job:  # AWS GetTranscriptionJob's reply
+        state = str(job["TranscriptionJobStatus"])
+        why = f": {shortened(str(job.get('FailureReason')), 200)}" if state == "FAILED" else ""
+        return (f"This is AWS Transcribe's job description (TranscriptionJobStatus {shortened(state)}{why}), not "
+                "its transcript; once the job is COMPLETED, download the file at Transcript.TranscriptFileUri and "
+                "send that.")
+    if document.get("done") is False and "name" in document:  # a long-running operation (Google) not done yet
+        return "The recognition has not finished (\"done\": false); poll the operation until it is done, then send its response."
+    error = document.get("error")
+    message = error.get("message") if isinstance(error, dict) else None
+    if isinstance(message, str) and "results" not in document:  # OpenAI's, Google's error replies
+        return f"The document is the recogniser's error reply ({shortened(message, 200)}), not a transcript."
+    if "err_code" in document or "err_msg" in document:  # Deepgram's error reply
+        return (f"The document is Deepgram's error reply ({shortened(str(document.get('err_msg', document.get('err_code'))), 200)}), "
+                "not a transcript.")
+    return None
 
 
 def is_aws(document: dict[str, Any]) -> bool:

@@ -160,6 +160,9 @@ def parse_transcript(data: bytes | str, *, duration: float | None = None, max_wo
     more words than the limit, or far more than ``duration`` seconds of speech can hold, costs milliseconds.
     Its lines are counted before it is read at all: no format spends more than LINES_PER_WORD on a word.
     """
+    if isinstance(data, bytes) and data[:4] in (b"RIFF", b"RIFX", b"RF64", b"BW64") and data[8:12] == b"WAVE":
+        raise InvalidTranscript("This is a WAV file, not a transcript: send it as the audio (POST /v1/gestures, "
+                                "part 'audio'), and its words with their times as the transcript.")
     text, notes = decode_text(data)
     stripped = text.strip()
     if not stripped:

@@ -93,11 +93,20 @@ def check_magic(blob: bytes) -> None:
                 reason="not-wav",
                 detected=kind,
             )
+    head = blob[:512]
     try:
-        text = blob[:512].decode("utf-8")
-    except UnicodeDecodeError:
-        text = ""
-    text = text.rstrip("\x00")  # silence in raw PCM is NUL bytes, not text
+        text = head.decode("utf-8")
+    except UnicodeDecodeError as exc:  # text whose 512th byte is inside a character is still text
+        text = head[: exc.start].decode("utf-8") if exc.start > len(head) - 4 and len(blob) > len(head) else ""
+    text = text.removeprefix("\ufeff").rstrip("\x00")  # a UTF-8 mark before text; silence in raw PCM is NUL bytes
+    if text.lstrip().startswith(("UklGR", "data:audio/", "data:application/octet-stream;base64,")):
+        raise InvalidAudio(
+            "The upload is a WAV file encoded as base64 text (as a data: URL from FileReader.readAsDataURL, or a "
+            "part sent with Content-Transfer-Encoding: base64); send the file's bytes themselves (curl -F "
+            "audio=@speech.wav; in a browser, FormData.append('audio', file)).",
+            reason="not-wav",
+            detected="base64",
+        )
     if text and all(ch.isprintable() or ch.isspace() for ch in text):
         hint = " (a transcript belongs in the transcript field)" if text.lstrip()[:1] in ("{", "[") else ""
         raise InvalidAudio(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import base64
 import io
 import struct
 from pathlib import Path
@@ -170,6 +171,20 @@ def test_probe_wav_headerless_pcm_starting_in_silence_is_not_called_text() -> No
 def test_probe_wav_points_json_to_the_transcript_field() -> None:
     with pytest.raises(InvalidAudio, match="transcript field"):
         probe_wav(b'{"words": []}')
+    with pytest.raises(InvalidAudio, match="is text, not a WAV file .*transcript field"):
+        probe_wav(b'\xef\xbb\xbf[{"word": "hi", "start": 0, "end": 0.5}]')  # with a UTF-8 mark, as Notepad saves
+    with pytest.raises(InvalidAudio, match="is text, not a WAV file"):  # the 512th byte inside a character
+        probe_wav(("x" * 511 + "é" * 300).encode())
+
+
+def test_probe_wav_says_a_base64_wav_is_base64() -> None:
+    """What FileReader.readAsDataURL gives, or a part sent with Content-Transfer-Encoding: base64."""
+    wav = io.BytesIO()
+    sf.write(wav, np.zeros(1600), 16000, format="WAV")
+    for blob in (base64.b64encode(wav.getvalue()), b"data:audio/wav;base64," + base64.b64encode(wav.getvalue())):
+        with pytest.raises(InvalidAudio, match="WAV file encoded as base64 text") as caught:
+            probe_wav(blob)
+        assert caught.value.extra["detected"] == "base64"
 
 
 def test_probe_wav_rejects_empty_upload() -> None:

@@ -408,3 +408,26 @@ def test_segments_dumped_as_tuples_say_how_to_keep_their_field_names() -> None:
     segments = [[0, 0, 0.1, 0.9, " Hello world", [50364], -0.2, 1.1, 0.01, [[0.1, 0.45, " Hello", 0.9]], 0.0]]
     with pytest.raises(InvalidTranscript, match=r"list of lists: field names are gone .*asdict"):
         parse_transcript(json.dumps(segments))
+
+
+@pytest.mark.parametrize(("doc", "said"), [
+    ({"id": "x", "status": "queued", "text": None, "words": None}, "still queued; poll it"),
+    ({"id": "x", "status": "error", "error": "Download error", "words": None}, "failed (Download error)"),
+    ({"TranscriptionJob": {"TranscriptionJobName": "j", "TranscriptionJobStatus": "IN_PROGRESS"}},
+     "job description (TranscriptionJobStatus IN_PROGRESS)"),
+    ({"TranscriptionJob": {"TranscriptionJobStatus": "FAILED", "FailureReason": "Unsupported audio"}},
+     "FAILED: Unsupported audio"),
+    ({"name": "operations/123", "metadata": {}, "done": False}, '"done": false'),
+    ({"error": {"message": "Invalid file format.", "type": "invalid_request_error"}}, "error reply (Invalid file format.)"),
+    ({"err_code": "Bad Request", "err_msg": "Bad Request: failed to process audio"}, "Deepgram's error reply"),
+])
+def test_a_recognisers_unfinished_job_or_error_reply_says_so(doc: dict, said: str) -> None:
+    """What a script saves when it writes whatever the API answered: named for what it is, not "unknown layout"."""
+    with pytest.raises(InvalidTranscript) as refused:
+        parse_transcript(json.dumps(doc))
+    assert said in refused.value.detail and "known layout" not in refused.value.detail
+
+
+def test_a_wav_sent_as_the_transcript_is_named() -> None:
+    with pytest.raises(InvalidTranscript, match="This is a WAV file, not a transcript"):
+        parse_transcript(b"RIFF\x24\x00\x00\x00WAVEfmt " + bytes(40))

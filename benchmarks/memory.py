@@ -1,6 +1,7 @@
 """Peak resident memory of the service at its default settings under the largest uploads it admits.
 
     python -m benchmarks.memory [--requests 10] [--seconds 300] [--rate 40000 --channels 2 --subtype PCM_16]
+                                [--format bvh|json|jsonl] [--positions]
 
 Starts `python -m app` on the committed default bundle, sends ``--requests`` at once, each a WAV of
 ``--seconds`` s (at most what fits in 48 MB, under the 50 MiB body limit), by default stereo 40 kHz 16-bit
@@ -44,6 +45,8 @@ def main() -> int:
     parser.add_argument("--rate", type=int, default=40000)
     parser.add_argument("--channels", type=int, default=2)
     parser.add_argument("--subtype", default="PCM_16", help="a soundfile subtype: PCM_U8, PCM_16, PCM_24, FLOAT, ALAW")
+    parser.add_argument("--format", default="bvh", choices=["bvh", "json", "jsonl"], help="what each request asks for")
+    parser.add_argument("--positions", action="store_true", help="joint positions too (json, jsonl): the largest body")
     args = parser.parse_args()
     rate, width = args.rate, {"PCM_U8": 1, "ALAW": 1, "ULAW": 1, "PCM_16": 2, "PCM_24": 3}.get(args.subtype, 4)
     seconds = min(args.seconds, 48_000_000 / (rate * args.channels * width))
@@ -60,8 +63,9 @@ def main() -> int:
             statuses: list[int] = []
 
             def one() -> None:
+                params = {"seed": 1, "format": args.format} | ({"positions": "true"} if args.positions else {})
                 response = httpx.post(server.url + "/v1/gestures", files={"audio": ("s.wav", wav)},
-                                      params={"seed": 1}, timeout=600)
+                                      params=params, timeout=600)
                 statuses.append(response.status_code)
 
             threads = [threading.Thread(target=one) for _ in range(args.requests)]
@@ -75,7 +79,7 @@ def main() -> int:
         finally:
             server.stop()
     print(f"{args.requests} requests × {len(wav) / 2**20:.0f} MB ({seconds:.0f} s, {args.channels} channels, "
-          f"{rate / 1000:g} kHz, {args.subtype}): "
+          f"{rate / 1000:g} kHz, {args.subtype}), format={args.format}{' with positions' if args.positions else ''}: "
           f"statuses {sorted(statuses)} in {elapsed:.1f} s")
     print(f"resident MiB: idle {idle['VmRSS']}, peak {after['VmHWM']}, after {after['VmRSS']}")
     return 0

@@ -239,7 +239,9 @@ async def read_upload(request: Request, runtime: RuntimeDep) -> Upload:
 async def _parse_upload(request: Request, max_transcript: int, ticket: Ticket) -> Upload:
     content_type = request.headers.get("content-type", "")
     # The loop only gathers the (size- and stall-limited) body; parsing runs in a thread (app.api.multipart).
-    body = b"".join([chunk async for chunk in request.stream()])
+    body = bytearray()  # one buffer, not a list of chunks and their join: a 46-MB upload is held once
+    async for chunk in request.stream():
+        body += chunk
     # More parts than the two read are allowed here so that a duplicate or a misnamed part gets its own 422.
     parts = await run_in_threadpool(form_parts, body, content_type, 4, max_transcript)
     for name in ("audio", "transcript"):
@@ -266,7 +268,7 @@ def multipart_problem(why: str) -> str:
             "Content-Disposition header, CRLF line ends, and the closing boundary at the end.")
 
 
-def form_parts(body: bytes, content_type: str, max_parts: int, max_transcript: int) -> list[Part]:
+def form_parts(body: bytes | bytearray, content_type: str, max_parts: int, max_transcript: int) -> list[Part]:
     """A multipart body's parts (blocking: run it in a thread), its failures as the API's problems."""
     try:
         return parse_multipart(body, content_type, max_files=max_parts, max_fields=max_parts,

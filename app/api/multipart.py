@@ -34,8 +34,15 @@ class Part:
 
     name: str
     filename: str | None
-    data: bytearray = field(default_factory=bytearray)
     content_type: str = ""  # the part's own Content-Type header, where it has one (a charset may be in it)
+    pieces: list[memoryview] = field(default_factory=list, repr=False)  # runs of the body, in order
+    size: int = 0
+
+    @property
+    def data(self) -> bytes | memoryview:
+        """The part's bytes: a view of the body where they are one run, as a file's nearly always are (a 46-MB
+        WAV is not copied while it is parsed), else the runs joined."""
+        return self.pieces[0] if len(self.pieces) == 1 else b"".join(self.pieces)
 
 
 def _decode(raw: bytes, charset: str) -> str:
@@ -60,7 +67,7 @@ def _extended_filename(disposition: bytes | None) -> str | None:
         return unquote(_decode(found.group(2), "latin-1"), encoding="latin-1")
 
 
-def parse_multipart(body: bytes, content_type: str, *, max_files: int, max_fields: int,
+def parse_multipart(body: bytes | bytearray, content_type: str, *, max_files: int, max_fields: int,
                     max_field_bytes: int) -> list[Part]:
     """The parts of a whole multipart body, in order. Raises MultipartError or FieldTooLarge."""
     _, params = parse_options_header(content_type)
@@ -110,12 +117,16 @@ def parse_multipart(body: bytes, content_type: str, *, max_files: int, max_field
         counts[kind] += 1
         if counts[kind] > limit:
             raise MultipartError(f"Too many {kind}. Maximum number of {kind} is {limit}.")
-        parts.append(Part(_decode(options[b"name"], charset), filename, content_type=part_type))
+        parts.append(Part(_decode(options[b"name"], charset), filename, part_type))
+
+    whole = memoryview(body)
 
     def on_part_data(data: bytes, start: int, end: int) -> None:
         part = parts[-1]
-        part.data.extend(data[start:end])
-        if part.filename is None and len(part.data) > max_field_bytes:
+        # the parser hands out slices of what it was given; anything else it made itself is copied
+        part.pieces.append(whole[start:end] if data is body else memoryview(bytes(data[start:end])))
+        part.size += end - start
+        if part.filename is None and part.size > max_field_bytes:
             raise FieldTooLarge(f"The text field {part.name!r} is over {max_field_bytes} bytes.")
 
     callbacks = {"on_part_begin": on_part_begin, "on_header_field": on_header_field,

@@ -51,6 +51,8 @@ KINDS = tuple(HAND_GESTURES)
 # A beat stroke of amplitude 1 (right side): forearm and hand drop, then come back.
 BEAT = ((0.0, 0.0, -8.0), (0.0, 0.0, -40.0), (20.0, 0.0, 0.0))
 BEAT_DOWN, BEAT_UP = 0.2, 0.28  # seconds to the beat's apex and back
+BEAT_GAP = 0.35  # seconds: the closest two beats come; stressed syllables between them get none
+BEAT_QUIETEST = 0.25  # loudness under which a stressed syllable gets no beat
 # A stressed non-trigger word habitually gets a gesture of its own where its fourth axis of meaning is above
 # this (about 70 % of the grammar's words), and the left hand where its fifth is below the other (about a third).
 GESTURE_AXIS_CUT, LEFT_AXIS_CUT = -0.52, -0.43
@@ -226,11 +228,11 @@ def _beats(words: tuple[SpokenWord, ...], loud: np.ndarray, t: np.ndarray, rng: 
     modes = rng.choice(3, size=max(1, int(phrase_of.max(initial=0)) + 1), p=[0.4, 0.25, 0.35])  # right, left, both
     last = -1.0
     for word, phrase in zip(words, phrase_of, strict=True):
-        if word.stress is None or word.filler or word.stress - last < 0.35:
+        if word.stress is None or word.filler or word.stress - last < BEAT_GAP:
             continue
         frame = int(round(word.stress * BVH_FPS))
         size = float(loud[max(0, frame - 4): frame + 5].max(initial=0.0))
-        if size < 0.25:
+        if size < BEAT_QUIETEST:
             continue
         last = word.stress
         apex = word.stress - 0.02

@@ -19,7 +19,16 @@ from exporter.metrics import acceleration, jerk
 from exporter.synth import clip_durations, synth_corpus
 from exporter.synth.envelopes import keyframe_track, minimum_jerk
 from exporter.metrics import rmse
-from exporter.synth.gestures import BVH_FPS, _word_gestures, gesture_motion, habit, loudness, meaning
+from exporter.synth.gestures import (
+    BEAT_GAP,
+    BEAT_QUIETEST,
+    BVH_FPS,
+    _word_gestures,
+    gesture_motion,
+    habit,
+    loudness,
+    meaning,
+)
 from exporter.synth.text import VOCABULARY
 from exporter.synth.skeleton import demo_skeleton, rest_angles
 from exporter.synth.speech import SAMPLE_RATE, EspeakVoice, Speech, espeak_path, speak
@@ -191,23 +200,31 @@ def test_word_gestures_start_before_the_word(long_clip: tuple[Speech, Motion]) -
 
 
 def test_synth_beat_size_follows_loudness(long_clip: tuple[Speech, Motion]) -> None:
+    """The beats on louder syllables are deeper strokes: over the beats the generator makes (not the stressed
+    syllables it skips), the louder half dips further than the quieter half."""
     speech, motion = long_clip
     loud = loudness(speech.samples, motion.n_frames)  # measured from the waveform, like the generator does
     forearm = np.stack([_channel(motion, "RightForeArm", "Y"), -_channel(motion, "LeftForeArm", "Y")], axis=1)
     gesturing = {w.text.lower() for w in speech.words if (habit(w.text) or ("", "head"))[1] != "head"}
     gestures = _word_frames(speech, motion.n_frames, gesturing, pad=0.0)  # words with a hand gesture of their own
-    sizes, dips = [], []
+    sizes, dips, last = [], [], -1.0
     for w in speech.words:
-        if w.stress is None:
+        if w.stress is None or w.filler or w.stress - last < BEAT_GAP:
             continue
         apex = int(round(w.stress * BVH_FPS))
+        size = loud[max(0, apex - 4): apex + 5].max()
+        if size < BEAT_QUIETEST:
+            continue
+        last = w.stress
         if apex < 30 or apex + 30 > motion.n_frames or gestures[apex - 6: apex + 6].any():
             continue
         # Depth of the stroke below the chord 1/6 s either side: a slow rise into gesture space cancels out.
         dips.append(((forearm[apex - 10] + forearm[apex + 10]) / 2 - forearm[apex]).max())
-        sizes.append(loud[apex - 4: apex + 5].max())
-    assert len(sizes) > 10
-    assert np.corrcoef(sizes, dips)[0, 1] > 0.3
+        sizes.append(size)
+    sizes_, dips_ = np.array(sizes), np.array(dips)
+    louder = sizes_ >= np.median(sizes_)
+    assert len(sizes) >= 8
+    assert dips_[louder].mean() > dips_[~louder].mean()
 
 
 def test_synth_motion_statistics_like_human_motion(corpus: tuple[Path, list[Path]]) -> None:

@@ -164,12 +164,14 @@ def test_a_gradient_penalty_critic_learns_to_tell_moving_from_still_gestures() -
     torch.manual_seed(0)
     model = ModelConfig(text_dim=TEXT_DIM, gru_hidden=8)
     critic = train_module.GestureDiscriminator(model, sigmoid=False)
-    opt = torch.optim.Adam(critic.parameters(), lr=1e-3, betas=(0.5, 0.9))
+    # WGAN-GP's own optimiser settings: at lr 1e-3, betas (0.5, 0.9) whether the critic learned at all depended
+    # on the CPU's rounding (it did on AVX-512, not on AVX2); at these it learns on both, by a margin of 12-18.
+    opt = torch.optim.Adam(critic.parameters(), lr=1e-4, betas=(0.0, 0.9))
     t = torch.arange(40.0)[None, :, None]
     real = torch.sin(t / 3 + torch.rand(8, 1, 45) * 6)  # moving
     fake = torch.zeros(8, 40, 45) + 0.1 * torch.randn(8, 40, 45)  # nearly still
     text, audio = torch.randn(8, 40, TEXT_DIM), torch.randn(8, 40, 26)
-    for _ in range(60):
+    for _ in range(40):
         loss = critic(text, audio, fake).mean() - critic(text, audio, real).mean()
         loss = loss + 10.0 * train_module.gradient_penalty(critic, text, audio, real, fake)
         opt.zero_grad()

@@ -71,7 +71,9 @@ def test_words_after_their_frames_leave_those_frames_alone(demo: GestureModel) -
                            max_words=50)
     reference = np.concatenate([silent.add_audio(pcm), silent.finish()])
     assert len(early) + len(rest) == len(reference) == 80
-    np.testing.assert_array_equal(early, reference[: len(early)])
+    # Equal but for float rounding: the two runs encode different blocks, and on some CPUs ONNX Runtime's
+    # kernels round differently by block size (3e-7 on AVX2); words that had reached them would move far more.
+    np.testing.assert_allclose(early, reference[: len(early)], atol=1e-5, rtol=0)
 
 
 def test_bad_live_input_is_refused_clearly(demo: GestureModel) -> None:

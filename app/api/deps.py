@@ -283,11 +283,12 @@ def form_parts(body: bytes | bytearray, content_type: str, max_parts: int, max_t
 def transcript_of(part: Part, content_type: str, max_transcript: int) -> bytes | str:
     """A transcript part's content: a file's bytes (its format is detected), or its text where the part
     declares a charset (curl -F 'transcript=@w.txt;type=text/plain;charset=shift_jis'), or a text field's text."""
-    if part.filename is None and not bytes(part.data[:3]).startswith((b"\xff\xfe", b"\xfe\xff", b"\xef\xbb\xbf")):
+    data = bytes(part.data)  # once: a part in several runs is joined on each read of .data
+    if part.filename is None and not data.startswith((b"\xff\xfe", b"\xfe\xff", b"\xef\xbb\xbf")):
         return text_of(part, content_type)  # a field with a byte-order mark (curl -F 'transcript=<f') stays bytes
-    if len(part.data) > max_transcript:
-        raise transcript_too_large(len(part.data), max_transcript)
-    return as_declared(bytes(part.data), part.content_type)
+    if len(data) > max_transcript:
+        raise transcript_too_large(len(data), max_transcript)
+    return as_declared(data, part.content_type)
 
 
 UploadDep = Annotated[Upload, Depends(read_upload)]

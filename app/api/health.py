@@ -77,16 +77,16 @@ def _oip_bundle(name: str, version: str | None, request: Request, runtime: Runti
     status = runtime.store.bundles.get(name)
     if status is None:
         return problem_response(request, 404, "model-not-found", "No such model",
-                            f"There is no model {shortened(name)!r}; the bundles are listed by GET /v1/models.")
+                                f"There is no model {shortened(name)!r}; the bundles are listed by GET /v1/models.")
     served = status.model.version if status.model is not None else None
     if version is not None and served is not None and version != served:
         return problem_response(request, 404, "model-not-found", "No such model version",
-                            f"Model {name!r} is served at version {served}, not {shortened(version)!r}; a bundle "
-                            "is served at one version (leave versions/... out of the path, or name that one).")
+                                f"Model {name!r} is served at version {served}, not {shortened(version)!r}; a bundle "
+                                "is served at one version (leave versions/... out of the path, or name that one).")
     if (loaded and status.model is None) or (not loaded and status.state != "ready"):
         headers = {"Retry-After": "1"} if status.state == "loading" else None
         return problem_response(request, 503, "not-ready", "The model is not ready", f"Model {name!r} is {status.state}.",
-                            headers, name=name, ready=False)
+                                headers, name=name, ready=False)
     return status
 
 

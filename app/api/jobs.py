@@ -153,6 +153,8 @@ async def create_job(request: Request, options: OptionsDep, jobs: JobsDep, owner
                          description="Same key and payload: the same job; another payload: 422.")] = None,
                      ) -> JSONResponse:
     """Audio parts (and transcripts paired by file stem) with the query options of /v1/gestures."""
+    # ``idempotency_key`` documents the header in the OpenAPI contract; it is read here with getlist, which
+    # sees a header sent twice (the parameter holds only one of them).
     key = _idempotency_key(request.headers.getlist("idempotency-key"))
     await asyncio.to_thread(jobs.check_capacity)  # before the body is read
     parts, form = await _parts(request, jobs.limits.max_items)

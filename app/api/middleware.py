@@ -21,7 +21,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from app.api.logs import request_id_var, trace_id_var
 from app.api.metrics import Metrics
 from app.api.problems import HTTP_TITLES, BodyStalled, BodyTooLarge, problem_body
-from app.errors import STORAGE_RETRY_SECONDS, OverLimit, ServiceBusy, shortened, storage_full
+from app.errors import OverLimit, ServiceBusy, shortened, storage_full
 from app.pool import InferencePool
 
 log = logging.getLogger("app.access")
@@ -87,7 +87,8 @@ class RequestContextMiddleware:
             if full is not None and not started:  # the disk, not a bug: a 503 to retry and one log line
                 log.warning("storage full", extra={"path": scope.get("path"), "error": str(exc)[:200]})
                 await _send_problem(send, full.status, full.code, full.title, full.detail, request_id,
-                                    instance=scope.get("path"), headers=[(b"retry-after", str(STORAGE_RETRY_SECONDS).encode())])
+                                    instance=scope.get("path"),
+                                    headers=[(b"retry-after", str(full.extra["retry_after"]).encode())])
                 status = full.status
                 return
             log.exception("unhandled error", extra={"path": scope.get("path")})

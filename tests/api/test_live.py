@@ -245,9 +245,9 @@ def test_only_so_many_connections_may_be_starting(make_client, monkeypatch: pyte
         with TestClient(client.app, client=("10.0.0.3", 40000)).websocket_connect("/v1/live") as third:
             message = ended(third, 1008)
             assert message["status"] == 503 and "starting" in message["detail"]
-        for ws in (first, second):
-            ws.send_text(json.dumps(START))
+        first.send_text(json.dumps(START))  # one at a time: sent together, either may take the place
         assert json.loads(first.receive_text())["type"] == "header"
+        second.send_text(json.dumps(START))
         assert ended(second, 1008)["status"] == 503  # the one place is taken
     with client.websocket_connect("/v1/live") as again:  # the starting places were given back
         again.send_text(json.dumps(START))

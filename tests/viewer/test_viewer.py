@@ -143,8 +143,13 @@ def test_with_api_keys_the_viewer_asks_for_one(tmp_path: Path) -> None:
         srv.wait_ready(60)
         driver.get(srv.url + "/")
         wait_until(driver, "return !document.getElementById('key-section').hidden")
-        assert "401" in driver.find_element(By.ID, "error").text or "key" in driver.find_element(By.ID, "error").text
-        driver.find_element(By.ID, "api-key").send_keys("sesame")
+        assert driver.find_element(By.ID, "error").text.startswith("This service needs an API key: paste it")
+        driver.find_element(By.ID, "api-key").send_keys("wrong")
+        driver.find_element(By.ID, "save-key").click()
+        wait_until(driver, "return document.getElementById('error').textContent.includes('not valid')")  # the refusal, now
+        field = driver.find_element(By.ID, "api-key")
+        field.clear()
+        field.send_keys("sesame")
         driver.find_element(By.ID, "save-key").click()
         wait_until(driver, "return document.getElementById('model').options.length > 0")
         driver.find_element(By.ID, "example").click()

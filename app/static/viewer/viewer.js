@@ -125,8 +125,11 @@ async function call(url, options = {}) {
   if (response.ok) return response;
   let problem;
   try { problem = await response.json(); } catch { problem = { title: response.statusText, detail: '' }; }
+  const askKey = response.status === 401 && !sessionStorage.getItem('gesture-api-key');
   if (response.status === 401) $('key-section').hidden = false;
-  const error = new Error(`${problem.title || response.status}: ${problem.detail || ''}`);
+  // Without a key yet, a 401 is the first step, not a failure: say what to do rather than show the refusal.
+  const error = new Error(askKey ? 'This service needs an API key: paste it under "API key" and press "Use key".'
+    : `${problem.title || response.status}: ${problem.detail || ''}`);
   error.problem = problem;
   throw error;
 }

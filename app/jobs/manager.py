@@ -43,13 +43,15 @@ from app.speech.transcripts import as_declared, transcript_too_large
 
 log = logging.getLogger("app.jobs")
 # A stem is a file name without its folder, as people name recordings ("Take 1 (final)", "entrevista_José",
-# "नमस्ते"): letters, digits and marks of any script, spaces and the punctuation that is safe in a URL path, a
-# zip and on Windows (no / \ : * ? " < > | # %); not starting with a dot, a space or a mark, not ending with a
-# dot or a space (Windows drops them), not one of Windows' device names, and short enough in UTF-8 for every
-# file system (255 bytes a name, with the suffixes the service adds).
+# "नमस्ते", "🎤 take 2"): letters, digits, marks and symbols of any script (emoji too), spaces and the
+# punctuation that is safe in a URL path, a zip and on Windows (no / \ : * ? " < > | # %); not starting with a
+# dot, a space, a mark or a joiner, not ending with a dot, a space or a joiner (Windows drops the first two),
+# not one of Windows' device names, and short enough in UTF-8 for every file system (255 bytes a name, with
+# the suffixes the service adds).
 _STEM_PUNCTUATION = frozenset("-_.,()[]+&'!@=~ ")
 _WINDOWS_DEVICES = frozenset({"con", "prn", "aux", "nul", *(f"{port}{n}" for port in ("com", "lpt") for n in range(10))})
 MAX_STEM_BYTES = 200
+_ZWJ = "\u200d"  # joins emoji into one ("👩‍🔬"); not at either end, where it joins nothing
 
 
 def usable_stem(stem: str) -> bool:
@@ -58,7 +60,15 @@ def usable_stem(stem: str) -> bool:
         return False
     if unicodedata.category(stem[0]).startswith("M") or _folded(stem.split(".")[0].strip()) in _WINDOWS_DEVICES:
         return False
-    return all(c.isalnum() or c in _STEM_PUNCTUATION or unicodedata.category(c) in ("Mn", "Mc") for c in stem)
+    if _ZWJ in (stem[0], stem[-1]):
+        return False
+    return all(c.isalnum() or c in _STEM_PUNCTUATION or c == _ZWJ or _name_symbol(c) for c in stem)
+
+
+def _name_symbol(c: str) -> bool:
+    """Marks, and the symbols outside ASCII that phones and people put in names (emoji, "€", "♪")."""
+    category = unicodedata.category(c)
+    return category in ("Mn", "Mc", "Me") or (category in ("So", "Sk", "Sc") and not c.isascii())
 
 
 def _folded(name: str) -> str:

@@ -304,10 +304,11 @@ def test_items_are_named_as_people_name_recordings_and_say_what_their_transcript
     files = [("audio", ("Take 1 (final).wav", speech_wav(1.0), "audio/wav")),
              ("transcript", ("Take 1 (final).tsv", tsv_with_a_gap, "text/plain")),
              ("audio", (f"{decomposed}.wav", speech_wav(1.0, seed=1), "audio/wav")),
-             ("audio", ("会議.wav", speech_wav(1.0, seed=2), "audio/wav"))]
+             ("audio", ("会議.wav", speech_wav(1.0, seed=2), "audio/wav")),
+             ("audio", ("🎤 take 2.wav", speech_wav(1.0, seed=3), "audio/wav"))]  # as a phone's recorder names it
     job = wait_for(http, http.post("/v1/jobs", params={"format": "json"}, files=files).json()["id"])
     items = {item["name"]: item for item in job["items"]}
-    assert set(items) == {"Take 1 (final)", "entrevista José", "会議"} and job["status"] == "succeeded", job
+    assert set(items) == {"Take 1 (final)", "entrevista José", "会議", "🎤 take 2"} and job["status"] == "succeeded", job
     assert items["Take 1 (final)"]["transcript_read"] == {"format": "genea-tsv", "words": 2,
                                                           "skipped": ["line 2 has no word and was skipped"]}
     assert items["会議"]["transcript_read"] == {"format": None, "words": 0, "skipped": []}
@@ -316,6 +317,8 @@ def test_items_are_named_as_people_name_recordings_and_say_what_their_transcript
         assert item["result"] == f"/v1/jobs/{job['id']}/items/{quote(name)}"
         result = http.get(item["result"])
         assert result.status_code == 200 and result.json()["transcript"] == item["transcript_read"]
+    names = zipfile.ZipFile(io.BytesIO(http.get(f"/v1/jobs/{job['id']}/results.zip").content)).namelist()
+    assert sorted(names) == sorted([f"{name}.json" for name in items] + ["job.json"])
     disposition = http.get(items["会議"]["result"]).headers["content-disposition"]
     assert disposition == "attachment; filename=\"__.json\"; filename*=utf-8''%E4%BC%9A%E8%AD%B0.json"  # RFC 6266
 

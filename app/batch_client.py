@@ -26,6 +26,8 @@ from app.client import API_KEY_HELP, default_api_key, default_url
 
 TRANSCRIPT_SUFFIXES = (".json", ".tsv", ".textgrid", ".srt", ".vtt", ".txt")
 DONE = ("succeeded", "failed", "cancelled")
+SUBMIT_TRIES = 6  # a busy service is asked this many times in all
+MAX_WAIT = 60.0  # seconds between tries at most, whatever Retry-After says
 
 
 class BatchError(Exception):
@@ -83,7 +85,7 @@ def run_batch(url: str, folder: Path, out_dir: Path, params: dict[str, Any], api
             files.append(("audio", (f"{stem}.wav", wav.read_bytes(), "audio/wav")))
             if transcript is not None:
                 files.append(("transcript", (stem + transcript.suffix, transcript.read_bytes(), "text/plain")))
-        response = http.post("/v1/jobs", params=params, files=files, headers={"Idempotency-Key": f'"{key}"'})
+        response = _submit(http, params, files, key, stream)
         if response.status_code != 202:
             stream.write(f"error: {response.status_code} {_detail(response)}\n")
             return 1
@@ -104,6 +106,20 @@ def run_batch(url: str, folder: Path, out_dir: Path, params: dict[str, Any], api
                 reason = (item.get("error") or {}).get("detail", item["status"])
                 stream.write(f"{item['name']}: {item['status']}: {reason}\n")
         return 0 if job["status"] == "succeeded" else 1
+
+
+def _submit(http: httpx.Client, params: dict[str, Any], files: list[Any], key: str, stream: TextIO) -> httpx.Response:
+    """POST the job; a busy service (503) is asked again after its Retry-After, a few times. The same
+    Idempotency-Key makes a retry safe: a submission that did land is found, not made twice."""
+    for attempt in range(1, SUBMIT_TRIES + 1):
+        response = http.post("/v1/jobs", params=params, files=files, headers={"Idempotency-Key": f'"{key}"'})
+        if response.status_code != 503 or attempt == SUBMIT_TRIES:
+            return response
+        retry = response.headers.get("retry-after", "")
+        wait = min(float(retry), MAX_WAIT) if retry.isdigit() else 5.0
+        stream.write(f"busy: {_detail(response)} (try {attempt} of {SUBMIT_TRIES}; again in {wait:g} s)\n")
+        time.sleep(wait)
+    raise AssertionError("unreachable")
 
 
 def _download(http: httpx.Client, item: dict[str, Any], out_dir: Path) -> None:

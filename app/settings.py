@@ -79,6 +79,9 @@ class Settings(BaseSettings):
     max_job_audio_seconds: float = Field(3600.0, gt=0, description="Most seconds of audio in one job, all items.")
     max_active_jobs: int = Field(50, ge=1, description="Jobs queued or running at once; beyond it POST → 503.")
     max_job_upload_bytes: int = Field(512 * 1024 * 1024, ge=1, description="Whole body of POST /v1/jobs.")
+    max_job_uploads: int = Field(
+        4, ge=1, description="Job submissions read at once (each spools up to the upload limit to the temp "
+        "directory); beyond it POST /v1/jobs → 503 before its body is read.")
 
     api_keys: CommaList = Field(
         default_factory=list, description="Accepted Bearer tokens, comma-separated; empty = no auth."

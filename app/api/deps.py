@@ -48,6 +48,7 @@ class Runtime:
     # WS /v1/live connections whose start message is not in yet, oldest first: each one's signal to give way to a
     # newer connection, when it connected (time.monotonic) and its client address. Touched on the event loop only.
     live_starting: dict[asyncio.Event, tuple[float, str]] = field(default_factory=dict)
+    job_uploads: int = 0  # POST /v1/jobs bodies being read (touched on the event loop only)
 
 
 async def get_runtime(request: Request) -> Runtime:

@@ -26,6 +26,7 @@ from app.api.deps import (
     JobsDep,
     OptionsDep,
     OwnerDep,
+    RuntimeDep,
     media_type,
     multipart_problem,
     strict_query,
@@ -148,7 +149,7 @@ async def _parts(request: Request, max_items: int) -> tuple[list[Part], Any]:
                                  "Retry-After": {"schema": {"type": "integer"}}}},
                **problem_responses(400, 401, 404, 408, 409, 413, 415, 422, 503)},
 )
-async def create_job(request: Request, options: OptionsDep, jobs: JobsDep, owner: OwnerDep,
+async def create_job(request: Request, options: OptionsDep, jobs: JobsDep, owner: OwnerDep, runtime: RuntimeDep,
                      idempotency_key: Annotated[str | None, Header(
                          description="Same key and payload: the same job; another payload: 422.")] = None,
                      ) -> JSONResponse:
@@ -157,11 +158,20 @@ async def create_job(request: Request, options: OptionsDep, jobs: JobsDep, owner
     # sees a header sent twice (the parameter holds only one of them).
     key = _idempotency_key(request.headers.getlist("idempotency-key"))
     await asyncio.to_thread(jobs.check_capacity)  # before the body is read
-    parts, form = await _parts(request, jobs.limits.max_items)
+    # Each submission being read holds up to GESTURE_MAX_JOB_UPLOAD_BYTES spooled to disk: bound how many.
+    most = runtime.settings.max_job_uploads
+    if runtime.job_uploads >= most:
+        raise ServiceBusy(f"{most} job submissions are being uploaded, the most this service reads at once "
+                          "(GESTURE_MAX_JOB_UPLOADS); retry shortly.", retry_after=jobs.limits.retry_after)
+    runtime.job_uploads += 1  # the event loop is one thread: no lock needed
     try:
-        job, created = await asyncio.to_thread(jobs.accept, owner, options, parts, key)
+        parts, form = await _parts(request, jobs.limits.max_items)
+        try:
+            job, created = await asyncio.to_thread(jobs.accept, owner, options, parts, key)
+        finally:
+            await form.close()
     finally:
-        await form.close()
+        runtime.job_uploads -= 1
     waiting = sum(i.duration for i in job.items)
     headers = {"Location": f"/v1/jobs/{job.id}", "Retry-After": str(max(1, min(30, round(waiting / 20))))}
     if not created:

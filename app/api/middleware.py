@@ -214,7 +214,8 @@ class BodyLimitMiddleware:
         self.per_path = per_path or {}  # path → (limit, setting that raises it), e.g. the jobs endpoint
         self.stall_seconds = stall_seconds  # a body that sends nothing for this long is dropped (408)
         # A byte now and then resets the stall timer, so a trickle could hold an inference place for hours:
-        # after the first stall window the body must also average this many bytes a second.
+        # each stall window of waiting must also bring this many bytes a second. Window by window, not on
+        # average, or a body sent fast at first could then trickle for as long as its head start lasts.
         self.min_rate = min_rate
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
@@ -241,9 +242,10 @@ class BodyLimitMiddleware:
         started = False
         body_done = scope.get("method") in ("GET", "HEAD", "OPTIONS", "DELETE") and length in (None, "0")
         waited = 0.0  # seconds spent waiting for the client's bytes (not for the app, which may read late)
+        window_waited, window_received = 0.0, 0  # where the current rate window began
 
         async def counting_receive() -> Message:
-            nonlocal received, body_done, waited
+            nonlocal received, body_done, waited, window_waited, window_received
             if body_done:  # after the body only a disconnect can come: wait as long as it takes
                 return await receive()
             asked = time.perf_counter()
@@ -258,11 +260,14 @@ class BodyLimitMiddleware:
                 body_done = not message.get("more_body", False)
                 if received > max_bytes:
                     raise BodyTooLarge(max_bytes, setting)
-                if not body_done and waited > self.stall_seconds and received < self.min_rate * waited:
-                    raise BodyStalled(self.stall_seconds, (
-                        f"The request body arrived at {received / waited:.0f} bytes a second, under the "
-                        f"{self.min_rate:g} the service waits for (GESTURE_MIN_UPLOAD_BYTES_PER_SECOND); "
-                        "send it again over a faster connection."))
+                span = waited - window_waited
+                if not body_done and span > self.stall_seconds:
+                    if received - window_received < self.min_rate * span:
+                        raise BodyStalled(self.stall_seconds, (
+                            f"The request body arrived at {(received - window_received) / span:.0f} bytes a second "
+                            f"over the last {span:.0f} s, under the {self.min_rate:g} the service waits for "
+                            "(GESTURE_MIN_UPLOAD_BYTES_PER_SECOND); send it again over a faster connection."))
+                    window_waited, window_received = waited, received
             return message
 
         async def send_wrapper(message: Message) -> None:

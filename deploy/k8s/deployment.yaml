@@ -61,5 +61,5 @@ spec:
       volumes:
         - name: data
           persistentVolumeClaim: {claimName: gesture-data}
-        - name: tmp
-          emptyDir: {}
+        - name: tmp  # job submissions spool here: GESTURE_MAX_JOB_UPLOADS (4) x GESTURE_MAX_JOB_UPLOAD_BYTES (512 MiB)
+          emptyDir: {sizeLimit: 3Gi}

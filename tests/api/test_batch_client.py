@@ -88,3 +88,31 @@ def test_batch_keeps_names_in_any_script_and_with_brackets(server: Server, tmp_p
     before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
     assert run_batch(server.url, folder, out, {"format": "bvh", "seed": 1}, poll=0.05, stream=io.StringIO()) == 0
     assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before  # nothing downloaded again
+
+
+def test_a_busy_service_is_asked_again_after_its_retry_after_with_the_same_key() -> None:
+    from app.batch_client import SUBMIT_TRIES, _submit
+
+    sent: list[httpx.Request] = []
+
+    def service(request: httpx.Request) -> httpx.Response:
+        sent.append(request)
+        if len(sent) < 3:
+            return httpx.Response(503, headers={"Retry-After": "0"}, json={"detail": "4 job submissions are being uploaded"})
+        return httpx.Response(202, json={"id": "j"})
+
+    log = io.StringIO()
+    with httpx.Client(base_url="http://gestures", transport=httpx.MockTransport(service)) as http:
+        response = _submit(http, {"seed": 1}, [("audio", ("a.wav", b"RIFF", "audio/wav"))], "k", log)
+    assert response.status_code == 202 and len(sent) == 3
+    assert {r.headers["idempotency-key"] for r in sent} == {'"k"'}  # a retry that did land finds its job
+    assert log.getvalue().count("busy: 4 job submissions are being uploaded (try ") == 2
+
+    def always_busy(request: httpx.Request) -> httpx.Response:
+        sent.append(request)
+        return httpx.Response(503, headers={"Retry-After": "0"}, json={"detail": "busy"})
+
+    sent.clear()
+    with httpx.Client(base_url="http://gestures", transport=httpx.MockTransport(always_busy)) as http:
+        assert _submit(http, {}, [], "k", io.StringIO()).status_code == 503
+    assert len(sent) == SUBMIT_TRIES  # then it gives up, and run_batch prints the 503's detail

@@ -233,6 +233,32 @@ def test_a_trickling_body_is_dropped_once_it_falls_under_the_minimum_rate(strict
     assert b"GESTURE_MIN_UPLOAD_BYTES_PER_SECOND" in reply and time.monotonic() - start < 6
 
 
+def test_a_body_sent_fast_at_first_cannot_trickle_on_its_head_start(strict_server: Server) -> None:
+    """3000 bytes at once, then a byte every 0.9 s: on average far over 1.5 B/s for half an hour, but each
+    window of waiting must bring its own bytes."""
+    sock = _raw(strict_server.port, b"POST /v1/gestures HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; "
+                                    b"boundary=b\r\nContent-Length: 5000\r\n\r\n" + b"-" * 3000)
+    start = time.monotonic()
+    sock.settimeout(0.9)
+    reply = b""
+    try:
+        while time.monotonic() - start < 10:
+            sock.sendall(b"-")
+            try:
+                reply += sock.recv(4096)
+                break
+            except TimeoutError:
+                continue
+        sock.settimeout(2)
+        while chunk := sock.recv(4096):
+            reply += chunk
+    except OSError:
+        pass
+    sock.close()
+    assert reply.startswith(b"HTTP/1.1 408"), reply
+    assert b"bytes a second over the last" in reply and time.monotonic() - start < 6
+
+
 @pytest.mark.parametrize("request_head", [
     b"GET /health/live HTTP/1.1\r\nHost: x\r\nX-Big: " + b"a" * 200_000,  # still arriving
     b"GET /health/live HTTP/1.1\r\nHost: x\r\nX-Big: " + b"a" * 100_000 + b"\r\n\r\n",  # whole, in one send

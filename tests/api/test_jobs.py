@@ -8,6 +8,7 @@ import shutil
 import time
 import zipfile
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import httpx
@@ -369,3 +370,34 @@ def test_a_job_store_that_never_answers_is_a_503_within_seconds(make_client: App
         listener.close()
         for connection in held:
             connection.close()
+
+
+def test_only_so_many_job_submissions_are_read_at_once(model_store: Path, tmp_path: Path) -> None:
+    """Each submission being read may spool half a gigabyte: past GESTURE_MAX_JOB_UPLOADS a new one is a 503
+    before its body is read, and the place is free again once the upload before it ends."""
+    import socket
+    import sys
+
+    srv = Server([sys.executable, "-m", "app", "--port", "{port}", "--model-store", str(model_store),
+                  "--default-model", "tiny"],
+                 {"GESTURE_DATA_DIR": str(tmp_path), "GESTURE_MAX_JOB_UPLOADS": "1", "GESTURE_JOB_WORKERS": "0"})
+    try:
+        srv.wait_ready()
+        holder = socket.create_connection(("127.0.0.1", srv.port), timeout=10)
+        holder.sendall(b"POST /v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; boundary=b\r\n"
+                       b"Content-Length: 100000\r\n\r\n--b\r\n")  # and the rest never comes (for now)
+        with httpx.Client(base_url=srv.url, timeout=10) as http:
+            deadline = time.monotonic() + 10
+            while (busy := http.post("/v1/jobs", files=job_files(("a",)))).status_code != 503:
+                assert time.monotonic() < deadline, busy.text  # the holder's route has not begun reading yet
+                time.sleep(0.05)
+            assert "GESTURE_MAX_JOB_UPLOADS" in assert_problem(busy, 503, "busy")["detail"]
+            assert busy.headers["retry-after"].isdigit()
+            holder.close()  # the upload ends (cut short): its place is given back
+            deadline = time.monotonic() + 10
+            while (accepted := http.post("/v1/jobs", files=job_files(("a",)))).status_code == 503:
+                assert time.monotonic() < deadline, accepted.text
+                time.sleep(0.05)
+            assert accepted.status_code == 202, accepted.text
+    finally:
+        srv.stop()

@@ -64,7 +64,7 @@ class Settings(BaseSettings):
     keep_alive_seconds: float = Field(5.0, gt=0, description="Idle keep-alive connections are closed after this.")
     body_timeout_seconds: float = Field(30.0, gt=0, description="An upload that sends nothing this long → 408.")
     min_upload_bytes_per_second: float = Field(
-        4096.0, ge=0, description="After the first body timeout, an upload slower than this on average → 408.")
+        4096.0, ge=0, description="An upload slower than this over a body timeout's span of waiting → 408.")
     shutdown_grace_seconds: float = Field(30.0, ge=0, description="How long shutdown waits for in-flight work.")
 
     jobs_url: str | None = Field(

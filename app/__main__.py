@@ -32,7 +32,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--workers", type=int, help="inference threads (GESTURE_WORKERS)")
     parser.add_argument("--job-workers", type=int, help="job worker threads (GESTURE_JOB_WORKERS)")
     parser.add_argument("--data-dir", type=Path, help="job state and results (GESTURE_DATA_DIR)")
-    parser.add_argument("--log-level", help="debug, info, warning (GESTURE_LOG_LEVEL)")
+    parser.add_argument("--log-level", help="debug, info, warning, error (GESTURE_LOG_LEVEL)")
     parser.add_argument("--write-openapi", type=Path, metavar="PATH", help="write openapi.json and exit")
     return parser.parse_args(argv)
 

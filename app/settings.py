@@ -7,7 +7,7 @@ time, so tests can run several differently configured apps in one process.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
@@ -44,7 +44,7 @@ class Settings(BaseSettings):
 
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=0, le=65535)
-    log_level: str = "info"
+    log_level: Literal["debug", "info", "warning", "error"] = Field("info", description="Least severe log lines written.")
 
     max_upload_bytes: int = Field(50 * 1024 * 1024, ge=1, description="Whole request body, counted as it arrives.")
     max_audio_seconds: float = Field(300.0, gt=0, description="Longest audio accepted, in seconds.")
@@ -93,6 +93,11 @@ class Settings(BaseSettings):
     allowed_hosts: CommaList = Field(
         default_factory=list, description="Host names requests may carry, comma-separated ('*.example.com' for a "
         "domain's); empty = any. Set it where the service is reachable by name, against DNS rebinding.")
+
+    @field_validator("log_level", mode="before")
+    @classmethod
+    def _lower(cls, value: object) -> object:
+        return value.strip().lower() if isinstance(value, str) else value  # INFO as logging spells it
 
     @field_validator("api_keys", "cors_origins", "allowed_hosts", mode="before")
     @classmethod

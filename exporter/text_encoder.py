@@ -33,6 +33,8 @@ from exporter.errors import ExporterError
 
 DEFAULT_OUT = Path("model_store/text-encoders/all-minilm-l6-v2")
 THRESHOLD = 0.99
+# What makes two exports the same encoder (the rest of encoder.json is measured, and may round otherwise).
+SAME_ENCODER = ("files", "id", "dim", "max_length", "inputs", "output")
 # The TorchScript exporter gives stable node names (which quantisation recipes refer to) and exports BERT in
 # about 2 s; torch 2.13 defaults to dynamo=True, which also works but takes ~10 s. It is the fallback.
 OPSET = 17
@@ -87,12 +89,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quantise", choices=("auto", "int8", "fp32"), default="auto",
                         help="auto: the smallest int8 recipe with mean cosine >= --threshold, else fp32")
     parser.add_argument("--threshold", type=float, default=THRESHOLD, help=f"mean cosine to keep int8 (default {THRESHOLD})")
+    parser.add_argument("--replace", action="store_true",
+                        help="write over a different encoder in --out (the bundles exported against it stop loading)")
 
 
 def run(args: argparse.Namespace) -> int:
     source = args.source or default_source()
     meta = export_text_encoder(source, args.out, encoder_id=args.encoder_id or args.out.name,
-                               max_length=args.max_length, quantise=args.quantise, threshold=args.threshold)
+                               max_length=args.max_length, quantise=args.quantise, threshold=args.threshold,
+                               replace=args.replace)
+    if meta.get("unchanged"):
+        print(f"{args.out} already holds this encoder (the same files and settings): kept as it is, "
+              "so the bundles exported against it still load")
+        return 0
     for trial in meta["quantisation"]["tried"]:
         print(f"  {trial['recipe']:<24} mean cosine {trial['mean']:.4f}  min {trial['min']:.4f}  {trial['bytes'] / 2**20:.1f} MiB")
     size = sum(p.stat().st_size for p in args.out.iterdir()) / 2**20
@@ -109,8 +118,9 @@ def default_source() -> Path:
 
 def export_text_encoder(source: Path, out: Path, *, encoder_id: str, max_length: int | None = None,
                         quantise: str = "auto", threshold: float = THRESHOLD,
-                        sentences: Sequence[str] = EVALUATION_SENTENCES) -> dict[str, Any]:
-    """Export, measure and write the encoder folder; returns the encoder.json it wrote."""
+                        sentences: Sequence[str] = EVALUATION_SENTENCES, replace: bool = False) -> dict[str, Any]:
+    """Export, measure and write the encoder folder; returns its encoder.json, with ``"unchanged": True`` when
+    ``out`` already held this encoder and was kept as it is (see :func:`_place`)."""
     from transformers import AutoModel, AutoTokenizer
 
     model = AutoModel.from_pretrained(source, local_files_only=True).eval()
@@ -133,8 +143,9 @@ def export_text_encoder(source: Path, out: Path, *, encoder_id: str, max_length:
         return model(**{k: torch.from_numpy(feeds[k]) for k in input_names}).last_hidden_state.numpy()
 
     reference = evaluation_vectors(encoder(torch_forward), sentences)
-    out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
+        staged = Path(tmp) / "staged"  # the folder as it will be, compared with `out` before anything there changes
+        staged.mkdir()
         fp32 = Path(tmp) / "fp32.onnx"
         export_onnx(model, input_names, fp32)
         fp32_cos = cosines(evaluation_vectors(encoder(onnx_forward(fp32)), sentences), reference)
@@ -152,31 +163,55 @@ def export_text_encoder(source: Path, out: Path, *, encoder_id: str, max_length:
                 if trial["mean"] >= threshold or quantise == "int8":
                     chosen = trial | {"path": path}
                     break
-        shutil.copyfile(chosen["path"], out / "model.onnx")
-    (out / "tokenizer.json").write_text(tokenizer_json, encoding="utf-8")
-    final = encoder(onnx_forward(out / "model.onnx"))
-    # One vector for every filler: their mean, each encoded alone, so it lies among real word vectors
-    # (normalisation statistics stay sane) yet carries no context from the neighbours.
-    filler = np.mean([final.contextual_vectors([w])[0] for w in sorted(FILLER_WORDS)], axis=0)
-    meta = {
-        "id": encoder_id,
-        "dim": dim,
-        "source": source_description(source, model),
-        "quantised": chosen["recipe"] != "fp32",
-        "quantisation": {"recipe": chosen["recipe"], "kept_fp32": chosen["kept_fp32"], "threshold": threshold,
-                         "tried": tried},
-        "max_length": max_length,
-        "inputs": input_names,
-        "output": "last_hidden_state",
-        "cosine": {"against": "torch, same word_vectors pipeline", "n_words": int(len(reference)),
-                   "n_sentences": len(sentences), "mean": chosen["mean"], "min": chosen["min"]},
-        "silence": {"definition": "zeros: no contextual word vector lies near the origin", "vector": zeros.tolist()},
-        "filler": {"definition": "mean of the filler words each encoded alone; shared by all of them",
-                   "words": sorted(FILLER_WORDS), "vector": [round(float(x), 6) for x in filler]},
-        "files": {name: sha256_file(out / name) for name in ("model.onnx", "tokenizer.json")},
-        "versions": {p: importlib.metadata.version(p) for p in ("torch", "transformers", "onnxruntime", "tokenizers")},
-    }
-    (out / "encoder.json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
+        shutil.copyfile(chosen["path"], staged / "model.onnx")
+        (staged / "tokenizer.json").write_text(tokenizer_json, encoding="utf-8")
+        final = encoder(onnx_forward(staged / "model.onnx"))
+        # One vector for every filler: their mean, each encoded alone, so it lies among real word vectors
+        # (normalisation statistics stay sane) yet carries no context from the neighbours.
+        filler = np.mean([final.contextual_vectors([w])[0] for w in sorted(FILLER_WORDS)], axis=0)
+        meta = {
+            "id": encoder_id,
+            "dim": dim,
+            "source": source_description(source, model),
+            "quantised": chosen["recipe"] != "fp32",
+            "quantisation": {"recipe": chosen["recipe"], "kept_fp32": chosen["kept_fp32"], "threshold": threshold,
+                             "tried": tried},
+            "max_length": max_length,
+            "inputs": input_names,
+            "output": "last_hidden_state",
+            "cosine": {"against": "torch, same word_vectors pipeline", "n_words": int(len(reference)),
+                       "n_sentences": len(sentences), "mean": chosen["mean"], "min": chosen["min"]},
+            "silence": {"definition": "zeros: no contextual word vector lies near the origin", "vector": zeros.tolist()},
+            "filler": {"definition": "mean of the filler words each encoded alone; shared by all of them",
+                       "words": sorted(FILLER_WORDS), "vector": [round(float(x), 6) for x in filler]},
+            "files": {name: sha256_file(staged / name) for name in ("model.onnx", "tokenizer.json")},
+            "versions": {p: importlib.metadata.version(p) for p in ("torch", "transformers", "onnxruntime", "tokenizers")},
+        }
+        (staged / "encoder.json").write_text(json.dumps(meta, indent=1) + "\n", encoding="utf-8")
+        return _place(staged, out, meta, replace)
+
+
+def _place(staged: Path, out: Path, meta: dict[str, Any], replace: bool) -> dict[str, Any]:
+    """Move the staged folder to ``out``, unless ``out`` already holds an encoder.
+
+    Bundles record the sha256 of their encoder's files, encoder.json included, and its filler vector and
+    cosines are measured with int8 kernels that round differently from CPU to CPU: rewriting an encoder with
+    the same files and settings (:data:`SAME_ENCODER`) would break every bundle exported against it, for
+    nothing, so that folder is kept as it is. Another encoder replaces it only when asked to.
+    """
+    existing = out / "encoder.json"
+    if existing.is_file():
+        kept = json.loads(existing.read_text(encoding="utf-8"))
+        if all(kept.get(key) == meta[key] for key in SAME_ENCODER):
+            return kept | {"unchanged": True}
+        if not replace:
+            raise ExporterError(
+                f"{out} already holds another text encoder, and the bundles exported against it would fail their "
+                "checks if it changed; write this one to a folder of its own (--out model_store/text-encoders/NAME) "
+                "or pass --replace.")
+    out.mkdir(parents=True, exist_ok=True)
+    for name in ("model.onnx", "tokenizer.json", "encoder.json"):
+        shutil.move(staged / name, out / name)
     return meta
 
 

@@ -21,12 +21,16 @@ def test_every_setting_is_in_the_readme_table() -> None:
 
 
 def test_a_bad_value_is_one_line_naming_the_variable(tmp_path: Path) -> None:
-    env = {**os.environ, "GESTURE_WORKERS": "0", "GESTURE_PORT": "99999", "PYTHONPATH": str(REPO)}
+    env = {**os.environ, "GESTURE_WORKERS": "0", "GESTURE_PORT": "99999", "GESTURE_LOG_LEVEL": "verbose",
+           "PYTHONPATH": str(REPO)}
     done = subprocess.run([sys.executable, "-m", "app"], cwd=tmp_path, env=env, capture_output=True, text=True,
                           timeout=60)
     assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
-    assert done.stderr.splitlines() == ["GESTURE_PORT='99999': Input should be less than or equal to 65535",
-                                        "GESTURE_WORKERS='0': Input should be greater than or equal to 1"]
+    assert done.stderr.splitlines() == [
+        "GESTURE_PORT='99999': Input should be less than or equal to 65535",
+        "GESTURE_LOG_LEVEL='verbose': Input should be 'debug', 'info', 'warning' or 'error'",
+        "GESTURE_WORKERS='0': Input should be greater than or equal to 1"]
+    assert Settings(log_level="WARNING").log_level == "warning"  # as Python's logging spells it
 
 
 def test_the_checkouts_model_store_is_found_from_any_working_directory(tmp_path: Path) -> None:

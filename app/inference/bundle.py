@@ -159,7 +159,8 @@ def verify_files(folder: Path, expected: Mapping[str, str], *, what: str = "bund
         if actual != digest:
             raise InvalidBundle(
                 f"{what} file {path} does not match its manifest (sha256 {actual[:12]}… expected "
-                f"{str(digest)[:12]}…); the file was changed or corrupted, re-export or re-copy it."
+                f"{str(digest)[:12]}…); the file was changed or corrupted: copy it again from where it came "
+                "from (`git checkout model_store` for the committed store), or export the bundle again."
             )
 
 

@@ -78,3 +78,23 @@ def test_text_encoder_command_parses_defaults() -> None:
     text_encoder.add_arguments(parser)
     args = parser.parse_args([])
     assert args.out == text_encoder.DEFAULT_OUT and args.source is None and args.quantise == "auto" and args.threshold == 0.99
+
+
+def test_exporting_again_keeps_the_folder_that_bundles_were_exported_against(
+        tiny_bert: Path, exported: tuple[Path, dict], tmp_path: Path) -> None:
+    """Bundles hold the sha256 of encoder.json too: the same encoder exported again leaves every file as it was
+    (its int8 measurements may round otherwise on another CPU); another one is written only with replace."""
+    out = tmp_path / "tiny"
+    first = text_encoder.export_text_encoder(tiny_bert, out, encoder_id="tiny", max_length=16, sentences=SENTENCES)
+    marked = json.loads((out / "encoder.json").read_text()) | {"filler": "as measured on another CPU"}
+    (out / "encoder.json").write_text(json.dumps(marked))
+    written = {p.name: p.read_bytes() for p in out.iterdir()}
+    again = text_encoder.export_text_encoder(tiny_bert, out, encoder_id="tiny", max_length=16, sentences=SENTENCES)
+    assert again == marked | {"unchanged": True} and "unchanged" not in first
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == written
+    with pytest.raises(text_encoder.ExporterError, match="already holds another text encoder.*--replace"):
+        text_encoder.export_text_encoder(tiny_bert, out, encoder_id="tiny", max_length=12, sentences=SENTENCES)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == written  # refused before anything changed
+    replaced = text_encoder.export_text_encoder(tiny_bert, out, encoder_id="tiny", max_length=12, sentences=SENTENCES,
+                                                replace=True)
+    assert replaced["max_length"] == 12 and json.loads((out / "encoder.json").read_text()) == replaced

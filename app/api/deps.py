@@ -290,6 +290,3 @@ def transcript_of(part: Part, content_type: str, max_transcript: int) -> bytes |
     if len(data) > max_transcript:
         raise transcript_too_large(len(data), max_transcript)
     return as_declared(data, part.content_type)
-
-
-UploadDep = Annotated[Upload, Depends(read_upload)]

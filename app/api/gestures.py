@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import re
 
-from fastapi import APIRouter, Request
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Request
 from fastapi.responses import Response, StreamingResponse
 
 from app.api.disconnect import unless_disconnected
-from app.api.deps import Authorized, OptionsDep, ServiceDep, UploadDep
+from app.api.deps import Authorized, OptionsDep, RuntimeDep, ServiceDep, Upload, read_upload
 from app.api.schemas import multipart_body, problem_responses
 from app.errors import NotAcceptable
-from app.service import MEDIA_TYPES
+from app.service import MEDIA_TYPES, GestureOptions
 
 
 _QVALUE = re.compile(r"0(\.\d{0,3})?|1(\.0{0,3})?")  # RFC 9110 §12.4.2
@@ -76,6 +78,21 @@ REQUEST_BODY = multipart_body({
 }, required=["audio"])
 
 
+async def acceptable_options(request: Request, options: OptionsDep) -> GestureOptions:
+    """The query's options, with the Accept header checked against their format."""
+    require_acceptable(request.headers.get("accept"), MEDIA_TYPES[options.format], options.format)
+    return options
+
+
+AcceptableOptions = Annotated[GestureOptions, Depends(acceptable_options)]
+
+
+async def upload_for(request: Request, runtime: RuntimeDep, options: AcceptableOptions) -> Upload:
+    """The upload, read only once the options are good: FastAPI skips a dependency whose own dependencies
+    failed, so a wrong query or Accept is answered before a 50-MB body is read (and before 100 Continue)."""
+    return await read_upload(request, runtime)
+
+
 @router.post(
     "/gestures",
     operation_id="createGestures",
@@ -99,9 +116,9 @@ REQUEST_BODY = multipart_body({
         **problem_responses(400, 401, 404, 406, 408, 413, 415, 422, 503),
     },
 )
-async def create_gestures(request: Request, upload: UploadDep, options: OptionsDep, service: ServiceDep) -> Response:
+async def create_gestures(request: Request, options: AcceptableOptions,
+                          upload: Annotated[Upload, Depends(upload_for)], service: ServiceDep) -> Response:
     """Speech (WAV + optional transcript) → BVH, JSON, or frames streamed as they are generated."""
-    require_acceptable(request.headers.get("accept"), MEDIA_TYPES[options.format], options.format)
     if options.format in ("jsonl", "sse"):
         rendered = await service.stream(upload.audio, upload.transcript, options, ticket=upload.ticket)
         assert rendered.chunks is not None

@@ -19,13 +19,13 @@ from app.api.file_responses import StaticFilesOrHead
 from app.api.metrics import Metrics
 from app.api.middleware import (
     AdmissionMiddleware,
-    AllowedHostsMiddleware,
     HeadAsGetMiddleware,
     BodyLimitMiddleware,
     ProblemCORSMiddleware,
     RangeMiddleware,
     RequestContextMiddleware,
 )
+from app.api.request_head import AllowedHostsMiddleware, RequestHeadMiddleware
 from app.api.schemas import GestureMotion, Problem
 from app.pool import InferencePool
 from app.inference.store import ModelStore
@@ -123,7 +123,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(viewer.router)
     app.mount("/static", StaticFilesOrHead(directory=viewer.STATIC), name="static")
 
-    # Last added = outermost: request context wraps CORS wraps the body limit wraps admission wraps HEAD-as-GET
+    # Last added = outermost: request context wraps the head's checks (Host, framing) wraps the allowed hosts
+    # wraps CORS wraps the body limit wraps admission wraps HEAD-as-GET
     # wraps byte ranges wraps the routes.
     app.add_middleware(RangeMiddleware)
     app.add_middleware(HeadAsGetMiddleware)
@@ -141,6 +142,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
     if settings.allowed_hosts:
         app.add_middleware(AllowedHostsMiddleware, hosts=settings.allowed_hosts)
+    app.add_middleware(RequestHeadMiddleware)
     app.add_middleware(RequestContextMiddleware, metrics=runtime.metrics)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     return app

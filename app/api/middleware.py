@@ -1,4 +1,5 @@
-"""Pure ASGI middleware: request context (id, access log, metrics, last-resort 500) and the body limit.
+"""Pure ASGI middleware: request context (id, access log, metrics, last-resort 500), the body limit, admission,
+HEAD, byte ranges and CORS problems.
 
 Pure ASGI rather than BaseHTTPMiddleware so streamed responses pass through frame by frame and the
 latency histogram measures until the last byte has left.
@@ -86,14 +87,14 @@ class RequestContextMiddleware:
             full = storage_full(exc)
             if full is not None and not started:  # the disk, not a bug: a 503 to retry and one log line
                 log.warning("storage full", extra={"path": scope.get("path"), "error": str(exc)[:200]})
-                await _send_problem(send, full.status, full.code, full.title, full.detail, request_id,
+                await send_problem(send, full.status, full.code, full.title, full.detail, request_id,
                                     instance=scope.get("path"),
                                     headers=[(b"retry-after", str(full.extra["retry_after"]).encode())])
                 status = full.status
                 return
             log.exception("unhandled error", extra={"path": scope.get("path")})
             if not started:
-                await _send_problem(send, 500, "internal-error", "Internal error",
+                await send_problem(send, 500, "internal-error", "Internal error",
                                     "The server failed on this request; report the request id.", request_id,
                                     instance=scope.get("path"))
                 status = 500
@@ -191,7 +192,7 @@ class RangeMiddleware:
                 unsatisfiable = True
                 length = [(k, v) for k, v in message.get("headers", []) if k.lower() == b"content-range"]
                 code, title = HTTP_TITLES[416]
-                await _send_problem(send, 416, code, title,
+                await send_problem(send, 416, code, title,
                                     f"The Range {value.decode('latin-1')[:60]!r} starts past the end of the file; "
                                     "ask for bytes within its length (Content-Range) or drop the Range header.",
                                     request_id_var.get(), instance=scope.get("path"), headers=length)
@@ -227,7 +228,7 @@ class BodyLimitMiddleware:
         request_id = scope.get("state", {}).get("request_id")
         coding = headers.get("content-encoding", "identity").strip().lower()
         if coding not in ("", "identity"):  # RFC 9110 §8.4.1: a coding the server does not take is a 415
-            await _send_problem(send, 415, *HTTP_TITLES[415],
+            await send_problem(send, 415, *HTTP_TITLES[415],
                                 f"The request body is sent with Content-Encoding {shortened(coding)!r}, which the service "
                                 "does not decode; send it uncompressed.",
                                 request_id, close=True, instance=scope.get("path"),
@@ -235,7 +236,7 @@ class BodyLimitMiddleware:
             return
         max_bytes, setting = self.per_path.get(scope.get("path", ""), (self.max_bytes, "GESTURE_MAX_UPLOAD_BYTES"))
         if length is not None and length.isdigit() and int(length) > max_bytes:
-            await _send_problem(send, 413, OverLimit.code, OverLimit.title, BodyTooLarge(max_bytes, setting)
+            await send_problem(send, 413, OverLimit.code, OverLimit.title, BodyTooLarge(max_bytes, setting)
                                 .detail, request_id, limit=max_bytes, close=True, instance=scope.get("path"))
             return
         received = 0
@@ -280,12 +281,12 @@ class BodyLimitMiddleware:
         except BodyTooLarge as exc:  # only when no handler turned it into a response first
             if started:
                 raise
-            await _send_problem(send, 413, OverLimit.code, OverLimit.title, exc.detail, request_id,
+            await send_problem(send, 413, OverLimit.code, OverLimit.title, exc.detail, request_id,
                                 limit=max_bytes, close=True, instance=scope.get("path"))
         except BodyStalled as exc:
             if started:
                 raise
-            await _send_problem(send, 408, "request-timeout", "The request body stalled", exc.detail, request_id,
+            await send_problem(send, 408, "request-timeout", "The request body stalled", exc.detail, request_id,
                                 close=True, instance=scope.get("path"))
 
 
@@ -309,7 +310,7 @@ class AdmissionMiddleware:
             ticket = self.pool.admit()
         except ServiceBusy as exc:
             retry = [(b"retry-after", str(exc.extra.get("retry_after", 1)).encode())]
-            await _send_problem(send, 503, exc.code, exc.title, exc.detail, scope.get("state", {}).get("request_id"),
+            await send_problem(send, 503, exc.code, exc.title, exc.detail, scope.get("state", {}).get("request_id"),
                                 instance=scope["path"], headers=retry)
             return
         scope.setdefault("state", {})["ticket"] = ticket
@@ -319,7 +320,7 @@ class AdmissionMiddleware:
             ticket.release()  # a no-op once a job has run on it
 
 
-async def _send_problem(send: Send, status: int, code: str, title: str, detail: str, request_id: str | None,
+async def send_problem(send: Send, status: int, code: str, title: str, detail: str, request_id: str | None,
                         close: bool = False, instance: str | None = None,
                         headers: list[tuple[bytes, bytes]] | None = None, **extra: object) -> None:
     import json
@@ -348,38 +349,3 @@ class ProblemCORSMiddleware(CORSMiddleware):
         headers = {k: v for k, v in response.headers.items() if k.lower().startswith("access-control-")}
         body = problem_body(400, "cors-refused", "Cross-origin request refused", detail, None)
         return JSONResponse(body, status_code=400, headers=headers, media_type="application/problem+json")
-
-
-# Probes and scrapers reach a replica by its address (Kubernetes sends the pod's IP as Host); they hold no data.
-PROBES = ("/health/", "/v2/health/", "/metrics")
-
-
-class AllowedHostsMiddleware:
-    """Only requests whose Host is one of GESTURE_ALLOWED_HOSTS ("*.example.com" for a domain's hosts).
-
-    A page that rebinds its own name to the service's address (DNS rebinding) reaches it same-origin, so neither
-    CORS nor the live Origin check stops it; the Host it sends still names the page's domain.
-    """
-
-    def __init__(self, app: ASGIApp, hosts: list[str]) -> None:
-        self.app = app
-        self.hosts = [host.lower() for host in hosts]
-
-    def allowed(self, host_header: str) -> bool:
-        host = host_header.lower()
-        host = host[1 : host.index("]")] if host.startswith("[") and "]" in host else host.rsplit(":", 1)[0]
-        return any(host == pattern or (pattern.startswith("*.") and host.endswith(pattern[1:]))
-                   for pattern in self.hosts)
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        host = Headers(scope=scope).get("host", "") if scope["type"] in ("http", "websocket") else ""
-        if scope["type"] not in ("http", "websocket") or scope.get("path", "").startswith(PROBES) or self.allowed(host):
-            await self.app(scope, receive, send)
-            return
-        if scope["type"] == "websocket":
-            await send({"type": "websocket.close", "code": 1008})  # before the handshake: a 403 to the client
-            return
-        code, title = HTTP_TITLES[400]
-        await _send_problem(send, 400, code, title, f"The Host {shortened(host, 60)!r} is not one this service answers to "
-                            "(GESTURE_ALLOWED_HOSTS); use the service's own name.", scope.get("state", {}).get("request_id"),
-                            instance=scope.get("path"))

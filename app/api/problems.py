@@ -38,6 +38,7 @@ HTTP_TITLES = {
     422: ("invalid-request", "The request is not valid"),
     426: ("upgrade-required", "Upgrade required"),
     500: ("internal-error", "Internal error"),
+    501: ("not-implemented", "Not implemented"),
 }
 
 

@@ -540,7 +540,8 @@ def test_only_the_allowed_hosts_are_answered_but_probes_are(make_client: AppFact
     client = make_client(allowed_hosts=["gestures.example.com", "*.internal.example"])
     for host in ("gestures.example.com", "GESTURES.example.com:8443", "a.internal.example"):
         assert client.get("/v1/models", headers={"Host": host}).status_code == 200, host
-    for host in ("attacker.example", "example.com", "internal.example", "gestures.example.com.evil"):
+    for host in ("attacker.example", "example.com", "internal.example", "gestures.example.com.evil",
+                 "[gestures.example.com]evil.example", "[gestures.example.com]:x", "[gestures.example.com"):
         body = assert_problem(client.get("/v1/models", headers={"Host": host}), 400, "bad-request")
         assert "GESTURE_ALLOWED_HOSTS" in body["detail"]
     for probe in ("/health/live", "/health/ready", "/v2/health/ready", "/metrics"):  # a pod's IP as Host
@@ -563,3 +564,33 @@ def test_a_wrong_query_or_accept_is_answered_before_the_body_is_read(server: Ser
     reply = sock.recv(4096)
     sock.close()
     assert reply.startswith(b"HTTP/1.1 " + status), reply
+
+
+def _reply(port: int, head: bytes) -> bytes:
+    sock = _raw(port, head)
+    sock.settimeout(5)
+    reply = b""
+    try:
+        while chunk := sock.recv(4096):
+            reply += chunk
+    except OSError:
+        pass
+    sock.close()
+    return reply
+
+
+@pytest.mark.parametrize(("head", "status", "said"), [
+    (b"GET /v1/models HTTP/1.1\r\n\r\n", b"400", b"needs a Host header"),
+    (b"GET /v1/models HTTP/1.1\r\nHost: a\r\nHost: b\r\n\r\n", b"400", b"2 Host headers"),
+    (b"POST /v1/transcripts HTTP/1.1\r\nHost: a\r\nTransfer-Encoding: gzip, chunked\r\n\r\n"
+     b"5\r\nhello\r\n0\r\n\r\n", b"501", b"reads chunked alone"),
+])
+def test_a_head_rfc_9112_refuses_is_refused(server: Server, head: bytes, status: bytes, said: bytes) -> None:
+    """No Host or two (a proxy routing on the other would send it elsewhere), a coding left on the body."""
+    reply = _reply(server.port, head)
+    assert reply.startswith(b"HTTP/1.1 " + status) and said in reply, reply
+    assert b"application/problem+json" in reply
+    assert _reply(server.port, b"GET /health/live HTTP/1.0\r\n\r\n").startswith(b"HTTP/1.1 200")  # 1.0 needs none
+    chunked = (b"POST /v1/transcripts HTTP/1.1\r\nHost: a\r\nTransfer-Encoding: chunked\r\nConnection: close\r\n"
+               b"\r\nc\r\n0\t0.5\thello\n\r\n0\r\n\r\n")
+    assert _reply(server.port, chunked).startswith(b"HTTP/1.1 200")

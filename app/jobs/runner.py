@@ -104,6 +104,10 @@ class JobRunner:
                                                          "detail": exc.detail})
             return
         except Exception as exc:  # a bug (or a full disk): the item fails with a reason, the worker lives on
+            if isinstance(exc, FileNotFoundError) and self._deleted(job_id):
+                log.info("job deleted while its item ran", extra={"job": job_id, "item": name})
+                self.manager.files.remove(job_id)  # what the write made again after the delete removed it
+                return
             if (full := storage_full(exc)) is not None:
                 log.warning("job item failed: storage full", extra={"job": job_id, "item": name, "error": str(exc)[:200]})
                 self._finish(job_id, name, "failed", error={
@@ -180,6 +184,13 @@ class JobRunner:
     def _me(self) -> str:
         """This worker thread's name in the store: claims and leases are per thread."""
         return f"{self.id}/{threading.current_thread().name}"
+
+    def _deleted(self, job_id: str) -> bool:
+        """Whether the job is gone from the store (a DELETE while its item ran removed its files too)."""
+        try:
+            return self.manager.store.get(job_id) is None
+        except Exception:  # the store out of reach: not known to be deleted, so the item fails as it would
+            return False
 
     def _update(self, job_id: str, change: Callable[[Job], object]) -> tuple[Job, object] | None:
         return self.manager.store.update(job_id, change)  # type: ignore[return-value]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import time
 from dataclasses import replace
 
@@ -174,6 +175,28 @@ def test_deleting_a_running_job_drops_its_result(manager: JobManager, runner: Jo
 
     runner.service = DeletingService()  # type: ignore[assignment]
     _drain(manager)
+    assert not manager.files.folder(job.id).exists()
+
+
+def test_a_delete_that_lands_while_the_result_is_written_is_no_error(manager: JobManager, runner: JobRunner,
+                                                                   caplog: pytest.LogCaptureFixture,
+                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """The DELETE removes the job's folder between the result's write and its rename: one info line, no
+    traceback, no item failed as an internal error, and no folder left behind."""
+    import app.jobs.files
+
+    job, _ = _submit(manager, names=("a",))
+    rename = os.replace
+
+    def deleted_meanwhile(source, target):  # noqa: ANN001, ANN202
+        manager.delete("", job.id)  # the store record, then the folder with the temporary file in it
+        return rename(source, target)
+
+    with monkeypatch.context() as patch, caplog.at_level(logging.INFO):
+        patch.setattr(app.jobs.files.os, "replace", deleted_meanwhile)
+        _drain(manager)
+    assert "job deleted while its item ran" in caplog.text
+    assert not any(r.exc_info or r.levelno >= logging.ERROR for r in caplog.records)
     assert not manager.files.folder(job.id).exists()
 
 

@@ -286,7 +286,9 @@ class LiveSession:
                 raise ServiceBusy("this connection sent no start message while every starting place was taken, and "
                                   "gave its place to a newer one; send the start message at once after connecting.",
                                   retry_after=1)
-            raise BadMessage(f"no start message within {START_TIMEOUT_SECONDS:g} s.")
+            raise Idle(f"no start message within {START_TIMEOUT_SECONDS:g} s; send it at once after connecting, as "
+                       'the first message: {"type": "start", "sample_rate": 16000, "channels": 1, '
+                       '"encoding": "pcm_s16le"}.')
         finally:
             first.cancel()
             displaced.cancel()

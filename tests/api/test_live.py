@@ -461,3 +461,14 @@ def test_live_query_is_exact(make_client) -> None:  # noqa: ANN001
         ws.send_bytes(np.zeros(32000, "<i2").tobytes())
         ws.send_text(json.dumps({"type": "end"}))
         assert "positions" in json.loads(ws.receive_text())
+
+
+def test_a_connection_that_never_starts_is_told_what_to_send(make_client, monkeypatch: pytest.MonkeyPatch) -> None:  # noqa: ANN001
+    import app.api.live
+
+    monkeypatch.setattr(app.api.live, "START_TIMEOUT_SECONDS", 0.3)
+    with make_client().websocket_connect("/v1/live") as ws:
+        message = ended(ws, 1008)  # a policy, as for a session that goes quiet
+    assert (message["status"], message["code"]) == (408, "idle")
+    assert message["detail"].startswith("no start message within 0.3 s; send it at once after connecting")
+    assert '{"type": "start", "sample_rate": 16000' in message["detail"]

@@ -32,7 +32,7 @@ from app.api.deps import (
     strict_query,
 )
 from app.api.file_responses import FileOrHeadResponse
-from app.api.multipart import MAX_BOUNDARY
+from app.api.multipart import MAX_BOUNDARY, transfer_encoding_problem
 from app.api.schemas import JobList, JobView, multipart_body, problem_responses
 from app.errors import InvalidJob, JobNotFound, OverLimit, ServiceBusy
 from app.jobs.files import RESULT_SUFFIX
@@ -137,6 +137,9 @@ async def _parts(request: Request, max_items: int) -> tuple[list[Part], Any]:
             await form.close()
             raise InvalidJob(f"'{field}' must be a file part with a file name (curl -F {field}=@name.ext); "
                              "the name pairs audio with its transcript.")
+        if (problem := transfer_encoding_problem(field, value.headers.get("content-transfer-encoding", ""))) is not None:
+            await form.close()
+            raise HTTPException(400, multipart_problem(problem))
         parts.append(Part(field, value.filename or "", value.file, value.headers.get("content-type", "")))
     return parts, form
 

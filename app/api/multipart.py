@@ -18,6 +18,20 @@ from python_multipart.exceptions import FormParserError
 from python_multipart.multipart import MultipartParser, MultipartState, parse_options_header
 
 MAX_BOUNDARY = 70  # RFC 2046: 1 to 70 characters
+IDENTITY_CODINGS = ("", "7bit", "8bit", "binary")  # what a Content-Transfer-Encoding may say and change nothing
+
+
+def transfer_encoding_problem(name: str, coding: str) -> str | None:
+    """Why a part sent with this Content-Transfer-Encoding is not read (None: it is read as it is).
+
+    RFC 7578 §4.7 retired the header for HTTP; a base64 or quoted-printable part would otherwise be read as
+    the WAV or transcript it encodes, and be refused for what it looks like instead.
+    """
+    coding = coding.strip().lower()
+    if coding in IDENTITY_CODINGS:
+        return None
+    return (f"the part {name!r} is sent with Content-Transfer-Encoding: {coding[:40]}, which HTTP does not use "
+            "(RFC 7578 §4.7); send the file's bytes as they are")
 
 
 class MultipartError(ValueError):
@@ -82,15 +96,17 @@ def parse_multipart(body: bytes | bytearray, content_type: str, *, max_files: in
         charset = codecs.lookup(charset).name
     except LookupError:
         charset = "latin-1"
+    if b"name".decode(charset, errors="replace") != "name":  # UTF-16 and the like: the headers are ASCII-based
+        charset = "utf-8"
     parts: list[Part] = []
     header_name, header_value = bytearray(), bytearray()
     disposition: bytes | None = None
-    part_type = ""
+    part_type = coding = ""
     counts = {"files": 0, "fields": 0}
 
     def on_part_begin() -> None:
-        nonlocal disposition, part_type
-        disposition, part_type = None, ""
+        nonlocal disposition, part_type, coding
+        disposition, part_type, coding = None, "", ""
 
     def on_header_field(data: bytes, start: int, end: int) -> None:
         header_name.extend(data[start:end])
@@ -99,12 +115,14 @@ def parse_multipart(body: bytes | bytearray, content_type: str, *, max_files: in
         header_value.extend(data[start:end])
 
     def on_header_end() -> None:
-        nonlocal disposition, part_type
+        nonlocal disposition, part_type, coding
         name = bytes(header_name).lower()
         if name == b"content-disposition":
             disposition = bytes(header_value)
         elif name == b"content-type":
             part_type = _decode(bytes(header_value), "latin-1")
+        elif name == b"content-transfer-encoding":
+            coding = _decode(bytes(header_value), "latin-1")
         header_name.clear()
         header_value.clear()
 
@@ -112,6 +130,8 @@ def parse_multipart(body: bytes | bytearray, content_type: str, *, max_files: in
         _, options = parse_options_header(disposition or b"")
         if b"name" not in options:
             raise MultipartError('The Content-Disposition header field "name" must be provided.')
+        if (problem := transfer_encoding_problem(_decode(options[b"name"], charset), coding)) is not None:
+            raise MultipartError(problem)
         filename = _decode(options[b"filename"], charset) if b"filename" in options else _extended_filename(disposition)
         kind, limit = ("files", max_files) if filename is not None else ("fields", max_fields)
         counts[kind] += 1
@@ -119,12 +139,15 @@ def parse_multipart(body: bytes | bytearray, content_type: str, *, max_files: in
             raise MultipartError(f"Too many {kind}. Maximum number of {kind} is {limit}.")
         parts.append(Part(_decode(options[b"name"], charset), filename, part_type))
 
-    whole = memoryview(body)
+    # RFC 2046 §5.1.1: text before the first boundary (a preamble) is ignored; python-multipart refuses it.
+    first = body.find(b"--" + boundary)
+    fed = body if first <= 0 or body[first - 1 : first] != b"\n" else bytes(body[first:])  # copied: a rare body
+    whole = memoryview(fed)
 
     def on_part_data(data: bytes, start: int, end: int) -> None:
         part = parts[-1]
         # the parser hands out slices of what it was given; anything else it made itself is copied
-        part.pieces.append(whole[start:end] if data is body else memoryview(bytes(data[start:end])))
+        part.pieces.append(whole[start:end] if data is fed else memoryview(bytes(data[start:end])))
         part.size += end - start
         if part.filename is None and part.size > max_field_bytes:
             raise FieldTooLarge(f"The text field {part.name!r} is over {max_field_bytes} bytes.")
@@ -134,10 +157,10 @@ def parse_multipart(body: bytes | bytearray, content_type: str, *, max_files: in
                  "on_headers_finished": on_headers_finished, "on_part_data": on_part_data}
     try:
         parser = MultipartParser(boundary, callbacks)  # type: ignore[arg-type]
-        parser.write(body)
+        parser.write(fed)
         parser.finalize()
     except FormParserError as exc:
-        raise MultipartError("Invalid multipart data.") from exc
+        raise MultipartError(f"Invalid multipart data: {str(exc)[:120]}") from exc
     if parser.state != MultipartState.END:  # the last part was never closed: the upload was cut off
         raise MultipartError(f"The multipart body ends without its closing boundary (--{_decode(boundary, 'latin-1')}--): "
                              "the upload was cut short; send it again.")

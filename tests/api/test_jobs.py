@@ -401,3 +401,13 @@ def test_only_so_many_job_submissions_are_read_at_once(model_store: Path, tmp_pa
             assert accepted.status_code == 202, accepted.text
     finally:
         srv.stop()
+
+
+@pytest.mark.parametrize("path", ["/v1/jobs", "/v1/gestures"])
+def test_a_part_sent_base64_is_refused_saying_so(http: httpx.Client, path: str) -> None:
+    import base64
+
+    body = (b'--b\r\nContent-Disposition: form-data; name="audio"; filename="a.wav"\r\n'
+            b"Content-Transfer-Encoding: base64\r\n\r\n" + base64.b64encode(speech_wav(1.0)) + b"\r\n--b--\r\n")
+    response = http.post(path, content=body, headers={"Content-Type": "multipart/form-data; boundary=b"})
+    assert "'audio' is sent with Content-Transfer-Encoding: base64" in assert_problem(response, 400, "bad-request")["detail"]

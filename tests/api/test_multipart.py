@@ -84,3 +84,29 @@ def test_limits_on_files_fields_and_text_size() -> None:
         parse_multipart(body, content_type, max_files=2, max_fields=4, max_field_bytes=100)
     files_are_not_capped = encoded({"audio": ("s.wav", b"x" * 1000)})
     assert len(parse_multipart(*files_are_not_capped, max_files=2, max_fields=4, max_field_bytes=100)[0].data) == 1000
+
+
+def test_a_preamble_before_the_first_boundary_is_ignored() -> None:
+    """RFC 2046 §5.1.1: text before the first boundary is not a part (a MIME tool's "This is a multi-part
+    message"), with CRLF or LF before the boundary."""
+    body, content_type = encoded({"audio": ("s.wav", b"RIFF" + bytes(100))}, {"transcript": "0\t1\thi"})
+    for preamble in (b"This is a multi-part message in MIME format.\r\n", b"\r\n\r\n", b"preamble\n"):
+        assert ours(preamble + body, content_type) == ours(body, content_type)
+
+
+def test_parts_sent_base64_or_quoted_printable_are_refused_by_name() -> None:
+    content_type = "multipart/form-data; boundary=b"
+    for coding in ("base64", "Quoted-Printable"):
+        body = (b'--b\r\nContent-Disposition: form-data; name="audio"; filename="a.wav"\r\n'
+                b"Content-Transfer-Encoding: " + coding.encode() + b"\r\n\r\nUklGRg==\r\n--b--\r\n")
+        with pytest.raises(MultipartError, match=f"'audio' is sent with Content-Transfer-Encoding: {coding.lower()}"):
+            ours(body, content_type)
+    for identity in ("binary", "8bit", "7BIT"):
+        body = (b'--b\r\nContent-Disposition: form-data; name="audio"; filename="a.wav"\r\n'
+                b"Content-Transfer-Encoding: " + identity.encode() + b"\r\n\r\nRIFF\r\n--b--\r\n")
+        assert ours(body, content_type) == [("audio", "a.wav", b"RIFF")]
+
+
+def test_a_charset_that_is_not_ascii_based_does_not_garble_the_part_names() -> None:
+    body, content_type = encoded({"transcript": ("w.tsv", b"0\t1\thi")})
+    assert ours(body, content_type + "; charset=utf-16") == [("transcript", "w.tsv", b"0\t1\thi")]

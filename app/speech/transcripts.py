@@ -292,6 +292,14 @@ def _time(value: float) -> str:
     return f"{value:.3f}" if abs(value) < 1e7 else f"{value:.3g}"  # a detail never holds a 300-digit number
 
 
+def _in_milliseconds(raw: Sequence[RawWord], duration: float) -> bool:
+    """Whether times past the audio would be words of it in milliseconds: divided by 1000 they end within the
+    audio, near its end, and words are tens of milliseconds long (not a few: seconds of another, longer audio)."""
+    last = max(w.end for w in raw) / 1000
+    mean_length = sum(w.end - w.start for w in raw) / len(raw) / 1000
+    return duration / 10 <= last <= duration + END_OVERRUN_TOLERANCE and mean_length >= 0.03
+
+
 def validate_words(raw: Sequence[RawWord], *, duration: float | None = None) -> tuple[Word, ...]:
     """Check each word's length and times, sort by start, reject overlaps and times outside the audio; clamp small
     overruns."""
@@ -308,9 +316,8 @@ def validate_words(raw: Sequence[RawWord], *, duration: float | None = None) -> 
                 f"{_describe(item)} ends before it starts; swap the times or fix the end (end must be >= start).", index=index
             )
         if duration is not None and item.start >= duration:
-            last = max(w.end for w in raw) / 1000  # in milliseconds the words would end within the audio, near its end
-            hint = ("the times look like milliseconds: give them in seconds (divide by 1000)"
-                    if duration / 10 <= last <= duration + END_OVERRUN_TOLERANCE else "remove it or send the audio it belongs to")
+            hint = ("the times look like milliseconds: give them in seconds (divide by 1000)" if _in_milliseconds(raw, duration)
+                    else "remove it or send the audio it belongs to")
             raise InvalidTranscript(
                 f"{_describe(item)} starts at or after the end of the audio ({duration:.3f} s); {hint}.",
                 index=index,

@@ -322,6 +322,9 @@ def test_word_times_in_milliseconds_are_named_as_such() -> None:
     doc = [{"word": w, "start": a * 1000, "end": b * 1000} for w, a, b in EXPECTED]
     with pytest.raises(InvalidTranscript, match=r"look like milliseconds: give them in seconds \(divide by 1000\)"):
         parse_transcript(json.dumps(doc), duration=2.0)
+    short_audio = [{"word": w, "start": a + 5, "end": b + 5} for w, a, b in EXPECTED]  # seconds of longer audio
+    with pytest.raises(InvalidTranscript, match="remove it or send the audio it belongs to"):
+        parse_transcript(json.dumps(short_audio), duration=0.05)  # /1000 they would fit, as words of 0.3 ms
     late = [{"word": "hi", "start": 5.0, "end": 5.5}]  # past the audio, but not milliseconds
     with pytest.raises(InvalidTranscript, match="remove it or send the audio it belongs to"):
         parse_transcript(json.dumps(late), duration=2.0)

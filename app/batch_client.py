@@ -46,7 +46,9 @@ def collect(folder: Path) -> list[tuple[str, Path, Path | None]]:
         if target is None:
             continue
         if path.stem in target:
-            raise BatchError(f"two files named {path.stem!r}: {target[path.stem]} and {path}")
+            kind = "WAVs" if target is wavs else "transcripts"
+            raise BatchError(f"two {kind} named {path.stem!r}: {target[path.stem]} and {path}; a name pairs one WAV "
+                             "with one transcript, so keep one of them in the folder or rename the other")
         target[path.stem] = path
     if not wavs:
         raise BatchError(f"no .wav files under {folder}")

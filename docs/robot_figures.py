@@ -122,6 +122,7 @@ def main() -> None:
     parser.add_argument("--genea", type=Path, help="a real capture (BVH) to take frames from as well")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent)
     args = parser.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
     template = read_bvh(DEFAULT_MODEL_STORE / "demo" / "skeleton.bvh")
     capture = read_bvh(args.genea) if args.genea else None
     for robot in ROBOTS.values():

@@ -13,11 +13,11 @@ plt = pytest.importorskip("matplotlib.pyplot")
 
 
 def test_the_figure_script_draws_one_picture_per_robot(tmp_path: Path) -> None:
-    done = subprocess.run([sys.executable, str(REPO / "docs" / "robot_figures.py"), "--out", str(tmp_path)],
+    done = subprocess.run([sys.executable, str(REPO / "docs" / "robot_figures.py"), "--out", str(tmp_path / "new")],
                           capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""})
     assert done.returncode == 0, done.stderr
     for robot in ("nao", "pepper"):
-        image = plt.imread(tmp_path / f"robot-{robot}.png")
+        image = plt.imread(tmp_path / "new" / f"robot-{robot}.png")  # a folder it made
         assert image.shape[0] > 300 and image.shape[1] > 600
         assert image[..., :3].std() > 0.05  # lines drawn, not a blank canvas
         assert (REPO / "docs" / f"robot-{robot}.png").is_file()  # the README's copy

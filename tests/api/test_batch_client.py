@@ -32,7 +32,7 @@ def test_collect_pairs_by_stem_across_folders(genea_folder: Path) -> None:
     assert [(s, w.parent.name, t.parent.name if t else None) for s, w, t in pairs] == [
         ("rec_0", "wav", "tsv"), ("rec_1", "wav", "tsv"), ("rec_2", "wav", None)]
     (genea_folder / "rec_0.wav").write_bytes(b"")
-    with pytest.raises(BatchError, match="two files named 'rec_0'"):
+    with pytest.raises(BatchError, match="two WAVs named 'rec_0'.*keep one of them in the folder or rename the other"):
         collect(genea_folder)
 
 

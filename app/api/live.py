@@ -24,9 +24,11 @@ from starlette.concurrency import run_in_threadpool
 
 from app.api.deps import FrameRate, Runtime, query_problems
 from app.encoding import FrameEncoder, event_json, output_fields
-from app.errors import GestureError, InvalidTranscript, OriginNotAllowed, OverLimit, ServiceBusy, Unauthorized, shortened
+from app.errors import (GestureError, InvalidAudio, InvalidTranscript, OriginNotAllowed, OverLimit, ServiceBusy,
+                        Unauthorized, shortened)
 from app.inference.live import LiveGenerator
 from app.service import SEED_LIMIT, GestureOptions, RobotName, Rotation
+from app.speech.audio import MIN_DURATION
 from app.speech.timed_words import MAX_WORD_CHARS, RawWord, seconds, word_text
 from app.speech.transcripts import END_OVERRUN_TOLERANCE, without_lone_surrogates
 
@@ -242,6 +244,10 @@ class LiveSession:
                 messages += 1
                 live.add_words(parse_words(message, self.settings.max_audio_seconds, self.settings.max_words, messages))
             elif message.get("type") == "end":
+                if live.seconds < MIN_DURATION:  # as an upload this short is refused: no motion of made-up frames
+                    raise InvalidAudio(f"The session ended after {live.seconds * 1000:.2f} ms of audio; the shortest "
+                                       f"the model can use is one frame, {MIN_DURATION * 1000:g} ms. Send the audio "
+                                       "before the end message.", reason="too-short")
                 poses = await run_in_threadpool(live.finish)
                 frames.set_source_frames(live.total_frames or 0)
                 await self.send(frames, poses)

@@ -472,3 +472,23 @@ def test_a_connection_that_never_starts_is_told_what_to_send(make_client, monkey
     assert (message["status"], message["code"]) == (408, "idle")
     assert message["detail"].startswith("no start message within 0.3 s; send it at once after connecting")
     assert '{"type": "start", "sample_rate": 16000' in message["detail"]
+
+
+def test_a_session_with_less_than_one_frame_of_audio_is_refused_as_an_upload_is(make_client) -> None:  # noqa: ANN001
+    client: TestClient = make_client()
+    for samples in (0, 1, 799):
+        with client.websocket_connect("/v1/live?seed=1") as ws:
+            ws.send_text(json.dumps(START))
+            assert json.loads(ws.receive_text())["type"] == "header"
+            ws.send_bytes(np.zeros(samples, "<i2").tobytes() + b"\x00")  # and a stray half sample
+            ws.send_text(json.dumps({"type": "end"}))
+            message = ended(ws, 1003)
+        assert (message["status"], message["code"]) == (422, "invalid-audio")
+        assert message["detail"].startswith(f"The session ended after {samples / 16:.2f} ms of audio; the shortest")
+    with client.websocket_connect("/v1/live?seed=1") as ws:  # one frame's worth is enough
+        ws.send_text(json.dumps(START))
+        assert json.loads(ws.receive_text())["type"] == "header"
+        ws.send_bytes(np.zeros(800, "<i2").tobytes())
+        ws.send_text(json.dumps({"type": "end"}))
+        messages = [json.loads(ws.receive_text()) for _ in range(2)]
+    assert messages[-1] == {"type": "end", "frame_count": 1, "words": 0}

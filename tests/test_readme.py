@@ -17,20 +17,26 @@ from tests.api.conftest import REPO, Server
 LOCAL = "http://127.0.0.1:8000"
 
 
-def shell_blocks(text: str) -> list[str]:
-    """The bodies of the ``` and ```bash fences (python ones are code to read, not requests to run)."""
+def shell_blocks(text: str, languages: tuple[str, ...] = ("", "bash", "sh")) -> list[str]:
+    """The bodies of the fences in ``languages`` (``` and ```bash by default)."""
     blocks, current, language = [], None, ""
     for line in text.splitlines():
         if line.startswith("```"):
             if current is None:
                 current, language = [], line[3:].strip()
             else:
-                if language in ("", "bash", "sh"):
+                if language in languages:
                     blocks.append("\n".join(current) + "\n")
                 current = None
         elif current is not None:
             current.append(line)
     return blocks
+
+
+def python_clients() -> list[str]:
+    """The README's Python that talks to a local service (the rest of its Python is code to read)."""
+    return [b for b in shell_blocks((REPO / "README.md").read_text(encoding="utf-8"), ("python",))
+            if "127.0.0.1:8000" in b]
 
 
 def request_blocks() -> list[str]:
@@ -60,6 +66,13 @@ def test_every_request_in_the_readme_runs_as_written(tmp_path: Path) -> None:
             done = subprocess.run(["bash", "-c", script], cwd=clone, env=env, capture_output=True, text=True,
                                   timeout=300)
             assert done.returncode == 0, f"{block}\n--- stderr:\n{done.stderr[-2000:]}"
+        assert python_clients(), "the README's Python clients were not found"
+        for block in python_clients():
+            script = block.replace("127.0.0.1:8000", srv.url.removeprefix("http://"))
+            done = subprocess.run([sys.executable, "-c", script], cwd=clone, env=env, capture_output=True, text=True,
+                                  timeout=120)
+            assert done.returncode == 0 and ("'type': 'end'" in done.stdout or "155 frames" in done.stdout), \
+                f"{block}\n--- stdout:\n{done.stdout[-500:]}\n--- stderr:\n{done.stderr[-2000:]}"
     finally:
         srv.stop()
     assert (clone / "gestures.bvh").read_text().startswith("HIERARCHY")

@@ -10,16 +10,13 @@ import tempfile
 import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Annotated, Any, BinaryIO, Iterator
+from typing import Annotated, BinaryIO, Iterator
 from urllib.parse import quote, urlencode
 
 from fastapi import APIRouter, Depends, Header, Query, Request
 from fastapi.responses import JSONResponse, Response, StreamingResponse
-from python_multipart.multipart import parse_options_header
-from starlette.datastructures import UploadFile
+from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
-from starlette.formparsers import MultiPartException
-from starlette.types import Message, Receive
 
 from app.api.deps import (
     Authorized,
@@ -32,7 +29,7 @@ from app.api.deps import (
     strict_query,
 )
 from app.api.file_responses import FileOrHeadResponse
-from app.api.multipart import MAX_BOUNDARY, transfer_encoding_problem
+from app.api.multipart import FieldTooLarge, MultipartError, MultipartReader
 from app.api.schemas import JobList, JobView, multipart_body, problem_responses
 from app.errors import InvalidJob, JobNotFound, OverLimit, ServiceBusy
 from app.jobs.files import RESULT_SUFFIX
@@ -80,68 +77,65 @@ def _idempotency_key(values: list[str]) -> str | None:
     return key
 
 
-class _ClosingBoundary:
-    """Watches a body as it streams in for the multipart close delimiter, ``--boundary--``."""
-
-    def __init__(self, receive: Receive, boundary: bytes) -> None:
-        # The close delimiter follows a line break (RFC 2046); the body's first chunk may start with it too.
-        self._receive, self._delimiter = receive, b"\r\n--" + boundary + b"--"
-        self._tail = b"\r\n"
-        self.seen = False
-
-    async def receive(self) -> Message:
-        message = await self._receive()
-        if message["type"] == "http.request" and not self.seen:
-            body, width = message.get("body", b""), len(self._delimiter)
-            # In the chunk, or straddling it and the one before: only the seam is copied, not the chunk.
-            self.seen = self._delimiter in body or self._delimiter in self._tail + body[: width - 1]
-            self._tail = (self._tail + body)[-width:] if len(body) < width else body[-width:]
-        return message
+FEED_BYTES = 1 << 20  # the body is parsed a megabyte at a time, off the event loop (file parts spool to disk)
+SPOOL_BYTES = 1 << 20  # a file part is held in memory up to this, then in a temporary file
+FIELD_BYTES = 64 * 1024  # a job has no text fields: past this one is refused without reading more of it
 
 
-async def _parts(request: Request, max_items: int) -> tuple[list[Part], Any]:
+def _spooled() -> BinaryIO:
+    return tempfile.SpooledTemporaryFile(max_size=SPOOL_BYTES)  # type: ignore[return-value]
+
+
+async def _parts(request: Request, max_items: int) -> tuple[list[Part], MultipartReader]:
+    """The submission's file parts, streamed to spooled files by the parser /v1/gestures uses."""
     if media_type(request) != "multipart/form-data":
         content_type = request.headers.get("content-type", "")
         raise HTTPException(415, "Send multipart/form-data with 'audio' file parts (and 'transcript' parts paired "
                                  f"by file name); got {content_type[:100] or 'no content type'}.")
-    _, options = parse_options_header(request.headers.get("content-type", ""))
-    boundary = options.get(b"boundary", b"")
-    if len(boundary) > MAX_BOUNDARY:
-        raise HTTPException(400, multipart_problem(f"the boundary is {len(boundary)} characters; RFC 2046 allows at "
-                                                   f"most {MAX_BOUNDARY}"))
-    closing = _ClosingBoundary(request.receive, boundary)
+    most_files = 2 * max_items + 2
     try:
-        form = await Request(request.scope, closing.receive).form(max_files=2 * max_items + 2, max_fields=8)
-    except (MultiPartException, HTTPException) as exc:  # Starlette turns the first into a 400 HTTPException
-        if isinstance(exc, HTTPException) and exc.status_code != 400:
-            raise  # the body limit's 413 and the stall's 408, raised while the form streamed in
-        why = str(getattr(exc, "message", None) or getattr(exc, "detail", ""))
+        reader = MultipartReader(request.headers.get("content-type", ""), max_files=most_files, max_fields=8,
+                                 max_field_bytes=FIELD_BYTES, file_sink=_spooled)
+    except MultipartError as exc:
+        raise HTTPException(400, multipart_problem(str(exc))) from exc
+    try:
+        pending = bytearray()
+        async for chunk in request.stream():  # the body limit's 413 and the stall's 408 are raised from here
+            pending += chunk
+            if len(pending) >= FEED_BYTES:
+                await run_in_threadpool(reader.feed, bytes(pending))
+                pending.clear()
+        await run_in_threadpool(reader.feed, bytes(pending))
+        parts = await run_in_threadpool(reader.finish)
+    except FieldTooLarge as exc:
+        reader.close()
+        raise InvalidJob("A job takes only 'audio' and 'transcript' file parts (curl -F audio=@a.wav -F "
+                         "transcript=@a.json), not text fields.") from exc
+    except MultipartError as exc:
+        reader.close()
+        why = str(exc)
         if why.startswith("Too many files"):  # a limit, as 101 audio parts is
-            raise OverLimit(f"The job has more than {2 * max_items + 2} file parts; a job takes up to {max_items} "
+            raise OverLimit(f"The job has more than {most_files} file parts; a job takes up to {max_items} "
                             "audio parts, each with at most one transcript. Split it into several jobs.",
                             limit=max_items) from exc
         if why.startswith("Too many fields"):  # not a limit to raise: the job has no text fields at all
             raise HTTPException(400, "The job has many text fields; it takes only 'audio' and 'transcript' file "
                                      "parts (curl -F audio=@a.wav -F transcript=@a.json).") from exc
         raise HTTPException(400, multipart_problem(why)) from exc
-    if not closing.seen:  # Starlette drops a last part that was never closed: the upload was cut short
-        await form.close()
-        raise HTTPException(400, multipart_problem("the body ends without its closing boundary: the upload was cut "
-                                                   "short; send it again"))
-    parts: list[Part] = []
-    for field, value in form.multi_items():
-        if field not in ("audio", "transcript"):
-            await form.close()
-            raise InvalidJob(f"Unknown part {field!r}: a job takes only 'audio' and 'transcript' file parts.")
-        if not isinstance(value, UploadFile):
-            await form.close()
-            raise InvalidJob(f"'{field}' must be a file part with a file name (curl -F {field}=@name.ext); "
+    except BaseException:
+        reader.close()
+        raise
+    found: list[Part] = []
+    for part in parts:
+        if part.name not in ("audio", "transcript"):
+            reader.close()
+            raise InvalidJob(f"Unknown part {part.name!r}: a job takes only 'audio' and 'transcript' file parts.")
+        if part.file is None:
+            reader.close()
+            raise InvalidJob(f"'{part.name}' must be a file part with a file name (curl -F {part.name}=@name.ext); "
                              "the name pairs audio with its transcript.")
-        if (problem := transfer_encoding_problem(field, value.headers.get("content-transfer-encoding", ""))) is not None:
-            await form.close()
-            raise HTTPException(400, multipart_problem(problem))
-        parts.append(Part(field, value.filename or "", value.file, value.headers.get("content-type", "")))
-    return parts, form
+        found.append(Part(part.name, part.filename or "", part.file, part.content_type))
+    return found, reader
 
 
 @router.post(
@@ -168,11 +162,11 @@ async def create_job(request: Request, options: OptionsDep, jobs: JobsDep, owner
                           "(GESTURE_MAX_JOB_UPLOADS); retry shortly.", retry_after=jobs.limits.retry_after)
     runtime.job_uploads += 1  # the event loop is one thread: no lock needed
     try:
-        parts, form = await _parts(request, jobs.limits.max_items)
+        parts, reader = await _parts(request, jobs.limits.max_items)
         try:
             job, created = await asyncio.to_thread(jobs.accept, owner, options, parts, key)
         finally:
-            await form.close()
+            reader.close()
     finally:
         runtime.job_uploads -= 1
     waiting = sum(i.duration for i in job.items)

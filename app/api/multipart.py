@@ -1,17 +1,22 @@
-"""multipart/form-data of POST /v1/gestures, parsed in memory off the event loop.
+"""multipart/form-data of POST /v1/gestures and POST /v1/jobs, parsed off the event loop.
 
 Starlette's form parser runs on the event loop and spools file parts over 1 MB to a temporary file,
 one thread hop per chunk: a 10-MB upload took 55-90 ms of the loop's time. Here the loop only collects
-the (size-limited) body; python-multipart's parser then runs in a worker thread into memory, about
-1 ms a MB. The rules are Starlette's: a named Content-Disposition per part, a cap on files and fields,
-a size cap on text fields, the part names and file names decoded as the request's charset.
+the (size-limited) body; python-multipart's parser then runs in a worker thread, about 1 ms a MB: over the
+whole body into memory for /v1/gestures (the parts are views of it), a megabyte at a time into spooled files
+for a job's upload of up to half a gigabyte. The rules are Starlette's: a named Content-Disposition per
+part, a cap on files and fields, a size cap on text fields, the part names and file names decoded as the
+request's charset; and RFC 2046's and RFC 7578's where Starlette's differ (a preamble is skipped, a file
+named only by filename*= is a file, a Content-Transfer-Encoding is refused).
 """
 
 from __future__ import annotations
 
 import codecs
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import BinaryIO
 from urllib.parse import unquote
 
 from python_multipart.exceptions import FormParserError
@@ -51,6 +56,7 @@ class Part:
     content_type: str = ""  # the part's own Content-Type header, where it has one (a charset may be in it)
     pieces: list[memoryview] = field(default_factory=list, repr=False)  # runs of the body, in order
     size: int = 0
+    file: BinaryIO | None = field(default=None, repr=False)  # where a streamed file part went instead
 
     @property
     def data(self) -> bytes | memoryview:
@@ -83,88 +89,156 @@ def _extended_filename(disposition: bytes | None) -> str | None:
 
 def parse_multipart(body: bytes | bytearray, content_type: str, *, max_files: int, max_fields: int,
                     max_field_bytes: int) -> list[Part]:
-    """The parts of a whole multipart body, in order. Raises MultipartError or FieldTooLarge."""
-    _, params = parse_options_header(content_type)
-    boundary = params.get(b"boundary")
-    if not boundary:
-        raise MultipartError("Missing boundary in multipart.")
-    if len(boundary) > MAX_BOUNDARY:
-        raise MultipartError(f"The multipart boundary is {len(boundary)} characters; RFC 2046 allows at most "
-                             f"{MAX_BOUNDARY}.")
-    charset = params.get(b"charset", b"utf-8").decode("latin-1")
-    try:
-        charset = codecs.lookup(charset).name
-    except LookupError:
-        charset = "latin-1"
-    if b"name".decode(charset, errors="replace") != "name":  # UTF-16 and the like: the headers are ASCII-based
-        charset = "utf-8"
-    parts: list[Part] = []
-    header_name, header_value = bytearray(), bytearray()
-    disposition: bytes | None = None
-    part_type = coding = ""
-    counts = {"files": 0, "fields": 0}
+    """The parts of a whole multipart body, in order, as views of it. Raises MultipartError or FieldTooLarge."""
+    reader = MultipartReader(content_type, max_files=max_files, max_fields=max_fields, max_field_bytes=max_field_bytes)
+    reader.feed(body, keep=True)
+    return reader.finish()
 
-    def on_part_begin() -> None:
-        nonlocal disposition, part_type, coding
-        disposition, part_type, coding = None, "", ""
 
-    def on_header_field(data: bytes, start: int, end: int) -> None:
-        header_name.extend(data[start:end])
+PREAMBLE_LIMIT = 64 * 1024  # text before the first boundary that is skipped; more is not multipart
 
-    def on_header_value(data: bytes, start: int, end: int) -> None:
-        header_value.extend(data[start:end])
 
-    def on_header_end() -> None:
-        nonlocal disposition, part_type, coding
-        name = bytes(header_name).lower()
+class MultipartReader:
+    """python-multipart's parser with Starlette's rules, fed a body whole or chunk by chunk.
+
+    A part's bytes go to views of the body where it was fed whole and kept (nothing copied), to a file from
+    ``file_sink`` for file parts where one is given (a job's upload of half a gigabyte), else to copies.
+    """
+
+    def __init__(self, content_type: str, *, max_files: int, max_fields: int, max_field_bytes: int,
+                 file_sink: Callable[[], BinaryIO] | None = None) -> None:
+        _, params = parse_options_header(content_type)
+        boundary = params.get(b"boundary")
+        if not boundary:
+            raise MultipartError("Missing boundary in multipart.")
+        if len(boundary) > MAX_BOUNDARY:
+            raise MultipartError(f"The multipart boundary is {len(boundary)} characters; RFC 2046 allows at most "
+                                 f"{MAX_BOUNDARY}.")
+        charset = params.get(b"charset", b"utf-8").decode("latin-1")
+        try:
+            charset = codecs.lookup(charset).name
+        except LookupError:
+            charset = "latin-1"
+        if b"name".decode(charset, errors="replace") != "name":  # UTF-16 and the like: the headers are ASCII-based
+            charset = "utf-8"
+        self.boundary, self.charset = boundary, charset
+        self.limits = {"files": max_files, "fields": max_fields}
+        self.max_field_bytes = max_field_bytes
+        self.file_sink = file_sink
+        self.parts: list[Part] = []
+        self._counts = {"files": 0, "fields": 0}
+        self._header_name, self._header_value = bytearray(), bytearray()
+        self._disposition: bytes | None = None
+        self._part_type = self._coding = ""
+        self._head: bytearray | None = bytearray()  # until the first boundary is seen (a preamble is skipped)
+        self._fed: bytes | bytearray | None = None  # what the parser is reading now, when its views are kept
+        self._view = memoryview(b"")
+        callbacks = {"on_part_begin": self._on_part_begin, "on_header_field": self._on_header_field,
+                     "on_header_value": self._on_header_value, "on_header_end": self._on_header_end,
+                     "on_headers_finished": self._on_headers_finished, "on_part_data": self._on_part_data}
+        self._parser = MultipartParser(boundary, callbacks)  # type: ignore[arg-type]
+
+    def feed(self, chunk: bytes | bytearray, keep: bool = False) -> None:
+        """Parse the next bytes of the body; ``keep``: the caller keeps ``chunk`` alive and unchanged, so
+        parts may be views of it."""
+        if self._head is not None:  # RFC 2046 §5.1.1: text before the first boundary is ignored
+            first = _first_boundary(bytes(self._head) + bytes(chunk) if self._head else chunk, self.boundary)
+            if first is None:
+                self._head += chunk
+                if len(self._head) > PREAMBLE_LIMIT:  # not multipart: the parser says why
+                    head, self._head = bytes(self._head), None
+                    self._write(head, keep=False)
+                return
+            if self._head or first:  # a preamble (rare): copied once without it
+                chunk, keep = (bytes(self._head) + bytes(chunk))[first:], False
+            self._head = None
+        self._write(chunk, keep)
+
+    def finish(self) -> list[Part]:
+        """The parts, files rewound; MultipartError when the body was not whole."""
+        if self._head is not None:
+            head, self._head = bytes(self._head), None
+            self._write(head, keep=False)
+        try:
+            self._parser.finalize()
+        except FormParserError as exc:
+            raise MultipartError(f"Invalid multipart data: {str(exc)[:120]}") from exc
+        if self._parser.state != MultipartState.END:  # the last part was never closed: the upload was cut off
+            raise MultipartError(f"The multipart body ends without its closing boundary "
+                                 f"(--{_decode(self.boundary, 'latin-1')}--): the upload was cut short; send it again.")
+        for part in self.parts:
+            if part.file is not None:
+                part.file.seek(0)
+        return self.parts
+
+    def close(self) -> None:
+        """Close the parts' files (a request that failed after some were written)."""
+        for part in self.parts:
+            if part.file is not None:
+                part.file.close()
+
+    def _write(self, chunk: bytes | bytearray, keep: bool) -> None:
+        self._fed, self._view = (chunk, memoryview(chunk)) if keep else (None, memoryview(b""))
+        try:
+            self._parser.write(chunk)
+        except FormParserError as exc:
+            raise MultipartError(f"Invalid multipart data: {str(exc)[:120]}") from exc
+        finally:
+            self._fed, self._view = None, memoryview(b"")
+
+    def _on_part_begin(self) -> None:
+        self._disposition, self._part_type, self._coding = None, "", ""
+
+    def _on_header_field(self, data: bytes, start: int, end: int) -> None:
+        self._header_name.extend(data[start:end])
+
+    def _on_header_value(self, data: bytes, start: int, end: int) -> None:
+        self._header_value.extend(data[start:end])
+
+    def _on_header_end(self) -> None:
+        name, value = bytes(self._header_name).lower(), bytes(self._header_value)
         if name == b"content-disposition":
-            disposition = bytes(header_value)
+            self._disposition = value
         elif name == b"content-type":
-            part_type = _decode(bytes(header_value), "latin-1")
+            self._part_type = _decode(value, "latin-1")
         elif name == b"content-transfer-encoding":
-            coding = _decode(bytes(header_value), "latin-1")
-        header_name.clear()
-        header_value.clear()
+            self._coding = _decode(value, "latin-1")
+        self._header_name.clear()
+        self._header_value.clear()
 
-    def on_headers_finished() -> None:
-        _, options = parse_options_header(disposition or b"")
+    def _on_headers_finished(self) -> None:
+        _, options = parse_options_header(self._disposition or b"")
         if b"name" not in options:
             raise MultipartError('The Content-Disposition header field "name" must be provided.')
-        if (problem := transfer_encoding_problem(_decode(options[b"name"], charset), coding)) is not None:
+        name = _decode(options[b"name"], self.charset)
+        if (problem := transfer_encoding_problem(name, self._coding)) is not None:
             raise MultipartError(problem)
-        filename = _decode(options[b"filename"], charset) if b"filename" in options else _extended_filename(disposition)
-        kind, limit = ("files", max_files) if filename is not None else ("fields", max_fields)
-        counts[kind] += 1
-        if counts[kind] > limit:
-            raise MultipartError(f"Too many {kind}. Maximum number of {kind} is {limit}.")
-        parts.append(Part(_decode(options[b"name"], charset), filename, part_type))
+        filename = (_decode(options[b"filename"], self.charset) if b"filename" in options
+                    else _extended_filename(self._disposition))
+        kind = "files" if filename is not None else "fields"
+        self._counts[kind] += 1
+        if self._counts[kind] > self.limits[kind]:
+            raise MultipartError(f"Too many {kind}. Maximum number of {kind} is {self.limits[kind]}.")
+        sink = self.file_sink() if filename is not None and self.file_sink is not None else None
+        self.parts.append(Part(name, filename, self._part_type, file=sink))
 
-    # RFC 2046 §5.1.1: text before the first boundary (a preamble) is ignored; python-multipart refuses it.
-    first = body.find(b"--" + boundary)
-    fed = body if first <= 0 or body[first - 1 : first] != b"\n" else bytes(body[first:])  # copied: a rare body
-    whole = memoryview(fed)
-
-    def on_part_data(data: bytes, start: int, end: int) -> None:
-        part = parts[-1]
-        # the parser hands out slices of what it was given; anything else it made itself is copied
-        part.pieces.append(whole[start:end] if data is fed else memoryview(bytes(data[start:end])))
+    def _on_part_data(self, data: bytes, start: int, end: int) -> None:
+        part = self.parts[-1]
+        if part.file is not None:
+            part.file.write(data[start:end])
+        else:  # the parser hands out slices of what it was given; anything else it made itself is copied
+            part.pieces.append(self._view[start:end] if data is self._fed else memoryview(bytes(data[start:end])))
         part.size += end - start
-        if part.filename is None and part.size > max_field_bytes:
-            raise FieldTooLarge(f"The text field {part.name!r} is over {max_field_bytes} bytes.")
+        if part.filename is None and part.size > self.max_field_bytes:
+            raise FieldTooLarge(f"The text field {part.name!r} is over {self.max_field_bytes} bytes.")
 
-    callbacks = {"on_part_begin": on_part_begin, "on_header_field": on_header_field,
-                 "on_header_value": on_header_value, "on_header_end": on_header_end,
-                 "on_headers_finished": on_headers_finished, "on_part_data": on_part_data}
-    try:
-        parser = MultipartParser(boundary, callbacks)  # type: ignore[arg-type]
-        parser.write(fed)
-        parser.finalize()
-    except FormParserError as exc:
-        raise MultipartError(f"Invalid multipart data: {str(exc)[:120]}") from exc
-    if parser.state != MultipartState.END:  # the last part was never closed: the upload was cut off
-        raise MultipartError(f"The multipart body ends without its closing boundary (--{_decode(boundary, 'latin-1')}--): "
-                             "the upload was cut short; send it again.")
-    return parts
+
+def _first_boundary(data: bytes | bytearray, boundary: bytes) -> int | None:
+    """Where the first boundary line starts: at the beginning or after a line break (None: not seen yet)."""
+    at = data.find(b"--" + boundary)
+    while at > 0 and data[at - 1 : at] != b"\n":
+        at = data.find(b"--" + boundary, at + 1)
+    return None if at < 0 else at
 
 
 def text_of(part: Part, content_type: str) -> str:

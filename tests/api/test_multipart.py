@@ -110,3 +110,42 @@ def test_parts_sent_base64_or_quoted_printable_are_refused_by_name() -> None:
 def test_a_charset_that_is_not_ascii_based_does_not_garble_the_part_names() -> None:
     body, content_type = encoded({"transcript": ("w.tsv", b"0\t1\thi")})
     assert ours(body, content_type + "; charset=utf-16") == [("transcript", "w.tsv", b"0\t1\thi")]
+
+
+def test_a_body_fed_in_pieces_streams_its_files_to_their_sinks() -> None:
+    """As a job's upload is read: chunk by chunk (boundaries split across chunks), file parts to spooled files
+    that roll over to disk, text fields in memory; the same parts as the body parsed whole."""
+    import tempfile
+
+    from app.api.multipart import MultipartReader
+
+    audio = bytes(range(256)) * 12_000  # 3 MB
+    body, content_type = encoded([("audio", ("a.wav", audio)), ("transcript", ("a.tsv", b"0\t1\thi"))],
+                                 {"note": "x"})
+    for preamble in (b"", b"a preamble\r\n"):
+        sinks: list = []
+
+        def sink():  # noqa: ANN202
+            sinks.append(tempfile.SpooledTemporaryFile(max_size=1 << 20))
+            return sinks[-1]
+
+        reader = MultipartReader(content_type, max_files=5, max_fields=5, max_field_bytes=100, file_sink=sink)
+        whole = preamble + body
+        for i in range(0, len(whole), 7919):
+            reader.feed(whole[i : i + 7919])
+        parts = reader.finish()
+        assert [(p.name, p.filename) for p in parts] == [("note", None), ("audio", "a.wav"), ("transcript", "a.tsv")]
+        assert bytes(parts[0].data) == b"x" and parts[1].file.read() == audio and parts[2].file.read() == b"0\t1\thi"
+        assert sinks[0]._rolled and not sinks[1]._rolled  # the 3 MB on disk, the transcript in memory
+        reader.close()
+        assert all(s.closed for s in sinks)
+
+
+def test_a_body_cut_short_in_pieces_is_said_to_be_cut_short() -> None:
+    from app.api.multipart import MultipartReader
+
+    body, content_type = encoded({"audio": ("a.wav", b"RIFF" * 1000)})
+    reader = MultipartReader(content_type, max_files=5, max_fields=5, max_field_bytes=100)
+    reader.feed(body[: len(body) // 2])
+    with pytest.raises(MultipartError, match="ends without its closing boundary"):
+        reader.finish()

@@ -102,3 +102,6 @@ def test_a_file_part_named_only_by_filename_star_is_a_file(http: httpx.Client, w
     response = http.post("/v1/gestures", content=body,
                          headers={"Content-Type": f"multipart/form-data; boundary={boundary}"})
     assert response.status_code == 200, response.text
+    job = http.post("/v1/jobs", content=b"This is a multi-part message in MIME format.\r\n" + body,  # and a preamble
+                    headers={"Content-Type": f"multipart/form-data; boundary={boundary}"})
+    assert job.status_code == 202 and [i["name"] for i in job.json()["items"]] == ["spéech"], job.text

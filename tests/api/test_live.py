@@ -351,22 +351,18 @@ def test_quiet_and_vanished_clients_free_their_session(make_client) -> None:  # 
         assert message["status"] == 408 and "behind real time, more than 0.3 s" in message["detail"], message
 
 
-def test_the_readmes_tts_snippet_gets_every_frame_and_the_end(demo_server: Server) -> None:
-    """The README's streaming-TTS example, run as written with a stand-in TTS: nothing after the end is lost."""
+def test_the_readmes_tts_snippet_gets_every_frame_and_the_end(demo_server: Server,
+                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    """The README's streaming-TTS example, run as written (the example utterance is its TTS): every frame, in
+    order, and the end; nothing after the end message is lost."""
     readme = (REPO / "README.md").read_text(encoding="utf-8")
     snippet = readme.split("Driving it from a streaming TTS", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
-    pcm = (speechlike(3.0, 24000)[:, 0] * 32767).astype("<i2").tobytes()
-
-    class StandInTTS:
-        def stream(self, text: str):  # noqa: ANN202 - 100-ms chunks, as a TTS yields them
-            yield from (pcm[i : i + 4800] for i in range(0, len(pcm), 4800))
-
-    received: list[dict] = []
-    words = [{"word": w, "start": 0.2 + 0.4 * i, "end": 0.5 + 0.4 * i} for i, w in enumerate(SENTENCE[:6])]
-    scope = {"tts": StandInTTS(), "text": " ".join(SENTENCE[:6]), "tts_word_timings": words, "animate": received.append}
+    monkeypatch.chdir(REPO)  # it reads examples/ as from the checkout
+    scope: dict = {}
     exec(snippet.replace("ws://127.0.0.1:8000", demo_server.url.replace("http://", "ws://")), scope)  # noqa: S102
-    assert received[0]["type"] == "header" and received[-1] == {"type": "end", "frame_count": 60, "words": 6}
-    assert [m["index"] for m in received[1:-1]] == list(range(60))
+    received = scope["messages"]
+    assert received[0]["type"] == "header" and received[-1] == {"type": "end", "frame_count": 155, "words": 13}
+    assert [m["index"] for m in received[1:-1]] == list(range(155))
 
 
 def test_a_fast_client_stays_within_a_few_seconds_of_the_frames(demo_server: Server, speech: tuple[Path, Path],

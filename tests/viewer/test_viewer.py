@@ -119,6 +119,8 @@ def test_a_live_session_from_the_microphone_moves_the_figure(browser: Any, viewe
     browser.find_element(By.ID, "live").click()  # stop: the session ends cleanly
     wait_until(browser, "return document.getElementById('status').textContent.includes('ended')", 30)
     assert browser.find_element(By.ID, "error").get_attribute("hidden")
+    said = [e["message"] for e in browser.get_log("browser") if e["level"] in ("WARNING", "SEVERE")]
+    assert said == []  # no deprecated audio API (ScriptProcessorNode) and no errors
 
 
 @pytest.mark.parametrize("page, operations", [("/docs", ".opblock"), ("/redoc", "[data-section-id^='operation/']")])

@@ -328,11 +328,12 @@ function wavFromSamples(samples, rate) {
 async function microphone(onSamples) {
   const stream = await navigator.mediaDevices.getUserMedia({ audio: { channelCount: 1 } });
   const context = new AudioContext();
+  await context.audioWorklet.addModule('/static/viewer/microphone-tap.js');
   const source = context.createMediaStreamSource(stream);
-  const tap = context.createScriptProcessor(4096, 1, 1);
-  tap.onaudioprocess = (event) => onSamples(new Float32Array(event.inputBuffer.getChannelData(0)));
+  const tap = new AudioWorkletNode(context, 'microphone-tap');
+  tap.port.onmessage = (event) => onSamples(event.data);
   source.connect(tap);
-  tap.connect(context.destination);
+  tap.connect(context.destination);  // in the graph, so it is run; it outputs silence
   return { rate: context.sampleRate, stop: () => { tap.disconnect(); source.disconnect(); stream.getTracks().forEach((t) => t.stop()); context.close(); } };
 }
 

@@ -39,6 +39,7 @@ HTTP_TITLES = {
     426: ("upgrade-required", "Upgrade required"),
     500: ("internal-error", "Internal error"),
     501: ("not-implemented", "Not implemented"),
+    505: ("http-version-not-supported", "HTTP version not supported"),
 }
 
 

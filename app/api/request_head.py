@@ -3,7 +3,8 @@ to, and a body framed by chunked alone.
 
 uvicorn's parser lets through what RFC 9112 says a server must refuse: an HTTP/1.1 request without a Host or
 with two (§3.2; a proxy that routes on the other one would disagree with us about where the request goes),
-and a Transfer-Encoding other than chunked (§6.1), whose coding was then silently left on the body.
+a Transfer-Encoding other than chunked (§6.1), whose coding was then silently left on the body, or one on an
+HTTP/1.0 request, and a request line of another version ("HTTP/2.0" was served as 1.1).
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ from app.errors import shortened
 
 
 class RequestHeadMiddleware:
-    """400 for an HTTP/1.1 request without exactly one Host, 501 for a body coding other than chunked."""
+    """400 for an HTTP/1.1 request without exactly one Host or an HTTP/1.0 one with Transfer-Encoding, 501 for a
+    body coding other than chunked, 505 for a version other than 1.0 and 1.1."""
 
     def __init__(self, app: ASGIApp) -> None:
         self.app = app
@@ -30,7 +32,13 @@ class RequestHeadMiddleware:
         codings = [c.strip().lower() for k, v in scope["headers"] if k == b"transfer-encoding"
                    for c in v.decode("latin-1").split(",") if c.strip()]
         status, detail = 0, ""
-        if len(hosts) > 1:
+        version = scope.get("http_version", "1.1")
+        if version not in ("1.0", "1.1"):  # uvicorn reads an "HTTP/2.0" request line as if it were 1.1
+            status, detail = 505, (f"The request line says HTTP/{shortened(version, 10)}; this service speaks HTTP/1.1 "
+                                   "(and 1.0). Send HTTP/1.1, or put an HTTP/2 proxy in front of it.")
+        elif version == "1.0" and codings:  # RFC 9112 §6.1: the framing of such a message is faulty
+            status, detail = 400, "An HTTP/1.0 request cannot use Transfer-Encoding (RFC 9112 §6.1); send Content-Length."
+        elif len(hosts) > 1:
             status, detail = 400, f"The request has {len(hosts)} Host headers; send exactly one (RFC 9112 §3.2)."
         elif not hosts and scope.get("http_version") == "1.1":
             status, detail = 400, "An HTTP/1.1 request needs a Host header (RFC 9112 §3.2); send the service's name."

@@ -584,9 +584,13 @@ def _reply(port: int, head: bytes) -> bytes:
     (b"GET /v1/models HTTP/1.1\r\nHost: a\r\nHost: b\r\n\r\n", b"400", b"2 Host headers"),
     (b"POST /v1/transcripts HTTP/1.1\r\nHost: a\r\nTransfer-Encoding: gzip, chunked\r\n\r\n"
      b"5\r\nhello\r\n0\r\n\r\n", b"501", b"reads chunked alone"),
+    (b"POST /v1/transcripts HTTP/1.0\r\nTransfer-Encoding: chunked\r\n\r\n5\r\nhello\r\n0\r\n\r\n", b"400",
+     b"HTTP/1.0 request cannot use Transfer-Encoding"),
+    (b"GET /v1/models HTTP/2.0\r\nHost: a\r\n\r\n", b"505", b"this service speaks HTTP/1.1"),
 ])
 def test_a_head_rfc_9112_refuses_is_refused(server: Server, head: bytes, status: bytes, said: bytes) -> None:
-    """No Host or two (a proxy routing on the other would send it elsewhere), a coding left on the body."""
+    """No Host or two (a proxy routing on the other would send it elsewhere), a coding left on the body, chunks in
+    HTTP/1.0, a version this service does not speak."""
     reply = _reply(server.port, head)
     assert reply.startswith(b"HTTP/1.1 " + status) and said in reply, reply
     assert b"application/problem+json" in reply

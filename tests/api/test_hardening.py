@@ -208,16 +208,22 @@ def test_a_slow_body_after_a_complete_head_is_not_cut_by_the_header_deadline(str
     sock.close()
 
 
-def test_a_trickling_body_is_dropped_once_it_falls_under_the_minimum_rate(strict_server: Server) -> None:
-    """A byte now and then would reset the stall timer for ever; past the first second it must average 1.5 B/s."""
+@pytest.mark.parametrize(("head_start", "said"), [
+    (b"", b"GESTURE_MIN_UPLOAD_BYTES_PER_SECOND"),  # a byte every 0.9 s from the start: 1.1 B/s
+    (b"-" * 3000, b"bytes a second over the last"),  # 3000 bytes at once, then the trickle: far over on average
+])
+def test_a_trickling_body_is_dropped_once_it_falls_under_the_minimum_rate(strict_server: Server, head_start: bytes,
+                                                                         said: bytes) -> None:
+    """A byte now and then would reset the stall timer for ever: each second of waiting must bring 1.5 bytes,
+    window by window, so a fast start buys no trickle either."""
     sock = _raw(strict_server.port, b"POST /v1/gestures HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; "
-                                    b"boundary=b\r\nContent-Length: 5000\r\n\r\n")
+                                    b"boundary=b\r\nContent-Length: 5000\r\n\r\n" + head_start)
     start = time.monotonic()
     sock.settimeout(0.9)
     reply = b""
     try:
         while time.monotonic() - start < 10:
-            sock.sendall(b"-")  # a byte every 0.9 s: under the 1-s stall limit each time, 1.1 B/s on average
+            sock.sendall(b"-")  # under the 1-s stall limit each time
             try:
                 reply += sock.recv(4096)
                 break
@@ -230,33 +236,7 @@ def test_a_trickling_body_is_dropped_once_it_falls_under_the_minimum_rate(strict
         pass
     sock.close()
     assert reply.startswith(b"HTTP/1.1 408"), reply
-    assert b"GESTURE_MIN_UPLOAD_BYTES_PER_SECOND" in reply and time.monotonic() - start < 6
-
-
-def test_a_body_sent_fast_at_first_cannot_trickle_on_its_head_start(strict_server: Server) -> None:
-    """3000 bytes at once, then a byte every 0.9 s: on average far over 1.5 B/s for half an hour, but each
-    window of waiting must bring its own bytes."""
-    sock = _raw(strict_server.port, b"POST /v1/gestures HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; "
-                                    b"boundary=b\r\nContent-Length: 5000\r\n\r\n" + b"-" * 3000)
-    start = time.monotonic()
-    sock.settimeout(0.9)
-    reply = b""
-    try:
-        while time.monotonic() - start < 10:
-            sock.sendall(b"-")
-            try:
-                reply += sock.recv(4096)
-                break
-            except TimeoutError:
-                continue
-        sock.settimeout(2)
-        while chunk := sock.recv(4096):
-            reply += chunk
-    except OSError:
-        pass
-    sock.close()
-    assert reply.startswith(b"HTTP/1.1 408"), reply
-    assert b"bytes a second over the last" in reply and time.monotonic() - start < 6
+    assert said in reply and time.monotonic() - start < 6
 
 
 @pytest.mark.parametrize("request_head", [

@@ -25,6 +25,7 @@ import numpy as np
 from app.errors import GestureError
 from app.inference.bundle import TEXT_ENCODER_FILES, hash_files
 from app.motion.bvh import Motion, Skeleton, read_bvh, write_bvh
+from app.motion.units import converted_note, in_centimetres
 from app.motion.features import motion_features, skeleton_template
 from app.motion.joints import UPPER_BODY_JOINTS, driven_joints
 from app.speech.acoustic import all_audio_frames
@@ -49,6 +50,12 @@ class ClipFiles:
     transcript: Path | None
 
 
+def _listed(folder: Path) -> list[Path]:
+    """The folder's files, sorted, without hidden ones: a corpus zipped on a Mac has a "._clip.bvh" of
+    Finder metadata beside every clip."""
+    return sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith("."))
+
+
 def find_clips(root: Path) -> tuple[list[ClipFiles], list[dict[str, str]], list[dict[str, str]]]:
     """Match Audio/, Motion/ and Transcripts/ files by stem (GENEA 2020 / Trinity layout).
 
@@ -62,11 +69,11 @@ def find_clips(root: Path) -> tuple[list[ClipFiles], list[dict[str, str]], list[
             break
     else:
         raise ExporterError(f"{root} has no Audio/ and Motion/ folders (nor wav/ and bvh/): not a GENEA-layout folder")
-    audio = {p.stem: p for p in (root / audio_dir).iterdir() if p.suffix.lower() == ".wav"}
-    motion = {p.stem: p for p in (root / motion_dir).iterdir() if p.suffix.lower() == ".bvh"}
+    audio = {p.stem: p for p in _listed(root / audio_dir) if p.suffix.lower() == ".wav"}
+    motion = {p.stem: p for p in _listed(root / motion_dir) if p.suffix.lower() == ".bvh"}
     texts: dict[str, Path] = {}
     if (root / text_dir).is_dir():
-        for p in sorted((root / text_dir).iterdir()):
+        for p in _listed(root / text_dir):
             if p.suffix in TRANSCRIPT_SUFFIXES:
                 texts.setdefault(p.stem, p)
     clips, skipped, notes = [], [], []
@@ -81,10 +88,13 @@ def find_clips(root: Path) -> tuple[list[ClipFiles], list[dict[str, str]], list[
     return clips, skipped, notes
 
 
-def clip_features(clip: ClipFiles, encoder: TextEncoder) -> tuple[dict[str, np.ndarray], Motion, float]:
-    """All streams of one clip at 20 FPS, cut to a common length; raises ValueError when lengths disagree."""
+def clip_features(clip: ClipFiles, encoder: TextEncoder) -> tuple[dict[str, np.ndarray], Motion, float, str | None]:
+    """All streams of one clip at 20 FPS, cut to a common length, its motion in centimetres, and a note when
+    the file was in another unit; raises ValueError when lengths disagree."""
     audio = decode_wav(clip.audio)
-    motion = read_bvh(clip.motion)
+    read = read_bvh(clip.motion)
+    motion, unit = in_centimetres(read)
+    note = None if unit == "cm" else converted_note(unit, read)
     driven_joints(motion.skeleton, UPPER_BODY_JOINTS)  # a bundle must be able to write every joint it drives
     motion_duration = motion.values.shape[0] * motion.frame_time
     mismatch = abs(audio.duration - motion_duration)
@@ -101,7 +111,7 @@ def clip_features(clip: ClipFiles, encoder: TextEncoder) -> tuple[dict[str, np.n
         "motion": motion_features(motion, UPPER_BODY_JOINTS, FPS),
     }
     n = min(len(a) for a in streams.values())
-    return {k: np.ascontiguousarray(v[:n], dtype=np.float32) for k, v in streams.items()}, motion, n / FPS
+    return {k: np.ascontiguousarray(v[:n], dtype=np.float32) for k, v in streams.items()}, motion, n / FPS, note
 
 
 def split_by_duration(durations: dict[str, float], seed: int) -> dict[str, list[str]]:
@@ -154,11 +164,14 @@ def build_dataset(root: Path, out: Path, encoder_dir: Path, seed: int = 0, progr
     template_source = ""
     for i, clip in enumerate(files, 1):
         try:
-            streams, motion, duration = clip_features(clip, encoder)
+            streams, motion, duration, unit_note = clip_features(clip, encoder)
         except (ValueError, GestureError) as exc:
             skipped.append({"stem": clip.stem, "reason": str(exc)})
             print(f"[{i}/{len(files)}] {clip.stem}: skipped: {exc}", file=sys.stderr)
             continue
+        if unit_note is not None:
+            notes.append({"stem": clip.stem, "note": unit_note})
+            print(f"[{i}/{len(files)}] {clip.stem}: {unit_note}", file=sys.stderr)
         np.savez(out / "clips" / f"{clip.stem}.npz", **streams)
         features[clip.stem] = streams
         durations[clip.stem] = duration
@@ -176,10 +189,11 @@ def build_dataset(root: Path, out: Path, encoder_dir: Path, seed: int = 0, progr
             print(f"[{i}/{len(files)}] {clip.stem}: {duration:.1f} s, {len(streams['motion'])} frames", file=sys.stderr)
     if not features:
         raise ExporterError(f"no usable clips in {root}: {grouped_reasons(skipped)}")
+    notes = [n for n in notes if n["stem"] in features]  # a skipped clip has its reason, not notes besides
     splits = split_by_duration(durations, seed)
     stats = stream_statistics(features, splits["train"] or sorted(features))
     try:
-        (out / "skeleton.bvh").write_text(write_bvh(skeleton_template(motions)))
+        (out / "skeleton.bvh").write_text(write_bvh(skeleton_template(motions)), encoding="utf-8")
     except GestureError as exc:
         raise ExporterError(f"the skeleton of {template_source} cannot be the bundle's template: {exc}") from exc
     document = {
@@ -202,7 +216,7 @@ def build_dataset(root: Path, out: Path, encoder_dir: Path, seed: int = 0, progr
         "skipped": skipped,
         "notes": notes,
     }
-    (out / "dataset.json").write_text(json.dumps(document, indent=1))
+    (out / "dataset.json").write_text(json.dumps(document, indent=1), encoding="utf-8")
     return document
 
 

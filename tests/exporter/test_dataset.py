@@ -172,3 +172,31 @@ def test_grouped_reasons_folds_the_clip_name_out_of_the_reason() -> None:
     skipped = [{"stem": s, "reason": f"/data/Motion/{s}.bvh: line 3: bad"} for s in ("a", "b", "c", "d", "e")]
     skipped.append({"stem": "f", "reason": "no audio file"})
     assert grouped_reasons(skipped) == "a, b, c and 2 more: /data/Motion/<clip>.bvh: line 3: bad; f: no audio file"
+
+
+def test_a_clip_in_metres_joins_a_corpus_in_centimetres_converted(tmp_path: Path) -> None:
+    """Blender writes metres by default: the clip is read as metres, noted, and the template is the
+    centimetre skeleton (not the mean of 95 cm and 0.95 m hips), with non-ASCII joint names written as UTF-8."""
+    root = tmp_path / "corpus"
+    synth_corpus(root, minutes=0.25, seed=7, clip_seconds=7.5, speech="builtin")
+    stems = sorted(p.stem for p in (root / "Motion").iterdir())
+    for stem in stems:  # a rig named in Japanese, as a Japanese tool names it
+        path = root / "Motion" / f"{stem}.bvh"
+        path.write_text(path.read_text().replace("JOINT LeftToeBase", "JOINT 左つま先"), encoding="utf-8")
+    metres = root / "Motion" / f"{stems[1]}.bvh"
+    take = read_bvh(metres)
+    joints = [Joint(j.name, j.parent, j.offset / 100, j.channels, None if j.end_site is None else j.end_site / 100)
+              for j in take.skeleton.joints]
+    values = take.values.copy()
+    values[:, :3] /= 100  # the root's position channels
+    metres.write_text(write_bvh(Motion(Skeleton(joints), take.frame_time, values), decimals=None), encoding="utf-8")
+    document = build_dataset(root, tmp_path / "features", ENCODER, progress=False)
+    assert sorted(document["clips"]) == stems
+    (note,) = [n["note"] for n in document["notes"] if n["stem"] == stems[1]]
+    assert note.startswith("its lengths were read as metres")
+    template = read_bvh(tmp_path / "features" / "skeleton.bvh")
+    first = read_bvh(root / "Motion" / f"{stems[0]}.bvh")
+    np.testing.assert_allclose([j.offset for j in template.skeleton.joints], [j.offset for j in first.skeleton.joints])
+    assert "左つま先" in template.skeleton.names
+    height = template.skeleton.channel_index(0, "Yposition")
+    assert template.values[0, height] == pytest.approx(first.values[:, height].mean(), rel=0.1)  # not half of it

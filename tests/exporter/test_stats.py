@@ -44,3 +44,34 @@ def test_a_motion_file_it_cannot_use_is_an_error_naming_the_file_not_a_traceback
     assert main(["stats", str(one_frame)]) == 2
     error = capsys.readouterr().err
     assert error.startswith(f"error: {one_frame}: ") and "Traceback" not in error
+
+
+def test_a_corpus_in_metres_or_millimetres_is_measured_in_centimetres(tmp_path: Path,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    """The same take written in metres (Blender's default) and millimetres (Vicon) gives the centimetre figures,
+    says it converted, and a broken file or a Mac's "._" file beside them stops nothing."""
+    from app.motion.bvh import Motion, Skeleton, read_bvh, write_bvh
+    from exporter.__main__ import main
+
+    if espeak_path() is None:
+        pytest.skip("espeak-ng is not installed (apt-get install espeak-ng); the corpus is made with it")
+    synth_corpus(tmp_path / "corpus", minutes=1, seed=3, speech="espeak")
+    motion_dir = tmp_path / "corpus" / "Motion"
+    (clip,) = sorted(motion_dir.glob("*.bvh"))
+    take = read_bvh(clip)
+    centimetres = corpus_statistics(clip)
+    for unit, scale in (("metres", 0.01), ("millimetres", 10.0)):
+        joints = [type(j)(j.name, j.parent, j.offset * scale, j.channels,
+                          None if j.end_site is None else j.end_site * scale) for j in take.skeleton.joints]
+        values = take.values.copy()
+        values[:, :3] *= scale  # the root's position channels
+        scaled = tmp_path / f"{unit}.bvh"
+        scaled.write_text(write_bvh(Motion(Skeleton(joints), take.frame_time, values), decimals=None))
+        table = corpus_statistics(scaled)
+        for name in HUMAN:
+            assert table[name]["mean"] == pytest.approx(centimetres[name]["mean"], rel=1e-6), (unit, name)
+        assert f"read as {unit}" in table["notes"][0]["note"]
+    (motion_dir / f"._{clip.name}").write_bytes(b"\x00\x05\x16\x07Mac OS X")  # Finder metadata, not a BVH
+    (tmp_path / "corpus" / "Audio" / f"._{clip.stem}.wav").write_bytes(b"\x00\x05\x16\x07")
+    assert main(["stats", str(tmp_path / "corpus")]) == 0
+    assert "1 clips of" in capsys.readouterr().out

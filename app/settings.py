@@ -105,9 +105,12 @@ class Settings(BaseSettings):
         """Environment variables hold one string: ``a,b`` (a JSON list is accepted too)."""
         if isinstance(value, str):
             text = value.strip()
-            if text.startswith("["):
+            if text.startswith("[") and text.endswith("]"):
                 import json
 
-                return json.loads(text)
+                try:
+                    return json.loads(text)
+                except ValueError:  # "[::1]": an IPv6 literal, not a JSON list
+                    pass
             return [part.strip() for part in text.split(",") if part.strip()]
         return value

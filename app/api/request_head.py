@@ -67,7 +67,7 @@ class AllowedHostsMiddleware:
 
     def __init__(self, app: ASGIApp, hosts: list[str]) -> None:
         self.app = app
-        self.hosts = [host.lower() for host in hosts]
+        self.hosts = [host.lower().removeprefix("[").removesuffix("]") for host in hosts]  # "[::1]" names ::1
 
     def allowed(self, host_header: str) -> bool:
         host = host_header.lower()

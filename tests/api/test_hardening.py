@@ -22,6 +22,7 @@ from starlette.websockets import WebSocketDisconnect
 from app.api.disconnect import unless_disconnected
 from app.errors import Cancelled
 from app.pool import InferencePool
+from app.settings import Settings
 from tests.api.conftest import SERVER_ENV, AppFactory, Server, speech_wav
 from tests.api.test_errors import assert_problem
 
@@ -530,6 +531,10 @@ def test_only_the_allowed_hosts_are_answered_but_probes_are(make_client: AppFact
         with client.websocket_connect("/v1/live", headers={"Host": "attacker.example"}) as ws:
             ws.receive_text()
     assert make_client().get("/v1/models", headers={"Host": "anything.example"}).status_code == 200  # unset: any
+    for setting in ("[::1]", "localhost,[::1]", '["::1"]'):  # an IPv6 literal, bracketed or not, or a JSON list
+        literal = make_client(allowed_hosts=Settings(allowed_hosts=setting).allowed_hosts)
+        for host in ("[::1]", "[::1]:8000"):
+            assert literal.get("/v1/models", headers={"Host": host}).status_code == 200, (setting, host)
 
 
 @pytest.mark.parametrize(("query", "headers", "status"), [

@@ -9,12 +9,18 @@ HTTP/1.0 request, and a request line of another version ("HTTP/2.0" was served a
 
 from __future__ import annotations
 
+import re
+
 from starlette.datastructures import Headers
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 from app.api.middleware import send_problem
 from app.api.problems import HTTP_TITLES
 from app.errors import shortened
+
+
+# RFC 3986's host (an IP literal, or a name of unreserved, percent-encoded and sub-delimiter characters) and port.
+_HOST = re.compile(r"(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9\-._~%!$&'()*+,;=]*)(:[0-9]*)?")
 
 
 class RequestHeadMiddleware:
@@ -42,6 +48,13 @@ class RequestHeadMiddleware:
             status, detail = 400, f"The request has {len(hosts)} Host headers; send exactly one (RFC 9112 §3.2)."
         elif not hosts and scope.get("http_version") == "1.1":
             status, detail = 400, "An HTTP/1.1 request needs a Host header (RFC 9112 §3.2); send the service's name."
+        elif hosts and not _HOST.fullmatch(hosts[0].decode("latin-1")):
+            status, detail = 400, (f"The Host header {shortened(hosts[0].decode('latin-1'), 60)!r} is not a host name "
+                                   "with an optional port (RFC 9110 §7.2); send the service's name.")
+        elif scope["type"] == "http" and _upgrade_with_body(scope["headers"]):
+            status, detail = 400, ("The request asks to switch protocols (Upgrade: h2c, as curl --http2 sends), which "
+                                   "this service does not; its body cannot be read past that. Send it as plain "
+                                   "HTTP/1.1 (curl --http1.1).")
         elif any(coding != "chunked" for coding in codings):
             status, detail = 501, (f"The request body is sent with Transfer-Encoding {shortened(', '.join(codings), 60)!r}; "
                                    "the service reads chunked alone: send the body uncompressed.")
@@ -56,6 +69,15 @@ class RequestHeadMiddleware:
 
 # Probes and scrapers reach a replica by its address (Kubernetes sends the pod's IP as Host); they hold no data.
 PROBES = ("/health/", "/v2/health/", "/metrics")
+
+
+def _upgrade_with_body(headers: list[tuple[bytes, bytes]]) -> bool:
+    """An Upgrade other than to WebSocket on a request with a body: uvicorn's parser stops at the upgrade and
+    the app would read an empty or broken body (a GET with it is served: it has no body to lose)."""
+    upgrade = any(k == b"upgrade" and v.strip().lower() != b"websocket" for k, v in headers)
+    body = any((k == b"content-length" and v.strip() not in (b"", b"0")) or k == b"transfer-encoding"
+               for k, v in headers)
+    return upgrade and body
 
 
 class AllowedHostsMiddleware:

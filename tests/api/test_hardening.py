@@ -524,7 +524,7 @@ def test_only_the_allowed_hosts_are_answered_but_probes_are(make_client: AppFact
     for host in ("attacker.example", "example.com", "internal.example", "gestures.example.com.evil",
                  "[gestures.example.com]evil.example", "[gestures.example.com]:x", "[gestures.example.com"):
         body = assert_problem(client.get("/v1/models", headers={"Host": host}), 400, "bad-request")
-        assert "GESTURE_ALLOWED_HOSTS" in body["detail"]
+        assert "GESTURE_ALLOWED_HOSTS" in body["detail"] or "is not a host name" in body["detail"], host
     for probe in ("/health/live", "/health/ready", "/v2/health/ready", "/metrics"):  # a pod's IP as Host
         assert client.get(probe, headers={"Host": "10.1.2.3:8000"}).status_code == 200, probe
     with pytest.raises(WebSocketDisconnect):
@@ -567,11 +567,17 @@ def _reply(port: int, head: bytes) -> bytes:
 @pytest.mark.parametrize(("head", "status", "said"), [
     (b"GET /v1/models HTTP/1.1\r\n\r\n", b"400", b"needs a Host header"),
     (b"GET /v1/models HTTP/1.1\r\nHost: a\r\nHost: b\r\n\r\n", b"400", b"2 Host headers"),
+    (b"GET /v1/models HTTP/1.1\r\nHost: a, b\r\n\r\n", b"400", b"not a host name"),  # two, merged by a proxy
+    (b"GET /v1/models HTTP/1.1\r\nHost: a@b\r\n\r\n", b"400", b"not a host name"),
+    (b"GET /v1/models HTTP/1.1\r\nHost: a:xyz\r\n\r\n", b"400", b"not a host name"),
     (b"POST /v1/transcripts HTTP/1.1\r\nHost: a\r\nTransfer-Encoding: gzip, chunked\r\n\r\n"
      b"5\r\nhello\r\n0\r\n\r\n", b"501", b"reads chunked alone"),
     (b"POST /v1/transcripts HTTP/1.0\r\nTransfer-Encoding: chunked\r\n\r\n5\r\nhello\r\n0\r\n\r\n", b"400",
      b"HTTP/1.0 request cannot use Transfer-Encoding"),
     (b"GET /v1/models HTTP/2.0\r\nHost: a\r\n\r\n", b"505", b"this service speaks HTTP/1.1"),
+    (b"POST /v1/transcripts HTTP/1.1\r\nHost: a\r\nConnection: Upgrade, HTTP2-Settings\r\nUpgrade: h2c\r\n"
+     b"HTTP2-Settings: AAMAAABkAAQCAAAAAAIAAAAA\r\nContent-Length: 12\r\n\r\n0\t0.5\thello\n", b"400",
+     b"curl --http1.1"),  # as curl --http2 sends it: uvicorn would hand the app no body
 ])
 def test_a_head_rfc_9112_refuses_is_refused(server: Server, head: bytes, status: bytes, said: bytes) -> None:
     """No Host or two (a proxy routing on the other would send it elsewhere), a coding left on the body, chunks in
@@ -580,6 +586,8 @@ def test_a_head_rfc_9112_refuses_is_refused(server: Server, head: bytes, status:
     assert reply.startswith(b"HTTP/1.1 " + status) and said in reply, reply
     assert b"application/problem+json" in reply
     assert _reply(server.port, b"GET /health/live HTTP/1.0\r\n\r\n").startswith(b"HTTP/1.1 200")  # 1.0 needs none
+    assert _reply(server.port, b"GET /health/live HTTP/1.1\r\nHost: a\r\nConnection: Upgrade, HTTP2-Settings\r\n"
+                               b"Upgrade: h2c\r\n\r\n").startswith(b"HTTP/1.1 200")  # no body to lose
     chunked = (b"POST /v1/transcripts HTTP/1.1\r\nHost: a\r\nTransfer-Encoding: chunked\r\nConnection: close\r\n"
                b"\r\nc\r\n0\t0.5\thello\n\r\n0\r\n\r\n")
     assert _reply(server.port, chunked).startswith(b"HTTP/1.1 200")

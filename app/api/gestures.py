@@ -89,7 +89,9 @@ AcceptableOptions = Annotated[GestureOptions, Depends(acceptable_options)]
 
 async def upload_for(request: Request, runtime: RuntimeDep, options: AcceptableOptions) -> Upload:
     """The upload, read only once the options are good: FastAPI skips a dependency whose own dependencies
-    failed, so a wrong query or Accept is answered before a 50-MB body is read (and before 100 Continue)."""
+    failed, so a wrong query or Accept, or a model that is not served, is answered before a 50-MB body is read
+    (and before 100 Continue)."""
+    runtime.store.get(options.model)  # ModelNotFound / ModelNotReady
     return await read_upload(request, runtime)
 
 

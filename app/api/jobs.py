@@ -154,7 +154,8 @@ async def create_job(request: Request, options: OptionsDep, jobs: JobsDep, owner
     # ``idempotency_key`` documents the header in the OpenAPI contract; it is read here with getlist, which
     # sees a header sent twice (the parameter holds only one of them).
     key = _idempotency_key(request.headers.getlist("idempotency-key"))
-    await asyncio.to_thread(jobs.check_capacity)  # before the body is read
+    jobs.check_model(options.model)  # before the body is read, as the capacity
+    await asyncio.to_thread(jobs.check_capacity)
     # Each submission being read holds up to GESTURE_MAX_JOB_UPLOAD_BYTES spooled to disk: bound how many.
     most = runtime.settings.max_job_uploads
     if runtime.job_uploads >= most:

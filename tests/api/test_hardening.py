@@ -537,12 +537,14 @@ def test_only_the_allowed_hosts_are_answered_but_probes_are(make_client: AppFact
             assert literal.get("/v1/models", headers={"Host": host}).status_code == 200, (setting, host)
 
 
-@pytest.mark.parametrize(("query", "headers", "status"), [
-    ("fps=7", b"", b"422"), ("colour=red", b"", b"422"), ("format=json", b"Accept: text/plain\r\n", b"406")])
-def test_a_wrong_query_or_accept_is_answered_before_the_body_is_read(server: Server, query: str, headers: bytes,
-                                                                     status: bytes) -> None:
+@pytest.mark.parametrize(("path", "query", "headers", "status"), [
+    ("/v1/gestures", "fps=7", b"", b"422"), ("/v1/gestures", "colour=red", b"", b"422"),
+    ("/v1/gestures", "format=json", b"Accept: text/plain\r\n", b"406"), ("/v1/gestures", "model=nope", b"", b"404"),
+    ("/v1/jobs", "model=nope", b"", b"404"), ("/v1/jobs", "fps=7", b"", b"422")])
+def test_a_wrong_query_or_accept_is_answered_before_the_body_is_read(server: Server, path: str, query: str,
+                                                                     headers: bytes, status: bytes) -> None:
     """The head says 1 MB is coming, and none is sent: the answer comes at once, and no 100 Continue first."""
-    sock = _raw(server.port, b"POST /v1/gestures?" + query.encode() + b" HTTP/1.1\r\nHost: x\r\nContent-Type: "
+    sock = _raw(server.port, b"POST " + path.encode() + b"?" + query.encode() + b" HTTP/1.1\r\nHost: x\r\nContent-Type: "
                              b"multipart/form-data; boundary=b\r\nContent-Length: 1000000\r\nExpect: 100-continue\r\n"
                 + headers + b"\r\n")
     sock.settimeout(5)

@@ -123,6 +123,7 @@ def export_text_encoder(source: Path, out: Path, *, encoder_id: str, max_length:
     ``out`` already held this encoder and was kept as it is (see :func:`_place`)."""
     from transformers import AutoModel, AutoTokenizer
 
+    existing_encoder(out, replace)  # an unreadable folder is refused now, not after the export
     model = AutoModel.from_pretrained(source, local_files_only=True).eval()
     hf_tokenizer = AutoTokenizer.from_pretrained(source, local_files_only=True, use_fast=True)
     if not hf_tokenizer.is_fast:
@@ -191,6 +192,25 @@ def export_text_encoder(source: Path, out: Path, *, encoder_id: str, max_length:
         return _place(staged, out, meta, replace)
 
 
+def existing_encoder(out: Path, replace: bool) -> dict[str, Any] | None:
+    """The encoder.json of the encoder ``out`` holds (None: it holds none). A folder with an encoder's files
+    but no readable encoder.json is refused without ``replace``: what it holds cannot be compared."""
+    files = [out / name for name in ("model.onnx", "tokenizer.json", "encoder.json")]
+    if not any(f.exists() for f in files):
+        return None
+    try:
+        kept = json.loads(files[2].read_text(encoding="utf-8"))
+        if not isinstance(kept, dict):
+            raise ValueError("not a JSON object")
+        return kept
+    except (OSError, ValueError) as exc:  # missing, cut short, not UTF-8 (a UnicodeDecodeError), not an object
+        if replace:
+            return {}
+        raise ExporterError(f"{out} holds a text encoder whose encoder.json cannot be read ({exc}); write to a "
+                            "folder of its own (--out model_store/text-encoders/NAME), restore the folder, or pass "
+                            "--replace.") from exc
+
+
 def _place(staged: Path, out: Path, meta: dict[str, Any], replace: bool) -> dict[str, Any]:
     """Move the staged folder to ``out``, unless ``out`` already holds an encoder.
 
@@ -199,16 +219,14 @@ def _place(staged: Path, out: Path, meta: dict[str, Any], replace: bool) -> dict
     the same files and settings (:data:`SAME_ENCODER`) would break every bundle exported against it, for
     nothing, so that folder is kept as it is. Another encoder replaces it only when asked to.
     """
-    existing = out / "encoder.json"
-    if existing.is_file():
-        kept = json.loads(existing.read_text(encoding="utf-8"))
-        if all(kept.get(key) == meta[key] for key in SAME_ENCODER):
-            return kept | {"unchanged": True}
-        if not replace:
-            raise ExporterError(
-                f"{out} already holds another text encoder, and the bundles exported against it would fail their "
-                "checks if it changed; write this one to a folder of its own (--out model_store/text-encoders/NAME) "
-                "or pass --replace.")
+    kept = existing_encoder(out, replace)
+    if kept is not None and all(kept.get(key) == meta[key] for key in SAME_ENCODER):
+        return kept | {"unchanged": True}
+    if kept is not None and not replace:
+        raise ExporterError(
+            f"{out} already holds another text encoder, and the bundles exported against it would fail their "
+            "checks if it changed; write this one to a folder of its own (--out model_store/text-encoders/NAME) "
+            "or pass --replace.")
     out.mkdir(parents=True, exist_ok=True)
     for name in ("model.onnx", "tokenizer.json", "encoder.json"):
         shutil.move(staged / name, out / name)

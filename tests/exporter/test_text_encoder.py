@@ -98,3 +98,17 @@ def test_exporting_again_keeps_the_folder_that_bundles_were_exported_against(
     replaced = text_encoder.export_text_encoder(tiny_bert, out, encoder_id="tiny", max_length=12, sentences=SENTENCES,
                                                 replace=True)
     assert replaced["max_length"] == 12 and json.loads((out / "encoder.json").read_text()) == replaced
+
+
+def test_a_folder_whose_encoder_json_cannot_be_read_is_refused_before_the_export(tiny_bert: Path, tmp_path: Path) -> None:
+    for name, content in (("encoder.json", b'{"id": "tin'), ("encoder.json", b"[]"), ("encoder.json", b"\xff\xfe{"),
+                          ("model.onnx", b"onnx")):  # cut short, not an object, not UTF-8, files without encoder.json
+        out = tmp_path / name / str(len(content))
+        out.mkdir(parents=True)
+        (out / name).write_bytes(content)
+        with pytest.raises(text_encoder.ExporterError, match="encoder.json cannot be read.*--replace"):
+            text_encoder.export_text_encoder(tiny_bert, out, encoder_id="tiny", max_length=16, sentences=SENTENCES)
+        assert (out / name).read_bytes() == content
+    written = text_encoder.export_text_encoder(tiny_bert, out, encoder_id="tiny", max_length=16, sentences=SENTENCES,
+                                               replace=True)
+    assert json.loads((out / "encoder.json").read_text()) == written

@@ -76,15 +76,18 @@ _EXTENDED_FILENAME = re.compile(rb"""filename\*\s*=\s*([^';\s]*)'[^']*'([^;\s]*)
 
 
 def _extended_filename(disposition: bytes | None) -> str | None:
-    """RFC 5987's filename*=UTF-8''name (RFC 7578 says forms do not use it, but some clients send only it)."""
+    """RFC 5987's filename*=UTF-8''name (RFC 7578 says forms do not use it, but some clients send only it, and
+    others both, the plain one as an ASCII stand-in). None without one; "" when it does not decode."""
     found = _EXTENDED_FILENAME.search(disposition or b"")
     if found is None:
         return None
     charset = _decode(found.group(1), "latin-1") or "utf-8"
     try:
-        return unquote(_decode(found.group(2), "latin-1"), encoding=charset, errors="replace")
+        return unquote(_decode(found.group(2), "latin-1"), encoding=charset, errors="strict")
     except LookupError:
         return unquote(_decode(found.group(2), "latin-1"), encoding="latin-1")
+    except UnicodeDecodeError:  # "%FF" in UTF-8: no name rather than one of replacement characters
+        return ""
 
 
 def parse_multipart(body: bytes | bytearray, content_type: str, *, max_files: int, max_fields: int,
@@ -182,7 +185,10 @@ class MultipartReader:
         try:
             self._parser.write(chunk)
         except FormParserError as exc:
-            raise MultipartError(f"Invalid multipart data: {str(exc)[:120]}") from exc
+            why = str(exc)[:120]
+            if "CR" in why or "LF" in why:  # "Did not find CR at end of boundary": a body written with LF alone
+                why += "; multipart lines end with CRLF (\\r\\n), not LF alone"
+            raise MultipartError(f"Invalid multipart data: {why}") from exc
         finally:
             self._fed, self._view = None, memoryview(b"")
 
@@ -213,8 +219,9 @@ class MultipartReader:
         name = _decode(options[b"name"], self.charset)
         if (problem := transfer_encoding_problem(name, self._coding)) is not None:
             raise MultipartError(problem)
-        filename = (_decode(options[b"filename"], self.charset) if b"filename" in options
-                    else _extended_filename(self._disposition))
+        plain = _decode(options[b"filename"], self.charset) if b"filename" in options else None
+        extended = _extended_filename(self._disposition)  # RFC 6266 §4.3: it wins over the plain stand-in
+        filename = extended if extended else plain if plain is not None else extended
         kind = "files" if filename is not None else "fields"
         self._counts[kind] += 1
         if self._counts[kind] > self.limits[kind]:

@@ -149,3 +149,16 @@ def test_a_body_cut_short_in_pieces_is_said_to_be_cut_short() -> None:
     reader.feed(body[: len(body) // 2])
     with pytest.raises(MultipartError, match="ends without its closing boundary"):
         reader.finish()
+
+
+def test_filename_star_wins_over_its_ascii_stand_in_and_one_that_does_not_decode_names_nothing() -> None:
+    content_type = "multipart/form-data; boundary=b"
+
+    def named(disposition: bytes) -> str | None:
+        body = b"--b\r\nContent-Disposition: form-data; name=\"audio\"; " + disposition + b"\r\n\r\nRIFF\r\n--b--\r\n"
+        return ours(body, content_type)[0][1]
+
+    assert named(b"filename=\"_ take 2.wav\"; filename*=UTF-8''%F0%9F%8E%A4%20take%202.wav") == "🎤 take 2.wav"
+    assert named(b"filename*=UTF-8''%F0%9F%8E%A4.wav; filename=\"_.wav\"") == "🎤.wav"  # in either order
+    assert named(b"filename=\"plain.wav\"; filename*=UTF-8''%FF.wav") == "plain.wav"
+    assert named(b"filename*=UTF-8''%FF.wav") == ""  # a file part, with no usable name

@@ -72,8 +72,13 @@ def _name_symbol(c: str) -> bool:
 
 
 def _folded(name: str) -> str:
-    """The name as a case-insensitive file system or Windows may treat it: "COM¹" is COM1, "Ａ" is a, "ı" is i."""
-    return unicodedata.normalize("NFKC", name).casefold().replace("ı", "i")
+    """The name as a case-insensitive file system or Windows may treat it: "COM¹" is COM1, "Ａ" is a, "ı" is i;
+    and as it looks: joiners and variation selectors, which show nothing of their own, left out ("❤️" is ❤)."""
+    folded = unicodedata.normalize("NFKC", name).casefold().replace("ı", "i")
+    return "".join(c for c in folded if c not in _INVISIBLE and not 0xFE00 <= ord(c) <= 0xFE0F)
+
+
+_INVISIBLE = frozenset("\u200d\u034f")  # zero-width joiner, combining grapheme joiner
 
 
 RESERVED_STEM = "job"  # results.zip holds job.json beside the items' results
@@ -128,8 +133,8 @@ def pair_parts(parts: list[Part], max_items: int) -> list[tuple[str, Part, Part 
             problems.append(f"two {part.field} parts share the name {stem!r}; give each item its own file name")
         elif folded.setdefault((part.field, _folded(stem)), stem) != stem:
             problems.append(f"the {part.field} parts {folded[(part.field, _folded(stem))]!r} and {stem!r} differ only "
-                            "in case, so their results would overwrite each other when the zip is unpacked on macOS "
-                            "or Windows; rename one")
+                            "in case or in characters that show nothing, so their results would overwrite each other "
+                            "when the zip is unpacked on macOS or Windows, or look the same; rename one")
         seen[stem] = part
     problems += [f"transcript {transcripts[s].filename!r} pairs with an audio file named {s + '.wav'!r}, which "
                  "the job does not have (a transcript is named after its audio: a.wav with a.json)"

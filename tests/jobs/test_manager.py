@@ -162,6 +162,12 @@ def test_item_names_are_file_names_without_what_breaks_urls_zips_and_headers() -
             pair_parts([part("audio", name)], 10)
 
 
+def test_item_names_that_look_the_same_are_refused_together() -> None:
+    for pair in (("ab", "a\u200db"), ("ab", "a\u034fb"), ("❤", "❤\ufe0f")):
+        with pytest.raises(InvalidJob, match="differ only"):
+            pair_parts([part("audio", f"{name}.wav") for name in pair], 10)
+
+
 def test_a_transcript_declaring_its_charset_is_stored_as_utf8(manager: JobManager) -> None:
     """The worker reads the stored file as any transcript: one in Shift_JIS is kept as the UTF-8 it means."""
     words = "0.10\t0.40\tこんにちは\n0.50\t0.90\t世界\n"

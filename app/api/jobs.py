@@ -78,12 +78,8 @@ def _idempotency_key(values: list[str]) -> str | None:
 
 
 FEED_BYTES = 1 << 20  # the body is parsed a megabyte at a time, off the event loop (file parts spool to disk)
-SPOOL_BYTES = 1 << 20  # a file part is held in memory up to this, then in a temporary file
+SPOOL_BYTES = 1 << 20  # a submission's file parts are held in memory up to this in all, then in a temporary file
 FIELD_BYTES = 64 * 1024  # a job has no text fields: past this one is refused without reading more of it
-
-
-def _spooled() -> BinaryIO:
-    return tempfile.SpooledTemporaryFile(max_size=SPOOL_BYTES)  # type: ignore[return-value]
 
 
 async def _parts(request: Request, max_items: int) -> tuple[list[Part], MultipartReader]:
@@ -95,7 +91,8 @@ async def _parts(request: Request, max_items: int) -> tuple[list[Part], Multipar
     most_files = 2 * max_items + 2
     try:
         reader = MultipartReader(request.headers.get("content-type", ""), max_files=most_files, max_fields=8,
-                                 max_field_bytes=FIELD_BYTES, file_sink=_spooled)
+                                 max_field_bytes=FIELD_BYTES,
+                                 spool=tempfile.SpooledTemporaryFile(max_size=SPOOL_BYTES))  # type: ignore[arg-type]
     except MultipartError as exc:
         raise HTTPException(400, multipart_problem(str(exc))) from exc
     try:

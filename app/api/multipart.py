@@ -13,10 +13,10 @@ named only by filename*= is a file, a Content-Transfer-Encoding is refused).
 from __future__ import annotations
 
 import codecs
+import io
 import re
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import BinaryIO
+from typing import Any, BinaryIO
 from urllib.parse import unquote
 
 from python_multipart.exceptions import FormParserError
@@ -56,7 +56,9 @@ class Part:
     content_type: str = ""  # the part's own Content-Type header, where it has one (a charset may be in it)
     pieces: list[memoryview] = field(default_factory=list, repr=False)  # runs of the body, in order
     size: int = 0
-    file: BinaryIO | None = field(default=None, repr=False)  # where a streamed file part went instead
+    spooled: bool = False  # a file part written to the reader's spool, at ``start``
+    start: int = 0
+    file: BinaryIO | None = field(default=None, repr=False)  # a spooled part, as a file of its own
 
     @property
     def data(self) -> bytes | memoryview:
@@ -104,12 +106,13 @@ PREAMBLE_LIMIT = 64 * 1024  # text before the first boundary that is skipped; mo
 class MultipartReader:
     """python-multipart's parser with Starlette's rules, fed a body whole or chunk by chunk.
 
-    A part's bytes go to views of the body where it was fed whole and kept (nothing copied), to a file from
-    ``file_sink`` for file parts where one is given (a job's upload of half a gigabyte), else to copies.
+    A part's bytes go to views of the body where it was fed whole and kept (nothing copied), else to copies;
+    file parts go to ``spool`` where one is given (a job's upload of half a gigabyte), one after the other,
+    each then read as a window of it: one file however many parts, as the body is one buffer for a request.
     """
 
     def __init__(self, content_type: str, *, max_files: int, max_fields: int, max_field_bytes: int,
-                 file_sink: Callable[[], BinaryIO] | None = None) -> None:
+                 spool: BinaryIO | None = None) -> None:
         _, params = parse_options_header(content_type)
         boundary = params.get(b"boundary")
         if not boundary:
@@ -127,7 +130,7 @@ class MultipartReader:
         self.boundary, self.charset = boundary, charset
         self.limits = {"files": max_files, "fields": max_fields}
         self.max_field_bytes = max_field_bytes
-        self.file_sink = file_sink
+        self.spool = spool
         self.parts: list[Part] = []
         self._counts = {"files": 0, "fields": 0}
         self._header_name, self._header_value = bytearray(), bytearray()
@@ -169,16 +172,16 @@ class MultipartReader:
         if self._parser.state != MultipartState.END:  # the last part was never closed: the upload was cut off
             raise MultipartError(f"The multipart body ends without its closing boundary "
                                  f"(--{_decode(self.boundary, 'latin-1')}--): the upload was cut short; send it again.")
-        for part in self.parts:
-            if part.file is not None:
-                part.file.seek(0)
+        if self.spool is not None:
+            for part in self.parts:
+                if part.spooled:
+                    part.file = FileWindow(self.spool, part.start, part.size)
         return self.parts
 
     def close(self) -> None:
-        """Close the parts' files (a request that failed after some were written)."""
-        for part in self.parts:
-            if part.file is not None:
-                part.file.close()
+        """Close the spool the file parts were written to."""
+        if self.spool is not None:
+            self.spool.close()
 
     def _write(self, chunk: bytes | bytearray, keep: bool) -> None:
         self._fed, self._view = (chunk, memoryview(chunk)) if keep else (None, memoryview(b""))
@@ -226,18 +229,50 @@ class MultipartReader:
         self._counts[kind] += 1
         if self._counts[kind] > self.limits[kind]:
             raise MultipartError(f"Too many {kind}. Maximum number of {kind} is {self.limits[kind]}.")
-        sink = self.file_sink() if filename is not None and self.file_sink is not None else None
-        self.parts.append(Part(name, filename, self._part_type, file=sink))
+        spooled = filename is not None and self.spool is not None
+        start = self.spool.tell() if spooled and self.spool is not None else 0
+        self.parts.append(Part(name, filename, self._part_type, spooled=spooled, start=start))
 
     def _on_part_data(self, data: bytes, start: int, end: int) -> None:
         part = self.parts[-1]
-        if part.file is not None:
-            part.file.write(data[start:end])
+        if part.spooled and self.spool is not None:
+            self.spool.write(data[start:end])
         else:  # the parser hands out slices of what it was given; anything else it made itself is copied
             part.pieces.append(self._view[start:end] if data is self._fed else memoryview(bytes(data[start:end])))
         part.size += end - start
         if part.filename is None and part.size > self.max_field_bytes:
             raise FieldTooLarge(f"The text field {part.name!r} is over {self.max_field_bytes} bytes.")
+
+
+class FileWindow(io.RawIOBase):
+    """Bytes ``start`` .. ``start + size`` of a file, as a file of its own (read and seek; closing it leaves the
+    file open, for the other parts in it)."""
+
+    def __init__(self, file: BinaryIO, start: int, size: int) -> None:
+        super().__init__()
+        self._file, self._start, self._size, self._at = file, start, size, 0
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def seek(self, offset: int, whence: int = io.SEEK_SET) -> int:
+        base = {io.SEEK_SET: 0, io.SEEK_CUR: self._at, io.SEEK_END: self._size}[whence]
+        self._at = max(0, base + offset)
+        return self._at
+
+    def tell(self) -> int:
+        return self._at
+
+    def readinto(self, buffer: Any) -> int:
+        wanted = max(0, min(len(buffer), self._size - self._at))
+        self._file.seek(self._start + self._at)
+        data = self._file.read(wanted)
+        buffer[: len(data)] = data
+        self._at += len(data)
+        return len(data)
 
 
 def _first_boundary(data: bytes | bytearray, boundary: bytes) -> int | None:

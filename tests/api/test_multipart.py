@@ -112,9 +112,10 @@ def test_a_charset_that_is_not_ascii_based_does_not_garble_the_part_names() -> N
     assert ours(body, content_type + "; charset=utf-16") == [("transcript", "w.tsv", b"0\t1\thi")]
 
 
-def test_a_body_fed_in_pieces_streams_its_files_to_their_sinks() -> None:
-    """As a job's upload is read: chunk by chunk (boundaries split across chunks), file parts to spooled files
-    that roll over to disk, text fields in memory; the same parts as the body parsed whole."""
+def test_a_body_fed_in_pieces_streams_its_files_to_one_spool() -> None:
+    """As a job's upload is read: chunk by chunk (boundaries split across chunks), every file part into one
+    spooled file that rolls over to disk, read back as windows of it; text fields in memory. One file however
+    many parts (each part its own file would take a descriptor each)."""
     import tempfile
 
     from app.api.multipart import MultipartReader
@@ -123,22 +124,19 @@ def test_a_body_fed_in_pieces_streams_its_files_to_their_sinks() -> None:
     body, content_type = encoded([("audio", ("a.wav", audio)), ("transcript", ("a.tsv", b"0\t1\thi"))],
                                  {"note": "x"})
     for preamble in (b"", b"a preamble\r\n"):
-        sinks: list = []
-
-        def sink():  # noqa: ANN202
-            sinks.append(tempfile.SpooledTemporaryFile(max_size=1 << 20))
-            return sinks[-1]
-
-        reader = MultipartReader(content_type, max_files=5, max_fields=5, max_field_bytes=100, file_sink=sink)
+        spool = tempfile.SpooledTemporaryFile(max_size=1 << 20)
+        reader = MultipartReader(content_type, max_files=5, max_fields=5, max_field_bytes=100, spool=spool)
         whole = preamble + body
         for i in range(0, len(whole), 7919):
             reader.feed(whole[i : i + 7919])
         parts = reader.finish()
         assert [(p.name, p.filename) for p in parts] == [("note", None), ("audio", "a.wav"), ("transcript", "a.tsv")]
-        assert bytes(parts[0].data) == b"x" and parts[1].file.read() == audio and parts[2].file.read() == b"0\t1\thi"
-        assert sinks[0]._rolled and not sinks[1]._rolled  # the 3 MB on disk, the transcript in memory
+        assert bytes(parts[0].data) == b"x" and parts[0].file is None
+        assert parts[1].file.read() == audio and parts[2].file.read() == b"0\t1\thi"
+        assert parts[2].file.seek(0, 2) == 6 and parts[1].file.seek(0) == 0 and parts[1].file.read(5) == audio[:5]
+        assert spool._rolled  # the 3 MB went to disk
         reader.close()
-        assert all(s.closed for s in sinks)
+        assert spool.closed
 
 
 def test_a_body_cut_short_in_pieces_is_said_to_be_cut_short() -> None:

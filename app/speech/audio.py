@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import io
 import math
+import mmap
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -75,18 +77,35 @@ def frame_count(duration: float, fps: int = FPS) -> int:
     return math.ceil(round(duration * fps, 6))
 
 
+MAGIC_BYTES = 64 * 1024  # enough of a mapped file to tell what it is (bytes of it, with bytes' methods)
+
+
 def probe_wav(data: bytes | Path, *, max_duration: float | None = None) -> WavInfo:
-    """Validate a WAV's header (container, codec, rate, channels, length, limit) without decoding it."""
-    return _probe(_read_bytes(data), max_duration)[0]
+    """Validate a WAV's header (container, codec, rate, channels, length, limit) without decoding it.
+
+    A file is mapped, not read: a job's item of hundreds of megabytes is probed without holding it (its chunks
+    are walked in the mapping, and libsndfile opens the file itself unless its layout had to be rewritten).
+    """
+    if isinstance(data, (bytes, bytearray, memoryview)):
+        return _probe(bytes(data), max_duration)[0]
+    try:
+        with open(data, "rb") as file:
+            if os.fstat(file.fileno()).st_size == 0:
+                return _probe(b"", max_duration)[0]
+            with mmap.mmap(file.fileno(), 0, access=mmap.ACCESS_READ) as mapped:
+                return _probe(mapped, max_duration, path=Path(data))[0]  # type: ignore[arg-type]
+    except OSError as exc:
+        raise InvalidAudio(f"The audio file {data} could not be read ({exc.strerror}); check the path.") from exc
 
 
-def _probe(blob: bytes, max_duration: float | None) -> tuple[WavInfo, bytes]:
-    """(header facts, the bytes to decode): a streamed or oddly laid out file comes back rewritten."""
-    check_magic(blob)
+def _probe(blob: bytes, max_duration: float | None, path: Path | None = None) -> tuple[WavInfo, bytes]:
+    """(header facts, the bytes to decode): a streamed or oddly laid out file comes back rewritten.
+    ``path``: the file ``blob`` maps, for libsndfile to open when the layout needs no rewriting."""
+    check_magic(blob if path is None else blob[:MAGIC_BYTES])  # what a file is shows in its first bytes
     original, blob = blob, normalise_wav(blob)
     try:
         try:
-            handle = sf.SoundFile(io.BytesIO(blob))
+            handle = sf.SoundFile(path) if path is not None and blob is original else sf.SoundFile(io.BytesIO(blob))
         except sf.LibsndfileError:
             # A damaged metadata chunk (a LIST/INFO item that overruns its list) stops libsndfile even though
             # the format and the samples are sound: read those alone.

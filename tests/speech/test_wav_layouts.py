@@ -75,6 +75,24 @@ def test_decode_wav_reads_real_writer_layouts(name: str) -> None:
     assert np.sqrt(np.mean(audio.samples**2)) == pytest.approx(0.5 / np.sqrt(2), rel=0.02)
 
 
+@pytest.mark.parametrize("name", [*LAYOUTS, "cut in the data", "FLAC", "empty"])
+def test_a_file_is_probed_as_its_bytes_are(tmp_path: Path, name: str) -> None:
+    """Jobs probe their items as files, mapped rather than read: the same facts, or the same refusal."""
+    data = {"cut in the data": riff(FMT + chunk(b"data", PCM))[:-1000], "FLAC": b"fLaC\x00\x00\x00\x22" + bytes(64),
+            "empty": b""}.get(name, LAYOUTS.get(name, b""))
+    path = tmp_path / "item.wav"
+    path.write_bytes(data)
+    try:
+        expected: object = probe_wav(data)
+    except InvalidAudio as exc:
+        expected = exc.detail
+    try:
+        found: object = probe_wav(path)
+    except InvalidAudio as exc:
+        found = exc.detail
+    assert found == expected
+
+
 def test_probe_wav_zero_data_size_followed_by_a_chunk_is_empty() -> None:
     with pytest.raises(InvalidAudio, match="no audio samples"):
         probe_wav(riff(FMT + chunk(b"data", b"") + INFO))

@@ -23,7 +23,8 @@ def build_jobs(settings: Settings, service: GestureService,
     """Open the store and queue of ``settings`` (this touches the disk or Redis: call it at startup)."""
     limits = JobLimits(max_items=settings.max_job_items, max_audio_seconds=settings.max_job_audio_seconds,
                        max_item_seconds=settings.max_audio_seconds, max_active_jobs=settings.max_active_jobs,
-                       retry_after=settings.retry_after_seconds, max_transcript_bytes=settings.max_transcript_bytes)
+                       retry_after=settings.retry_after_seconds, max_transcript_bytes=settings.max_transcript_bytes,
+                       max_item_bytes=settings.max_upload_bytes)
 
     def check_model(name: str | None) -> None:
         service.store.get(name)  # raises ModelNotFound / ModelNotReady

@@ -93,6 +93,7 @@ class JobLimits:
     max_active_jobs: int = 50  # queued or running; beyond it 503
     retry_after: int = 5
     max_transcript_bytes: int = 2 * 1024 * 1024  # per transcript part, as for POST /v1/gestures
+    max_item_bytes: int = 50 * 1024 * 1024  # per audio part: a whole request's body may be no more
 
 
 @dataclass(frozen=True)
@@ -151,14 +152,21 @@ def pair_parts(parts: list[Part], max_items: int) -> list[tuple[str, Part, Part 
     return [(stem, audio[stem], transcripts.get(stem)) for stem in sorted(audio)]
 
 
-def check_transcript_sizes(items: list[tuple[str, Part, Part | None]], limit: int) -> None:
-    """The limit of POST /v1/gestures on each transcript part, checked before anything is stored."""
-    for _, _, transcript in items:
+def check_part_sizes(items: list[tuple[str, Part, Part | None]], limits: JobLimits) -> None:
+    """The limits of POST /v1/gestures on each part, checked before anything is stored: an item is decoded as a
+    request is, so it may be no larger than one (the worker's memory is bounded as the service's is)."""
+    for name, audio, transcript in items:
+        size = audio.file.seek(0, 2)
+        audio.file.seek(0)
+        if size > limits.max_item_bytes:
+            raise OverLimit(f"Item {name!r}: the WAV is {size:,} bytes, over the {limits.max_item_bytes:,} a request "
+                            "may send (GESTURE_MAX_UPLOAD_BYTES); send a mono or lower-rate WAV, or split the "
+                            "recording.", limit=limits.max_item_bytes, item=name)
         if transcript is not None:
             size = transcript.file.seek(0, 2)
             transcript.file.seek(0)
-            if size > limit:
-                raise transcript_too_large(size, limit, transcript.filename)
+            if size > limits.max_transcript_bytes:
+                raise transcript_too_large(size, limits.max_transcript_bytes, transcript.filename)
 
 
 class JobManager:
@@ -190,7 +198,7 @@ class JobManager:
         self.check_model(options.model)
         self.check_capacity()
         items = pair_parts(parts, self.limits.max_items)
-        check_transcript_sizes(items, self.limits.max_transcript_bytes)
+        check_part_sizes(items, self.limits)
         staging = self.files.root / f".staging-{uuid.uuid4().hex}"
         try:
             digest = hashlib.sha256(json.dumps(asdict(options), sort_keys=True).encode())

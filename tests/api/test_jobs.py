@@ -411,3 +411,14 @@ def test_a_part_sent_base64_is_refused_saying_so(http: httpx.Client, path: str) 
             b"Content-Transfer-Encoding: base64\r\n\r\n" + base64.b64encode(speech_wav(1.0)) + b"\r\n--b--\r\n")
     response = http.post(path, content=body, headers={"Content-Type": "multipart/form-data; boundary=b"})
     assert "'audio' is sent with Content-Transfer-Encoding: base64" in assert_problem(response, 400, "bad-request")["detail"]
+
+
+def test_an_item_larger_than_a_request_may_be_is_refused_naming_it(make_client: AppFactory) -> None:
+    """An item is decoded as a request is, so the worker's memory is bounded as the service's: no item over
+    GESTURE_MAX_UPLOAD_BYTES, though the job's body may be larger."""
+    client = make_client(job_workers=0, max_upload_bytes=100_000)
+    files = [("audio", ("small.wav", speech_wav(1.0), "audio/wav")), ("audio", ("long.wav", speech_wav(4.0), "audio/wav"))]
+    body = assert_problem(client.post("/v1/jobs", files=files), 413, "over-limit")
+    assert body["detail"].startswith(f"Item 'long': the WAV is {len(speech_wav(4.0)):,} bytes, over the 100,000 a request")
+    assert body["item"] == "long"
+    assert client.post("/v1/jobs", files=files[:1]).status_code == 202

@@ -31,7 +31,7 @@ from app.api.deps import (
 from app.api.file_responses import FileOrHeadResponse
 from app.api.multipart import FieldTooLarge, MultipartError, MultipartReader
 from app.api.schemas import JobList, JobView, multipart_body, problem_responses
-from app.errors import InvalidJob, JobNotFound, OverLimit, ServiceBusy
+from app.errors import STORAGE_RETRY_SECONDS, InvalidJob, JobNotFound, OverLimit, ServiceBusy, StorageFull, storage_full
 from app.jobs.files import RESULT_SUFFIX
 from app.jobs.manager import JobManager, Part
 from app.jobs.models import STATUSES, Job
@@ -119,6 +119,13 @@ async def _parts(request: Request, max_items: int) -> tuple[list[Part], Multipar
             raise HTTPException(400, "The job has many text fields; it takes only 'audio' and 'transcript' file "
                                      "parts (curl -F audio=@a.wav -F transcript=@a.json).") from exc
         raise HTTPException(400, multipart_problem(why)) from exc
+    except OSError as exc:
+        reader.close()
+        if storage_full(exc) is None:
+            raise
+        raise StorageFull(f"The service's temporary directory (TMPDIR), where job uploads are spooled, is full; retry "
+                          f"after {STORAGE_RETRY_SECONDS} s, or ask the operator to give it more space.",
+                          retry_after=STORAGE_RETRY_SECONDS) from exc
     except BaseException:
         reader.close()
         raise

@@ -130,6 +130,13 @@ def test_a_full_disk_is_a_503_to_retry_and_fails_items_with_that_reason(make_cli
     body = assert_problem(refused, 503, "storage-full")
     assert refused.headers["Retry-After"] == "30" and "GESTURE_DATA_DIR" in body["detail"]
     assert client.get("/v1/jobs").json()["total"] == 0  # nothing half-stored
+    with monkeypatch.context() as patch:  # the upload cannot be spooled: the temporary directory is full
+        import app.api.jobs
+
+        patch.setattr(app.api.jobs.tempfile, "SpooledTemporaryFile", lambda max_size: open("/dev/full", "w+b"))  # noqa: SIM115
+        refused = client.post("/v1/jobs", files=job_files())
+    body = assert_problem(refused, 503, "storage-full")
+    assert "temporary directory (TMPDIR)" in body["detail"] and "GESTURE_DATA_DIR" not in body["detail"]
     runtime = client.app.state.runtime
     with monkeypatch.context() as patch:  # accepted, but the results find the disk full
         patch.setattr(runtime.jobs.files, "write_atomic", _disk_full)

@@ -249,7 +249,7 @@ def _parse_header(text: str, has_frame_time: bool) -> tuple[Skeleton, int, float
     if not (frame_time > 0 and np.isfinite(frame_time)):
         raise InvalidMotion(
             f"line {line_of(time_match.start())}: 'Frame Time:' must be a positive number of seconds, "
-            f"got {time_match.group(1)!r}"
+            f"got {time_match.group(1)!r}{_comma_hint(time_match.group(1))}"
         )
     if not MIN_FRAME_TIME <= frame_time <= MAX_FRAME_TIME:
         hint = ("it looks like milliseconds: write seconds, e.g. 0.0333333 for 30 FPS" if 1 < frame_time <= 1000

@@ -10,6 +10,7 @@ errors for NaNs and short or long frame lines.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 
 import numpy as np
@@ -383,11 +384,12 @@ def test_read_bvh_errors_name_the_file(tmp_path) -> None:  # noqa: ANN001
      "line 8: OFFSET is nan 11.000000 -0.250000; it needs finite numbers"),
     (lambda t: t.replace("OFFSET 0.500000 11.000000 -0.250000", "OFFSET 0,5 11,0 -0,25"), "decimal commas?"),
     (lambda t: t.replace(GOOD, GOOD.replace("10 20", "10,5 20"), 1), "decimal commas?"),
+    (lambda t: re.sub(r"Frame Time: \S+", "Frame Time: 0,05", t), "got '0,05' (decimal commas?"),
     (lambda t: t.replace("MOTION", "ROOT Prop\n{\n\tOFFSET 0 0 0\n\tCHANNELS 0\n}\nMOTION"), "line 16: a second ROOT"),
 ])
 def test_read_bvh_refusals_say_what_to_change(edit, fragment: str) -> None:  # noqa: ANN001
     text = _tiny([GOOD, GOOD])
-    with pytest.raises(InvalidMotion, match=fragment.replace("?", "\\?")):
+    with pytest.raises(InvalidMotion, match=re.escape(fragment)):
         read_bvh(edit(text))
 
 

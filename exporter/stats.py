@@ -12,10 +12,10 @@ from pathlib import Path
 
 from app.errors import GestureError
 from app.motion.bvh import read_bvh
-from app.motion.units import converted_note, in_centimetres
 from app.motion.features import motion_features
-from app.motion.joints import FPS
+from app.motion.joints import FPS, UPPER_BODY_JOINTS, driven_joints
 from app.motion.kinematics import feature_positions
+from app.motion.units import converted_note, in_centimetres
 from exporter.dataset import find_clips
 from exporter.errors import ExporterError
 from exporter.metrics import acceleration, jerk, speed, summarise
@@ -38,6 +38,7 @@ def corpus_statistics(data: Path) -> dict:
         try:
             read = read_bvh(path)  # its errors name the file
             motion, unit = in_centimetres(read)
+            driven_joints(motion.skeleton, UPPER_BODY_JOINTS)  # what `dataset` refuses is not measured either
             features = motion_features(motion)
             if len(features) < MIN_FRAMES:
                 raise ValueError(f"the clip is {len(features)} frames long at {FPS} FPS; jerk, a third difference, "

@@ -51,7 +51,9 @@ log = logging.getLogger("app.jobs")
 _STEM_PUNCTUATION = frozenset("-_.,()[]+&'!@=~ ")
 _WINDOWS_DEVICES = frozenset({"con", "prn", "aux", "nul", *(f"{port}{n}" for port in ("com", "lpt") for n in range(10))})
 MAX_STEM_BYTES = 200
-_ZWJ = "\u200d"  # joins emoji into one ("👩‍🔬"); not at either end, where it joins nothing
+# Inside a name only: the zero-width joiner that joins emoji into one ("👩‍🔬"), and the spaces other than
+# ASCII's that keyboards type (no-break, and the ideographic space of Japanese and Chinese input).
+_INNER_ONLY = frozenset("\u200d\u00a0\u3000")
 
 
 def usable_stem(stem: str) -> bool:
@@ -60,9 +62,9 @@ def usable_stem(stem: str) -> bool:
         return False
     if unicodedata.category(stem[0]).startswith("M") or _folded(stem.split(".")[0].strip()) in _WINDOWS_DEVICES:
         return False
-    if _ZWJ in (stem[0], stem[-1]):
+    if stem[0] in _INNER_ONLY or stem[-1] in _INNER_ONLY:
         return False
-    return all(c.isalnum() or c in _STEM_PUNCTUATION or c == _ZWJ or _name_symbol(c) for c in stem)
+    return all(c.isalnum() or c in _STEM_PUNCTUATION or c in _INNER_ONLY or _name_symbol(c) for c in stem)
 
 
 def _name_symbol(c: str) -> bool:

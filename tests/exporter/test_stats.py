@@ -75,3 +75,20 @@ def test_a_corpus_in_metres_or_millimetres_is_measured_in_centimetres(tmp_path: 
     (tmp_path / "corpus" / "Audio" / f"._{clip.stem}.wav").write_bytes(b"\x00\x05\x16\x07")
     assert main(["stats", str(tmp_path / "corpus")]) == 0
     assert "1 clips of" in capsys.readouterr().out
+
+
+def test_a_take_whose_driven_joint_lacks_rotations_is_refused_as_dataset_refuses_it(tmp_path: Path) -> None:
+    from app.motion.bvh import Joint, Motion, Skeleton, read_bvh, write_bvh
+    from exporter.errors import ExporterError
+
+    synth_corpus(tmp_path / "corpus", minutes=0.1, seed=6, clip_seconds=6, speech="builtin")
+    (clip,) = sorted((tmp_path / "corpus" / "Motion").glob("*.bvh"))
+    motion = read_bvh(clip)
+    elbow = motion.skeleton.index("RightForeArm")
+    columns = motion.skeleton.channel_slice(elbow)
+    keep = [c for c in range(motion.skeleton.channel_count) if not columns.start <= c < columns.stop - 1]
+    joints = [Joint(j.name, j.parent, j.offset, j.channels[-1:] if i == elbow else j.channels, j.end_site)
+              for i, j in enumerate(motion.skeleton.joints)]  # a hinge elbow: one rotation channel
+    clip.write_text(write_bvh(Motion(Skeleton(joints), motion.frame_time, motion.values[:, keep])))
+    with pytest.raises(ExporterError, match="RightForeArm.*lack rotation channels"):
+        corpus_statistics(clip)

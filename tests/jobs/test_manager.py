@@ -153,11 +153,12 @@ def test_item_names_are_file_names_without_what_breaks_urls_zips_and_headers() -
     assert pair_parts([part("audio", "take 1.wav")], 10)[0][0] == "take 1"
     assert pair_parts([part("audio", "नमस्ते.wav")], 10)[0][0] == "नमस्ते"  # marks of Indic scripts
     assert pair_parts([part("audio", "สวัสดี.wav")], 10)[0][0] == "สวัสดี"
-    for emoji in ("🎤", "🎤 take 2", "👩\u200d🔬", "👋🏽", "1\ufe0f\u20e3", "🇯🇵", "€ 5"):  # ZWJ, skin tone, keycap, flag
+    for emoji in ("🎤", "🎤 take 2", "👩\u200d🔬", "👋🏽", "1\ufe0f\u20e3", "🇯🇵", "€ 5",  # ZWJ, skin tone, keycap, flag
+                  "会議\u3000第2回", "take\u00a01"):  # the spaces an IME and a word processor type
         assert pair_parts([part("audio", f"{emoji}.wav")], 10)[0][0] == emoji
     for name in ("a\n.wav", "a\r.wav", "job.wav", "JOB.wav", "CON.wav", "aux.wav", "com1.wav",
                  "会" * 70 + ".wav", "\u0301a.wav", "a\u202eb.wav", "a\uff0fb.wav", "COM¹.wav", "ＣＯＮ.wav",
-                 "\u200d🎤.wav", "🎤\u200d.wav", "a\u200bb.wav", "a^b.wav", "a`b.wav"):  # too long in UTF-8, a lone mark
+                 "\u200d🎤.wav", "🎤\u200d.wav", "\u3000a.wav", "a\u00a0.wav", "a\u200bb.wav", "a^b.wav", "a`b.wav"):  # too long in UTF-8, a lone mark
         with pytest.raises(InvalidJob):
             pair_parts([part("audio", name)], 10)
 

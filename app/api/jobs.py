@@ -29,7 +29,7 @@ from app.api.deps import (
     strict_query,
 )
 from app.api.file_responses import FileOrHeadResponse
-from app.api.multipart import FieldTooLarge, MultipartError, MultipartReader
+from app.api.multipart import FieldTooLarge, MultipartError, MultipartReader, Part as MultipartPart
 from app.api.schemas import JobList, JobView, multipart_body, problem_responses
 from app.errors import STORAGE_RETRY_SECONDS, InvalidJob, JobNotFound, OverLimit, ServiceBusy, StorageFull, storage_full
 from app.jobs.files import RESULT_SUFFIX
@@ -88,9 +88,8 @@ async def _parts(request: Request, max_items: int) -> tuple[list[Part], Multipar
         content_type = request.headers.get("content-type", "")
         raise HTTPException(415, "Send multipart/form-data with 'audio' file parts (and 'transcript' parts paired "
                                  f"by file name); got {content_type[:100] or 'no content type'}.")
-    most_files = 2 * max_items + 2
     try:
-        reader = MultipartReader(request.headers.get("content-type", ""), max_files=most_files, max_fields=8,
+        reader = MultipartReader(request.headers.get("content-type", ""), max_files=2 * max_items + 2, max_fields=8,
                                  max_field_bytes=FIELD_BYTES,
                                  spool=tempfile.SpooledTemporaryFile(max_size=SPOOL_BYTES))  # type: ignore[arg-type]
     except MultipartError as exc:
@@ -103,43 +102,45 @@ async def _parts(request: Request, max_items: int) -> tuple[list[Part], Multipar
                 await run_in_threadpool(reader.feed, bytes(pending))
                 pending.clear()
         await run_in_threadpool(reader.feed, bytes(pending))
-        parts = await run_in_threadpool(reader.finish)
-    except FieldTooLarge as exc:
-        reader.close()
-        raise InvalidJob("A job takes only 'audio' and 'transcript' file parts (curl -F audio=@a.wav -F "
-                         "transcript=@a.json), not text fields.") from exc
-    except MultipartError as exc:
-        reader.close()
+        found = [_file_part(part) for part in await run_in_threadpool(reader.finish)]
+    except BaseException as exc:
+        reader.close()  # the one place the spool is given up on a failure
+        problem = _submission_problem(exc, max_items)
+        if problem is None:
+            raise
+        raise problem from exc
+    return found, reader
+
+
+def _file_part(part: MultipartPart) -> Part:
+    if part.name not in ("audio", "transcript"):
+        raise InvalidJob(f"Unknown part {part.name!r}: a job takes only 'audio' and 'transcript' file parts.")
+    if part.file is None:
+        raise InvalidJob(f"'{part.name}' must be a file part with a file name (curl -F {part.name}=@name.ext); "
+                         "the name pairs audio with its transcript.")
+    return Part(part.name, part.filename or "", part.file, part.content_type)
+
+
+def _submission_problem(exc: BaseException, max_items: int) -> Exception | None:
+    """The client's problem for a failure while a submission was read (None: raise the failure as it is)."""
+    if isinstance(exc, FieldTooLarge):
+        return InvalidJob("A job takes only 'audio' and 'transcript' file parts (curl -F audio=@a.wav -F "
+                          "transcript=@a.json), not text fields.")
+    if isinstance(exc, MultipartError):
         why = str(exc)
         if why.startswith("Too many files"):  # a limit, as 101 audio parts is
-            raise OverLimit(f"The job has more than {most_files} file parts; a job takes up to {max_items} "
-                            "audio parts, each with at most one transcript. Split it into several jobs.",
-                            limit=max_items) from exc
+            return OverLimit(f"The job has more than {2 * max_items + 2} file parts; a job takes up to {max_items} "
+                             "audio parts, each with at most one transcript. Split it into several jobs.",
+                             limit=max_items)
         if why.startswith("Too many fields"):  # not a limit to raise: the job has no text fields at all
-            raise HTTPException(400, "The job has many text fields; it takes only 'audio' and 'transcript' file "
-                                     "parts (curl -F audio=@a.wav -F transcript=@a.json).") from exc
-        raise HTTPException(400, multipart_problem(why)) from exc
-    except OSError as exc:
-        reader.close()
-        if storage_full(exc) is None:
-            raise
-        raise StorageFull(f"The service's temporary directory (TMPDIR), where job uploads are spooled, is full; retry "
-                          f"after {STORAGE_RETRY_SECONDS} s, or ask the operator to give it more space.",
-                          retry_after=STORAGE_RETRY_SECONDS) from exc
-    except BaseException:
-        reader.close()
-        raise
-    found: list[Part] = []
-    for part in parts:
-        if part.name not in ("audio", "transcript"):
-            reader.close()
-            raise InvalidJob(f"Unknown part {part.name!r}: a job takes only 'audio' and 'transcript' file parts.")
-        if part.file is None:
-            reader.close()
-            raise InvalidJob(f"'{part.name}' must be a file part with a file name (curl -F {part.name}=@name.ext); "
-                             "the name pairs audio with its transcript.")
-        found.append(Part(part.name, part.filename or "", part.file, part.content_type))
-    return found, reader
+            return HTTPException(400, "The job has many text fields; it takes only 'audio' and 'transcript' file "
+                                      "parts (curl -F audio=@a.wav -F transcript=@a.json).")
+        return HTTPException(400, multipart_problem(why))
+    if isinstance(exc, OSError) and storage_full(exc) is not None:
+        return StorageFull(f"The service's temporary directory (TMPDIR), where job uploads are spooled, is full; "
+                           f"retry after {STORAGE_RETRY_SECONDS} s, or ask the operator to give it more space.",
+                           retry_after=STORAGE_RETRY_SECONDS)
+    return None
 
 
 @router.post(

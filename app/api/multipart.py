@@ -56,8 +56,7 @@ class Part:
     content_type: str = ""  # the part's own Content-Type header, where it has one (a charset may be in it)
     pieces: list[memoryview] = field(default_factory=list, repr=False)  # runs of the body, in order
     size: int = 0
-    spooled: bool = False  # a file part written to the reader's spool, at ``start``
-    start: int = 0
+    start: int = 0  # where a file part begins in the reader's spool, where it has one
     file: BinaryIO | None = field(default=None, repr=False)  # a spooled part, as a file of its own
 
     @property
@@ -174,7 +173,7 @@ class MultipartReader:
                                  f"(--{_decode(self.boundary, 'latin-1')}--): the upload was cut short; send it again.")
         if self.spool is not None:
             for part in self.parts:
-                if part.spooled:
+                if part.filename is not None:
                     part.file = FileWindow(self.spool, part.start, part.size)
         return self.parts
 
@@ -229,13 +228,12 @@ class MultipartReader:
         self._counts[kind] += 1
         if self._counts[kind] > self.limits[kind]:
             raise MultipartError(f"Too many {kind}. Maximum number of {kind} is {self.limits[kind]}.")
-        spooled = filename is not None and self.spool is not None
-        start = self.spool.tell() if spooled and self.spool is not None else 0
-        self.parts.append(Part(name, filename, self._part_type, spooled=spooled, start=start))
+        start = self.spool.tell() if filename is not None and self.spool is not None else 0
+        self.parts.append(Part(name, filename, self._part_type, start=start))
 
     def _on_part_data(self, data: bytes, start: int, end: int) -> None:
         part = self.parts[-1]
-        if part.spooled and self.spool is not None:
+        if part.filename is not None and self.spool is not None:
             self.spool.write(data[start:end])
         else:  # the parser hands out slices of what it was given; anything else it made itself is copied
             part.pieces.append(self._view[start:end] if data is self._fed else memoryview(bytes(data[start:end])))

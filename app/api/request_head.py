@@ -24,8 +24,9 @@ _HOST = re.compile(r"(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9\-._~%!$&'()*+,;=]*)(:[0-9]*)
 
 
 class RequestHeadMiddleware:
-    """400 for an HTTP/1.1 request without exactly one Host or an HTTP/1.0 one with Transfer-Encoding, 501 for a
-    body coding other than chunked, 505 for a version other than 1.0 and 1.1."""
+    """505 for a version other than 1.0 and 1.1; 400 for Transfer-Encoding on HTTP/1.0, for an HTTP/1.1 request
+    without exactly one Host, for a Host that is no host name, and for a body sent with an Upgrade uvicorn cannot
+    follow; 501 for a body coding other than chunked."""
 
     def __init__(self, app: ASGIApp) -> None:
         self.app = app
@@ -46,7 +47,7 @@ class RequestHeadMiddleware:
             status, detail = 400, "An HTTP/1.0 request cannot use Transfer-Encoding (RFC 9112 §6.1); send Content-Length."
         elif len(hosts) > 1:
             status, detail = 400, f"The request has {len(hosts)} Host headers; send exactly one (RFC 9112 §3.2)."
-        elif not hosts and scope.get("http_version") == "1.1":
+        elif not hosts and version == "1.1":
             status, detail = 400, "An HTTP/1.1 request needs a Host header (RFC 9112 §3.2); send the service's name."
         elif hosts and not _HOST.fullmatch(hosts[0].decode("latin-1")):
             status, detail = 400, (f"The Host header {shortened(hosts[0].decode('latin-1'), 60)!r} is not a host name "

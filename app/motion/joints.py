@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 
 from app.errors import InvalidMotion
@@ -49,12 +50,17 @@ def select_joints(skeleton: Skeleton, names: Sequence[str] = UPPER_BODY_JOINTS) 
 
 
 def _near_name(name: str, names: Sequence[str]) -> str | None:
-    """A joint named like ``name`` but for case or a rig prefix ("mixamorig:Spine", "Bip01|Spine", "spine")."""
+    """A joint named like ``name`` but for case or a rig prefix: "mixamorig:Spine", "Bip01|Spine",
+    "Character1_Spine" (MotionBuilder), "Bip01 Spine" (3ds Max Biped), "spine"."""
     for candidate in names:
-        bare = candidate.rsplit(":", 1)[-1].rsplit("|", 1)[-1]
+        bare = _RIG_PREFIX.sub("", candidate)
         if bare.lower() == name.lower():
             return candidate
     return None
+
+
+# Everything up to the last ':' or '|', or a leading word that ends in '_', ' ' or '.' ("Character1_").
+_RIG_PREFIX = re.compile(r"^(?:.*[:|]|[^_ .]+[_ .])")
 
 
 def driven_joints(skeleton: Skeleton, names: Sequence[str] = UPPER_BODY_JOINTS) -> tuple[int, ...]:

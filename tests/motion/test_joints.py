@@ -44,6 +44,24 @@ def test_select_joints_points_to_names_that_differ_by_case_or_rig_prefix(upper_b
         select_joints(skeleton)
 
 
+@pytest.mark.parametrize("prefixed", ["Character1_RightArm", "Bip01 RightArm", "Rig.RightArm", "Armature|RightArm"])
+def test_select_joints_points_past_motionbuilder_and_max_prefixes(upper_body, prefixed: str) -> None:
+    skeleton = upper_body()
+    skeleton.joints[skeleton.index("RightArm")].name = prefixed
+    skeleton.__post_init__()
+    with pytest.raises(InvalidMotion, match=f"Close names found: {prefixed} for RightArm\\."):
+        select_joints(skeleton)
+
+
+def test_select_joints_does_not_call_a_longer_name_close(upper_body) -> None:
+    skeleton = upper_body()
+    skeleton.joints[skeleton.index("RightArm")].name = "RightArmRoll"
+    skeleton.__post_init__()
+    with pytest.raises(InvalidMotion) as refused:
+        select_joints(skeleton)
+    assert "Close names" not in str(refused.value)
+
+
 def test_driven_joints_need_all_three_rotation_channels(upper_body) -> None:
     skeleton = upper_body()
     assert driven_joints(skeleton) == select_joints(skeleton)

@@ -77,6 +77,8 @@ def is_silence(label: str) -> bool:
     return label.strip().lower() in SILENCE_LABELS
 
 
+# Aligners round to 10 ms; a touch of overlap at that scale is noise, not a wrong transcript.
+OVERLAP_TOLERANCE = 0.01
 MAX_SECONDS = 1e7  # about 116 days: any time past it is a mistake, not a recording
 # Longer than any word of any language (German compounds run to about 60): a label past it is a sentence or
 # other text, and a run of symbols there would make a token of each for the text encoder.

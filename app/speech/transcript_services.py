@@ -11,7 +11,7 @@ import math
 from typing import Any
 
 from app.errors import InvalidTranscript, shortened
-from app.speech.timed_words import RawWord, Read, is_phrase, most_words, seconds
+from app.speech.timed_words import OVERLAP_TOLERANCE, RawWord, Read, is_phrase, most_words, seconds
 
 
 def _list(value: object, what: str) -> list[dict[str, Any]]:
@@ -92,10 +92,16 @@ def is_revai(document: dict[str, Any]) -> bool:
 
 
 def read_revai(document: dict[str, Any]) -> Read:
-    """Rev.ai: monologues[].elements[], "text" elements with ts / end_ts in seconds."""
+    """Rev.ai: monologues[].elements[], "text" elements with ts / end_ts in seconds.
+
+    Speakers' monologues that overlap in time (two people talking at once, or one speaker a channel) cannot
+    be one sequence of words: then the speaker with the most words is read, and a note says so.
+    """
     words: list[RawWord] = []
     notes: list[str] = []
+    speakers: dict[str, tuple[list[RawWord], list[str]]] = {}
     for m, monologue in enumerate(_list(document["monologues"], '"monologues"')):
+        start = len(words)
         for e, element in enumerate(_list(monologue.get("elements", []), f'"elements" of monologue {m}')):
             value = str(element.get("value", "")).strip()
             if element.get("type") != "text" or not value:
@@ -106,7 +112,17 @@ def read_revai(document: dict[str, Any]) -> Read:
                 continue
             words.append(RawWord(value, seconds(element["ts"], f"ts of {where}"),
                                  seconds(element["end_ts"], f"end_ts of {where}"), where))
+        speakers.setdefault(str(monologue.get("speaker", 0)), ([], []))[0].extend(words[start:])
+    if len(speakers) > 1 and _overlap(words):
+        chosen, chosen_notes = most_words(speakers, kind="speaker")
+        return "revai-json", chosen, [chosen_notes[0] + " (their words overlap in time)", *notes]
     return "revai-json", words, notes
+
+
+def _overlap(words: list[RawWord]) -> bool:
+    """Do any two words overlap by more than validation forgives, whatever their order?"""
+    ordered = sorted(words, key=lambda w: w.start)
+    return any(later.start < earlier.end - OVERLAP_TOLERANCE for earlier, later in zip(ordered, ordered[1:]))
 
 
 def is_deepgram(document: dict[str, Any]) -> bool:
@@ -188,17 +204,19 @@ def read_assemblyai(document: dict[str, Any]) -> Read:
     items = _text_words(document) or []
     fractional = any(_fractional(item.get(key)) for item in items for key in ("start", "end"))
     per_second = 1.0 if fractional else 1000.0
-    words: list[RawWord] = []
+    by_channel: dict[str, tuple[list[RawWord], list[str]]] = {}
     for w, item in enumerate(items):
         text = str(item.get("text", "")).strip()
         where = f"word {w}"
-        if text:
-            words.append(RawWord(text, seconds(item.get("start"), f"start of {where}", per_second),
-                                 seconds(item.get("end"), f"end of {where}", per_second), where))
+        if text:  # multichannel results interleave every channel's words, each marked with its channel
+            by_channel.setdefault(str(item.get("channel", "1")), ([], []))[0].append(
+                RawWord(text, seconds(item.get("start"), f"start of {where}", per_second),
+                        seconds(item.get("end"), f"end of {where}", per_second), where))
+    words, notes = most_words(by_channel)
     if fractional:
         return "words-json", words, ["the word times have fractions, so they were read as seconds (AssemblyAI's "
-                                     "whole numbers are read as milliseconds)"]
-    return "assemblyai-json", words, []
+                                     "whole numbers are read as milliseconds)", *notes]
+    return "assemblyai-json", words, notes
 
 
 def _fractional(time: object) -> bool:
@@ -235,17 +253,21 @@ def is_speechmatics(document: dict[str, Any]) -> bool:
 
 
 def read_speechmatics(document: dict[str, Any]) -> Read:
-    """Speechmatics: "word" items of results[]; punctuation and entities are not words of their own."""
-    words: list[RawWord] = []
+    """Speechmatics: "word" items of results[]; punctuation and entities are not words of their own.
+
+    With channel diarization each item names its channel ("channel_1"): the one with the most words is read.
+    """
+    by_channel: dict[str, tuple[list[RawWord], list[str]]] = {}
     for i, item in enumerate(_list(document["results"], '"results"')):
         alternatives = _list(item.get("alternatives") or [{}], f'"alternatives" of result {i}')
         content = str(alternatives[0].get("content", "")).strip()
         if item.get("type") != "word" or not content:
             continue
         where = f"result {i}"
-        words.append(RawWord(content, seconds(item.get("start_time"), f"start_time of {where}"),
-                             seconds(item.get("end_time"), f"end_time of {where}"), where))
-    return "speechmatics-json", words, []
+        by_channel.setdefault(str(item.get("channel", "1")).removeprefix("channel_"), ([], []))[0].append(
+            RawWord(content, seconds(item.get("start_time"), f"start_time of {where}"),
+                    seconds(item.get("end_time"), f"end_time of {where}"), where))
+    return "speechmatics-json", *most_words(by_channel)
 
 
 def is_watson(document: dict[str, Any]) -> bool:

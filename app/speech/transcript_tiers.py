@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from typing import Any
 
 from app.errors import InvalidTranscript
@@ -15,7 +16,7 @@ from app.speech.timed_words import DECIMAL, RawWord, Read, holds_phrases, is_phr
 def read_mfa_json(tiers: dict[str, Any]) -> Read:
     """Montreal Forced Aligner JSON (``--output_format json``): tiers.{words, phones}.entries[[start, end, label]]."""
     named = [(name, tier) for name, tier in tiers.items() if isinstance(tier, dict)]
-    name, tier = word_tier(named)
+    name, tier = word_tier(named, _mfa_words)
     label_of = shown(name)
     entries = tier.get("entries")
     if not isinstance(entries, list) or not all(isinstance(e, list) and len(e) >= 3 for e in entries):
@@ -29,6 +30,13 @@ def read_mfa_json(tiers: dict[str, Any]) -> Read:
             where = f'tier "{label_of}" entry {i}'
             words.append(RawWord(label, seconds(start, f"start of {where}"), seconds(end, f"end of {where}"), where))
     return "mfa-json", words, notes
+
+
+def _mfa_words(tier: dict[str, Any]) -> int:
+    """Labelled entries of an MFA JSON tier that are not silence (only to choose between word tiers)."""
+    entries = tier.get("entries")
+    return sum(isinstance(e, list) and len(e) >= 3 and isinstance(e[2], str) and not is_silence(e[2])
+               for e in entries) if isinstance(entries, list) else 0
 
 
 # A tier's name is repeated in each word's place and in the notes: a name of thousands of characters on
@@ -57,8 +65,12 @@ def is_phone_tier(name: str) -> bool:
     return "phon" in name.lower() or "segment" in name.lower()
 
 
-def word_tier(tiers: list[tuple[str, Any]]) -> tuple[str, Any]:
-    """The tier that holds words: named so (words, word, ortho, ...), else the first not named for phones."""
+def word_tier(tiers: list[tuple[str, Any]], words_in: Callable[[Any], int]) -> tuple[str, Any]:
+    """The tier that holds words: named so (words, word, ortho, ...), else the first not named for phones.
+
+    Among tiers that fit equally (Montreal Forced Aligner writes "<speaker> - words" for each speaker), the
+    one with the most words (``words_in``), as for a recognizer's channels; the first of equals.
+    """
     if not tiers:
         raise InvalidTranscript("The transcript has no tier; it needs a word tier such as Montreal Forced Aligner's "
                                 '"words".')
@@ -68,9 +80,9 @@ def word_tier(tiers: list[tuple[str, Any]]) -> tuple[str, Any]:
     word_names = ("words", "word", "wrd", "mot", "mots", "wort", "wörter", "woerter", "palabras", "parole", "tokens")
     for fits in (lambda n: n.endswith(word_names), lambda n: n.startswith(("ortho", "ort", "transcri")),
                  lambda n: not is_phone_tier(n)):
-        for index, name in enumerate(lowered):
-            if fits(name):
-                return tiers[index]
+        fitting = [tiers[index] for index, name in enumerate(lowered) if fits(name)]
+        if fitting:
+            return max(fitting, key=lambda tier: words_in(tier[1]))  # max keeps the first of equals
     return tiers[0]
 
 
@@ -170,7 +182,7 @@ def read_textgrid(text: str) -> Read:
     tiers = _chronological_tiers(values) if _CHRONOLOGICAL in text[:200] else _tiers(values)
     if not tiers:
         raise InvalidTranscript("The TextGrid has no interval tier; it needs a word tier such as Montreal Forced Aligner's \"words\".")
-    name, intervals = word_tier(tiers)
+    name, intervals = word_tier(tiers, lambda intervals: sum(not is_silence(label) for _, _, label in intervals))
     if holds_phrases(label for _, _, label in intervals):  # an utterance or sentence tier: its words' own times are unknown
         single = [(n, i) for n, i in tiers if not holds_phrases(label for _, _, label in i) and not is_phone_tier(n) and
                   any(not is_silence(label) for _, _, label in i)]

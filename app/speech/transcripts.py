@@ -29,10 +29,8 @@ from app.speech import transcript_formats as formats
 from app.speech import transcript_subtitles as subtitles
 from app.speech import transcript_tables as tables
 from app.speech import transcript_tiers as tiers
-from app.speech.timed_words import MAX_WORD_CHARS, SUPPORTED, RawWord, is_silence
+from app.speech.timed_words import MAX_WORD_CHARS, OVERLAP_TOLERANCE, SUPPORTED, RawWord, is_silence
 
-# Aligners round to 10 ms; a touch of overlap at that scale is noise, not a wrong transcript.
-OVERLAP_TOLERANCE = 0.01
 # A word may end this far past the audio (aligner padding, rounding of the last word) and is clamped.
 END_OVERRUN_TOLERANCE = 0.5
 

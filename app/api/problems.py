@@ -127,9 +127,11 @@ async def _gesture_error(request: Request, exc: Exception) -> ProblemResponse:
 
 async def _validation_error(request: Request, exc: Exception) -> ProblemResponse:
     assert isinstance(exc, RequestValidationError)
-    errors = [
-        {"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type", "")} for e in exc.errors()
-    ]
+    errors: list[dict[str, Any]] = []
+    for e in exc.errors():
+        error = {"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type", "")}
+        if error not in errors:  # a query model shared by two dependencies is validated, and refused, twice
+            errors.append(error)
     where = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg'].rstrip('.')}" for e in errors)
     return problem_response(request, 422, "invalid-request", "The request is not valid",
                             f"Fix these request fields: {where}.", errors=errors)

@@ -44,7 +44,8 @@ def test_errors_not_multipart_is_415(http: httpx.Client) -> None:
 def test_errors_bad_query_is_422_problem(http: httpx.Client, wav_2s: bytes, params: dict) -> None:
     response = http.post("/v1/gestures", files={"audio": ("s.wav", wav_2s, "audio/wav")}, params=params)
     body = assert_problem(response, 422, "invalid-request")
-    assert body["errors"][0]["loc"][0] == "query"
+    assert [e["loc"] for e in body["errors"]] == [["query", *params]]  # once, though two dependencies read it
+    assert body["detail"].count(f"query.{next(iter(params))}:") == 1
 
 
 @pytest.mark.parametrize(("params", "fragment"), [

@@ -26,7 +26,7 @@ from app.speech.audio import (
     HOP, MAX_CHANNELS, MAX_FLOAT_PEAK, MAX_SAMPLE_RATE, MIN_SAMPLE_RATE, SAMPLE_RATE, downmix, frame_count,
 )
 from app.speech.text import WordVectors, frame_words, token_budget
-from app.speech.timed_words import RawWord, is_silence
+from app.speech.timed_words import RawWord, spoken_words
 from app.speech.transcripts import OVERLAP_TOLERANCE, Word, check_word_rate, validate_words
 
 ENCODINGS = {"pcm_s16le": (np.dtype("<i2"), 1.0 / 32768.0), "float32le": (np.dtype("<f4"), 1.0)}
@@ -109,10 +109,11 @@ class LiveGenerator:
 
         Checked as an upload's words are (app.speech.transcripts.validate_words), against the words of the
         earlier messages too: no overlap beyond OVERLAP_TOLERANCE, no more words than speech holds. Silence
-        and noise labels are skipped, and a word sent again with the same times (a client's retry) counts once.
+        and noise labels and invisible ones are skipped, control characters dropped, and a word sent again with the
+        same times (a client's retry) counts once.
         Each word costs O(log n) and an insertion, not a sort of all.
         """
-        fresh = [w for w in words if not is_silence(w.word)]
+        fresh, _ = spoken_words(words)
         unique = {(w.word, w.start, w.end): w for w in reversed(fresh)}  # a word twice in the message: its first
         fresh = [w for w in reversed(unique.values()) if not self._known(w)]
         if not fresh:

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import math
 import re
+import unicodedata
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from app.errors import InvalidTranscript, shortened
 
@@ -75,6 +76,44 @@ def holds_phrases(labels: Iterable[str]) -> bool:
 def is_silence(label: str) -> bool:
     """An aligner's or recogniser's label for silence, noise or unknown speech, not a word."""
     return label.strip().lower() in SILENCE_LABELS
+
+
+def is_invisible(label: str) -> bool:
+    """No letter, digit, symbol or punctuation: only zero-width or direction marks, a byte-order mark or a lone
+    combining accent. Such a label reaches the text encoder as nothing, so it is no word."""
+    return not any(unicodedata.category(c)[0] in "LNSP" for c in label)
+
+
+def without_controls(label: str) -> str:
+    """The label without control characters (NUL, ESC sequences' ESC, DEL): never part of a word, and not to be
+    echoed back into a terminal or a log. Whitespace controls stay (they separate the words of a phrase)."""
+    if label.isprintable():
+        return label
+    return "".join(c for c in label if c.isspace() or unicodedata.category(c) != "Cc")
+
+
+def spoken_words(raw: Iterable[RawWord]) -> tuple[list[RawWord], list[str]]:
+    """The words of a reader's labels, whatever the format: control characters removed, silence and noise labels
+    ("<s>", "!SIL", "[noise]") and invisible ones skipped, with a note for each kind skipped."""
+    words: list[RawWord] = []
+    silent: list[str] = []
+    invisible = 0
+    for word in raw:
+        text = without_controls(word.word)
+        if is_silence(text) and (text.strip() or not word.word.strip()):  # a label of controls alone is invisible
+            silent.append(text)
+        elif is_invisible(text):
+            invisible += 1
+        else:
+            words.append(word if text == word.word else replace(word, word=text))
+    notes = []
+    if silent:
+        labels = sorted(set(silent))[:3]
+        notes.append(f"{len(silent)} silence or noise labels ({', '.join(map(repr, labels))}) were skipped")
+    if invisible:
+        notes.append(f"{invisible} labels without a visible character (zero-width or direction marks, a lone accent) "
+                     "were skipped")
+    return words, notes
 
 
 # Aligners round to 10 ms; a touch of overlap at that scale is noise, not a wrong transcript.

@@ -29,7 +29,7 @@ from app.speech import transcript_formats as formats
 from app.speech import transcript_subtitles as subtitles
 from app.speech import transcript_tables as tables
 from app.speech import transcript_tiers as tiers
-from app.speech.timed_words import MAX_WORD_CHARS, OVERLAP_TOLERANCE, SUPPORTED, RawWord, is_silence
+from app.speech.timed_words import MAX_WORD_CHARS, OVERLAP_TOLERANCE, SUPPORTED, RawWord, spoken_words
 
 # A word may end this far past the audio (aligner padding, rounding of the last word) and is clamped.
 END_OVERRUN_TOLERANCE = 0.5
@@ -169,11 +169,8 @@ def parse_transcript(data: bytes | str, *, duration: float | None = None, max_wo
         raise OverLimit(f"The transcript has {lines} lines, more than {LINES_PER_WORD} for each of the {max_words} "
                         "words it may hold (GESTURE_MAX_WORDS); split the speech into shorter clips.", limit=max_words)
     fmt, raw, skipped = _read(stripped, text)
-    spoken = [w for w in raw if not is_silence(w.word)]  # whatever the format: "<s>", "!SIL", "[noise]" are no words
-    if len(spoken) < len(raw):
-        labels = sorted({w.word for w in raw if is_silence(w.word)})[:3]
-        skipped = [*skipped, f"{len(raw) - len(spoken)} silence or noise labels ({', '.join(map(repr, labels))}) were skipped"]
-        raw = spoken
+    raw, unspoken = spoken_words(raw)
+    skipped = [*skipped, *unspoken]
     if max_words is not None and len(raw) > max_words:
         raise OverLimit(f"The transcript has {len(raw)} words; the limit is {max_words}. "
                         "Split the speech into shorter clips.", limit=max_words)

@@ -134,6 +134,14 @@ def test_live_words_are_checked_as_uploads_are(demo: GestureModel) -> None:
         symbols.add_audio(np.zeros(16000 * 3, "<i2").tobytes())
 
 
+def test_live_words_skip_invisible_labels_and_controls(demo: GestureModel) -> None:
+    live = LiveGenerator(demo, 1, sample_rate=16000, channels=1, encoding="pcm_s16le", max_seconds=60, max_words=500)
+    live.add_words([RawWord("\u200b", 0.1, 0.2, "a"), RawWord("h\x00i", 0.3, 0.5, "b"), RawWord("sil", 0.5, 0.6, "c")])
+    assert [w.word for w in live.words] == ["hi"]
+    live.add_words([RawWord("hi", 0.3, 0.5, "a retry, cleaned the same way")])
+    assert [w.word for w in live.words] == ["hi"]
+
+
 def test_windows_reused_between_words_messages_change_no_pose(demo: GestureModel, monkeypatch: pytest.MonkeyPatch) -> None:
     """Words arriving one a message while the audio streams (10 s ahead, so earlier windows are asked for again
     after the plan changed): the poses are bit for bit those of the same session encoding every plan afresh."""

@@ -207,17 +207,49 @@ def decode_wav(data: bytes | Path, *, max_duration: float | None = None) -> Audi
     return Audio(samples=np.ascontiguousarray(mono, dtype=np.float32), sample_rate=SAMPLE_RATE, duration=duration)
 
 
+# A mean of the channels with under 1/100 of their energy (-20 dB) has cancelled: one channel is the other
+# inverted (a miswired microphone or balanced cable), where two microphones' channels lose 3 dB at most.
+CANCELLED_ENERGY = 0.01
+# Below about -80 dBFS a recording is silence, whose mean needs no rescue.
+SILENT_ENERGY = 1e-8
+ENERGY_STRIDE = 8
+
+
 def downmix(samples: np.ndarray, scale: float) -> np.ndarray:
     """(n, channels) → (n,) float32 mean of the channels, times ``scale`` (integer full scale → ±1).
 
-    Summing columns beats mean(axis=1), which is slow on rows of 2 to 8 values.
+    Where the mean cancels (CANCELLED_ENERGY), the channels that run opposite to the first loud one are inverted
+    first, so a polarity-inverted stereo file gives its speech and not silence. Summing columns beats
+    mean(axis=1), which is slow on rows of 2 to 8 values.
     """
-    mono = samples[:, 0].astype(np.float32)
-    for channel in range(1, samples.shape[1]):
-        mono += samples[:, channel]
+    mono = _channel_sum(samples, np.ones(samples.shape[1], np.float32))
+    if samples.shape[1] > 1 and len(samples):
+        # Energies from every 8th sample: a cancelled mean is 20 dB and more below, so an estimate decides it.
+        picked, mixed_picked = samples[::ENERGY_STRIDE], mono[::ENERGY_STRIDE]
+        columns = [picked[:, c].astype(np.float32) for c in range(samples.shape[1])]
+        energy = np.array([float(np.dot(c, c)) for c in columns]) / len(picked) * scale * scale
+        mixed = float(np.dot(mixed_picked, mixed_picked)) / len(picked) * (scale / samples.shape[1]) ** 2
+        if energy.mean() > SILENT_ENERGY and mixed < CANCELLED_ENERGY * energy.mean():
+            # The first loud channel keeps its polarity: a fixed choice, so live chunks all choose as the file does.
+            reference = columns[int(np.argmax(energy >= energy.max() / 2))]
+            signs = np.array([-1.0 if float(np.dot(c, reference)) < 0 else 1.0 for c in columns], np.float32)
+            mono = _channel_sum(samples, signs)
     factor = scale / samples.shape[1]
     if factor != 1.0:
         mono *= np.float32(factor)
+    return mono
+
+
+def _channel_sum(samples: np.ndarray, signs: np.ndarray) -> np.ndarray:
+    """Σ sign_c × channel c as float32, channel by channel (in the order the plain mean has always added them)."""
+    mono = samples[:, 0].astype(np.float32)
+    if signs[0] < 0:
+        mono = -mono
+    for channel in range(1, samples.shape[1]):
+        if signs[channel] < 0:
+            mono -= samples[:, channel]
+        else:
+            mono += samples[:, channel]
     return mono
 
 

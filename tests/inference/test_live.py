@@ -60,6 +60,22 @@ def test_live_poses_equal_the_offline_rollout(demo: GestureModel, rate: int, cha
     np.testing.assert_allclose(got, expected, atol=1e-5, rtol=0)
 
 
+def test_live_polarity_inverted_stereo_gives_the_offline_poses(demo: GestureModel) -> None:
+    """Each chunk of inverted stereo is rescued as the whole file is (app.speech.audio.downmix)."""
+    mono = speechlike(7.3, 16000, 1)  # the words' 7 s
+    expected, pcm = offline(demo, np.concatenate([mono, -mono], axis=1), 16000, seed=2)
+    assert np.abs(expected).max() > 0.05
+    live = LiveGenerator(demo, 2, sample_rate=16000, channels=2, encoding="pcm_s16le", max_seconds=60, max_words=50)
+    live.add_words(WORDS)
+    step = 1600 * 2  # 100-ms chunks of interleaved frames
+    flat = pcm.reshape(-1)
+    poses = [live.add_audio(flat[at:at + step].tobytes()) for at in range(0, len(flat), step)]
+    got = np.concatenate([*poses, live.finish()])
+    silence, _ = offline(demo, np.zeros_like(mono), 16000, seed=2)
+    assert np.abs(expected - silence).max() > 0.01  # the speech moved the poses, so the rescue is what is tested
+    np.testing.assert_allclose(got, expected, atol=1e-5, rtol=0)
+
+
 def test_words_after_their_frames_leave_those_frames_alone(demo: GestureModel) -> None:
     samples = speechlike(4.0, 16000)
     pcm = (samples[:, 0] * 32767).astype("<i2").tobytes()

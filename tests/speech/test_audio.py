@@ -49,10 +49,24 @@ def test_decode_wav_downmixes_channels_by_their_mean(channels: int) -> None:
     np.testing.assert_allclose(decode_wav(data).samples, expected, atol=1e-6)
 
 
-def test_decode_wav_opposite_channels_cancel() -> None:
+@pytest.mark.parametrize("layout", [(1, -1), (-1, 1), (1, -1, 0.5, -0.5)])
+def test_decode_wav_polarity_inverted_channels_give_the_speech_not_silence(layout: tuple[float, ...]) -> None:
+    """A miswired microphone or balanced cable records one channel inverted: the plain mean is digital silence."""
     left = tone(440.0, 0.25, SAMPLE_RATE)
-    audio = decode_wav(wav_bytes(np.stack([left, -left], axis=1), SAMPLE_RATE))
-    assert np.max(np.abs(audio.samples)) < 1e-4
+    gains = np.array(layout)
+    audio = decode_wav(wav_bytes(left[:, None] * gains, SAMPLE_RATE))
+    expected = left * np.abs(gains).mean() * np.sign(gains[0])  # the first loud channel's polarity
+    np.testing.assert_allclose(audio.samples, expected, atol=1e-4)
+
+
+def test_decode_wav_two_microphones_and_silence_keep_the_plain_mean() -> None:
+    rng = np.random.default_rng(0)
+    a, b = 0.3 * rng.standard_normal(4000), 0.3 * rng.standard_normal(4000)  # uncorrelated: the mean loses 3 dB
+    two = decode_wav(wav_bytes(np.stack([a, b], axis=1), SAMPLE_RATE, subtype="FLOAT")).samples
+    np.testing.assert_allclose(two, (a + b) / 2, atol=1e-6)
+    hiss = 1e-5 * rng.standard_normal(4000)  # -100 dBFS, one channel inverted: silence either way
+    quiet = decode_wav(wav_bytes(np.stack([hiss, -hiss], axis=1), SAMPLE_RATE, subtype="FLOAT")).samples
+    assert np.max(np.abs(quiet)) < 1e-9
 
 
 @pytest.mark.parametrize("rate", [8000, 11025, 22050, 32000, 44100, 48000, 88200, 96000])

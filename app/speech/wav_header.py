@@ -144,6 +144,55 @@ def _chunk_follows(blob: bytes, offset: int, endian: str) -> bool:
     return offset + 8 + size <= len(blob)
 
 
+# Chunks a streaming writer may append after samples of unknown length (ffmpeg's id3 tag, a recorder's LIST
+# or bext); looked for in the last 256 KiB only (a tag with cover art past that is read as samples, as before:
+# scanning costs about 3.5 ms here).
+_TRAILING_IDS = sorted(_KNOWN_IDS - {b"fmt ", b"data"})
+_TRAILING_SPAN = 256 << 10
+_TRAILING_CHUNKS = 16  # ffmpeg appends one; a recorder's LIST, bext, iXML and cue make a few
+
+
+def _samples_end(blob: bytes, body: int, fmt: _Span, endian: str) -> int:
+    """Where the samples of a streamed 'data' chunk (length unknown) end: at the first chunk of _TRAILING_IDS
+    that starts on a whole sample frame and from which chunk after chunk ends exactly at the end of the file;
+    else at the end of the file. Samples that happen to spell an id and a fitting size are not that exact."""
+    block = max(_block_align(blob, fmt, endian), 1)
+    starts: list[int] = []  # bytes.find per id: memchr-fast, where one regex of all ids is 5x slower
+    for cid in _TRAILING_IDS:
+        at = blob.find(cid, max(body, len(blob) - _TRAILING_SPAN))
+        while at != -1 and len(starts) < MAX_CHUNKS:
+            starts.append(at)
+            at = blob.find(cid, at + 1)
+    failed: set[int] = set()  # offsets whose chain of chunks does not end at the end of the file
+    for start in sorted(starts):
+        length = start - body
+        # Whole frames of an odd byte count and the pad byte after them (with 1-byte frames, a zero byte there:
+        # 8-bit silence is 128), else whole frames.
+        if length % 2 == 0 and (length - 1) % block == 0 and (length % block or blob[start - 1] == 0):
+            samples: int | None = length - 1
+        else:
+            samples = length if length % block == 0 else None
+        if samples is not None and start not in failed and _tiles_to_end(blob, start, endian, failed):
+            return body + samples
+    return len(blob)
+
+
+def _tiles_to_end(blob: bytes, offset: int, endian: str, failed: set[int]) -> bool:
+    """Chunks from ``offset`` on (each padded to even length; the last pad may be missing) end at the file's end.
+    Offsets walked in vain join ``failed``, so no chunk is walked twice however many candidates share it."""
+    walked: list[int] = []
+    while (offset + 8 <= len(blob) and offset not in failed and len(walked) < _TRAILING_CHUNKS
+           and _is_chunk_id(blob[offset : offset + 4])):
+        walked.append(offset)
+        (size,) = struct.unpack_from(endian + "I", blob, offset + 4)
+        end = offset + 8 + size
+        if end == len(blob) or (size & 1 and end + 1 == len(blob)):
+            return True
+        offset = end + (size & 1)
+    failed.update(walked)
+    return False
+
+
 def _truncated_header(blob: bytes) -> InvalidAudio:
     return InvalidAudio(
         f"The WAV file is truncated: it ends inside its header, before the samples ({len(blob)} bytes); "
@@ -243,7 +292,7 @@ def normalise_wav(blob: bytes, *, canonical: bool = False) -> bytes:
                 if unknown:  # a streaming writer's placeholder: the samples run to the end of the file
                     if fmt is None:
                         raise _truncated_header(blob)
-                    data, streamed = _Span(body, present), True
+                    data, streamed = _Span(body, _samples_end(blob, body, fmt, endian) - body), True
                     break
             if data is not None and data.size and size:  # libsndfile reads only the last: the rest would be lost
                 raise InvalidAudio(

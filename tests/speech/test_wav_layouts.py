@@ -49,6 +49,10 @@ LAYOUTS = {
     "sox / arecord to a pipe (0x7FFFF000)": streamed(0x7FFFF000, 0x7FFFF024),
     "zero data size": streamed(0, 0),
     "streamed, cut mid-sample": streamed(0xFFFFFFFF, 0xFFFFFFFF, PCM + b"\x01"),
+    # ffmpeg -write_id3v2 1 to a pipe: the tag follows samples whose length the header could not give.
+    "ffmpeg to a pipe, its id3 tag after the samples": streamed(0xFFFFFFFF, 0xFFFFFFFF,
+                                                                PCM + chunk(b"id3 ", b"ID3\x04\x00" + bytes(995))),
+    "zero data size, LIST and an odd bext after the samples": streamed(0, 0, PCM + INFO + chunk(b"bext", bytes(603))),
     # An INFO item size two short of its text, as a hand-patched ffmpeg header had it: libsndfile refuses it.
     "LIST/INFO with a wrong item size": riff(FMT + b"LIST)\x00\x00\x00INFOINAM\x06\x00\x00\x00Title\x00ISFT\r\x00\x00\x00"
                                              b"Lavf58.76.100\x00\x00\x00" + chunk(b"data", PCM)),
@@ -91,6 +95,19 @@ def test_a_file_is_probed_as_its_bytes_are(tmp_path: Path, name: str) -> None:
     except InvalidAudio as exc:
         found = exc.detail
     assert found == expected
+
+
+def test_streamed_8_bit_samples_end_before_the_pad_byte_of_their_odd_length() -> None:
+    fmt8 = chunk(b"fmt ", struct.pack("<HHIIHH", 1, 1, RATE, RATE, 1, 8))
+    samples = bytes(range(1, 256)) * 63  # 16065 one-byte frames: odd, so a pad byte precedes the tag
+    data = riff(fmt8 + b"data" + struct.pack("<I", 0xFFFFFFFF) + samples + b"\0" + chunk(b"id3 ", b"ID3\x04" + bytes(40)))
+    assert probe_wav(data).frames == len(samples)
+
+
+def test_streamed_samples_that_spell_a_chunk_id_stay_samples() -> None:
+    """Sample bytes that read "LIST" with a size that does not end the file exactly are not a trailing chunk."""
+    samples = PCM[:-16] + b"LIST" + struct.pack("<I", 100) + bytes(8)
+    assert probe_wav(streamed(0xFFFFFFFF, 0xFFFFFFFF, samples)).frames == len(samples) // 2
 
 
 def test_probe_wav_zero_data_size_followed_by_a_chunk_is_empty() -> None:

@@ -13,6 +13,7 @@ words arrive before their frames are due the poses equal the offline rollout.
 from __future__ import annotations
 
 import bisect
+import json
 from collections.abc import Sequence
 
 import numpy as np
@@ -46,11 +47,14 @@ class LiveGenerator:
         if sample_rate is None:
             raise InvalidAudio(f'the start message has no "sample_rate"; send the audio\'s samples a second, '
                                f"{MIN_SAMPLE_RATE} to {MAX_SAMPLE_RATE}.")
-        if not (type(sample_rate) is int and MIN_SAMPLE_RATE <= sample_rate <= MAX_SAMPLE_RATE):
-            raise InvalidAudio(f"sample_rate {shortened(repr(sample_rate))} is not supported; send {MIN_SAMPLE_RATE} to "
-                               f"{MAX_SAMPLE_RATE} Hz.")
-        if not (type(channels) is int and 1 <= channels <= MAX_CHANNELS):
-            raise InvalidAudio(f"channels {shortened(repr(channels))} is not supported; send 1 to {MAX_CHANNELS} interleaved channels.")
+        for name, value in (("sample_rate", sample_rate), ("channels", channels)):
+            if type(value) is not int:  # "16000", true, 16000.5: the JSON value is of the wrong kind
+                raise InvalidAudio(f"{name} is {shortened(_json(value))}; send it as a whole JSON number, like "
+                                   f"{{\"{name}\": {16000 if name == 'sample_rate' else 1}}}.")
+        if not MIN_SAMPLE_RATE <= sample_rate <= MAX_SAMPLE_RATE:
+            raise InvalidAudio(f"sample_rate {sample_rate} is not supported; send {MIN_SAMPLE_RATE} to {MAX_SAMPLE_RATE} Hz.")
+        if not 1 <= channels <= MAX_CHANNELS:
+            raise InvalidAudio(f"channels {channels} is not supported; send 1 to {MAX_CHANNELS} interleaved channels.")
         self.model, self.seed = model, seed
         self.sample_rate, self.channels = sample_rate, channels
         self._dtype, self._scale = ENCODINGS[encoding]
@@ -222,6 +226,14 @@ class LiveGenerator:
                     self._stale = None
                 rows[spoken] = f.text_norm(self._vectors.get(owner[spoken]))
         return rows
+
+
+def _json(value: object) -> str:
+    """A start message's value as the client wrote it (true, "16000"), not as Python prints it (True, '16000')."""
+    try:
+        return json.dumps(value)
+    except (TypeError, ValueError):
+        return repr(value)
 
 
 def _whole(value: object) -> object:

@@ -331,20 +331,47 @@ def is_whisper_cpp(document: dict[str, Any]) -> bool:
 
 
 def read_whisper_cpp(document: dict[str, Any]) -> Read:
-    """whisper.cpp: one word per segment (``--max-len 1``); segments of several words time phrases and are refused."""
+    """whisper.cpp: one word per segment (``--max-len 1``), or words built from the timed tokens of a segment
+    (``--output-json-full``); segments of several words without tokens time phrases and are refused."""
     words: list[RawWord] = []
     for s, segment in enumerate(_list(document["transcription"], '"transcription"')):
         text, offsets, where = str(segment.get("text", "")).strip(), segment.get("offsets"), f"segment {s}"
         if not text:
             continue
+        if is_phrase(text) and isinstance(segment.get("tokens"), list):
+            words += _token_words(segment["tokens"], s)
+            continue
         if is_phrase(text):
             raise InvalidTranscript(f'whisper.cpp segment {s} ("{text[:40]}") times a phrase, not a word; run whisper.cpp '
-                                    "with --max-len 1 --split-on-word (-ml 1 -sow) so each segment is one word.")
+                                    "with --max-len 1 --split-on-word (-ml 1 -sow) so each segment is one word, or "
+                                    "with --output-json-full (-ojf), whose tokens have times.")
         if not isinstance(offsets, dict):
             raise InvalidTranscript(f'"offsets" of {where} must be {{"from": ms, "to": ms}}; send the file unchanged.')
         words.append(RawWord(text, seconds(offsets.get("from"), f"offsets.from of {where}", 1000.0),
                              seconds(offsets.get("to"), f"offsets.to of {where}", 1000.0), where))
     return "whisper-cpp-json", words, []
+
+
+def _token_words(tokens: list[Any], s: int) -> list[RawWord]:
+    """Words of whisper.cpp's timed tokens: a token that begins with a space begins a word, the others
+    (" gest" + "ures", "hello" + ",") continue it; special tokens ("[_BEG_]", "[_TT_150]") are no text."""
+    words: list[RawWord] = []
+    for t, token in enumerate(tokens):
+        if not isinstance(token, dict):
+            raise InvalidTranscript(f"token {t} of whisper.cpp segment {s} is not an object; send the file unchanged.")
+        text, offsets, where = str(token.get("text", "")), token.get("offsets"), f"segment {s} token {t}"
+        if text.startswith(("[_", "<|")) or not text.strip():
+            continue
+        if not isinstance(offsets, dict):
+            raise InvalidTranscript(f'"offsets" of {where} must be {{"from": ms, "to": ms}}; send the file unchanged.')
+        start = seconds(offsets.get("from"), f"offsets.from of {where}", 1000.0)
+        end = seconds(offsets.get("to"), f"offsets.to of {where}", 1000.0)
+        if words and not text[0].isspace():
+            first = words[-1]
+            words[-1] = RawWord(first.word + text.strip(), first.start, max(first.end, end), first.where)
+        else:
+            words.append(RawWord(text.strip(), start, end, where))
+    return words
 
 
 TICKS_PER_SECOND = 10_000_000  # Azure times are in ticks of 100 ns

@@ -70,12 +70,17 @@ _DEFAULT_LABELS = frozenset({"ascii", "iso8859-1", "cp1252"})
 
 
 def decode_text(data: bytes | str) -> tuple[str, list[str]]:
-    """Bytes to text: UTF-8 (BOM or not), UTF-16 with a BOM (Praat's choice), else Windows-1252 with a note.
+    """Bytes to text: UTF-8 (BOM or not), UTF-16 (Praat's choice) or UTF-32 with a BOM, else Windows-1252 with a note.
     (A charset the client declares is applied before, by :func:`as_declared`.)"""
     if isinstance(data, str):  # a form field: already text, but it may carry lone surrogates
         return _LONE_SURROGATE.sub("\ufffd", data.removeprefix("\ufeff")), []
     if data.startswith(b"\xef\xbb\xbf"):
         data = data[3:]
+    elif data.startswith((b"\xff\xfe\x00\x00", b"\x00\x00\xfe\xff")):  # before UTF-16, whose LE mark it begins with
+        try:
+            return data.decode("utf-32"), []
+        except UnicodeDecodeError as exc:
+            raise InvalidTranscript(f"The transcript has a UTF-32 mark but is not valid UTF-32 ({exc}); save it as UTF-8.") from exc
     elif data.startswith((b"\xff\xfe", b"\xfe\xff")):
         try:
             return data.decode("utf-16"), []

@@ -275,6 +275,19 @@ def normalise_wav(blob: bytes, *, canonical: bool = False) -> bytes:
                     "would be wrong. Re-export the file, e.g. `ffmpeg -i in.wav -c:a pcm_s16le out.wav`.",
                     reason="unreadable-header",
                 )
+            if tag == 0x0001 and bits > 32:  # scipy.io.wavfile writes int64 as it is; libsndfile has no such codec
+                raise InvalidAudio(
+                    f"The WAV holds {bits}-bit integer samples; PCM WAVs are read at 8 to 32 bits. Convert it, e.g. "
+                    "`ffmpeg -i in.wav -c:a pcm_s16le out.wav`, or write it from numpy as int16, int32 or float32.",
+                    reason="unsupported-codec",
+                    subtype=f"PCM_{bits}",
+                )
+            if tag == 0x0003 and bits not in (32, 64):  # libsndfile would only say "Unspecified internal error"
+                raise InvalidAudio(
+                    f"The WAV header says float samples of {bits} bits, but float WAVs hold 32- or 64-bit samples: "
+                    "the header is inconsistent. Re-export the file, e.g. `ffmpeg -i in.wav -c:a pcm_s16le out.wav`.",
+                    reason="unreadable-header",
+                )
             if tag not in _ACCEPTED_TAGS | {_EXTENSIBLE}:
                 name = _TAG_NAMES.get(tag, f"0x{tag:04X}")
                 raise InvalidAudio(

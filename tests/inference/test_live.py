@@ -158,6 +158,23 @@ def test_live_words_skip_invisible_labels_and_controls(demo: GestureModel) -> No
     assert [w.word for w in live.words] == ["hi"]
 
 
+@pytest.mark.parametrize(("field", "value", "detail"), [
+    ("sample_rate", "16000", 'sample_rate is "16000"; send it as a whole JSON number, like {"sample_rate": 16000}.'),
+    ("sample_rate", 16000.5, "sample_rate is 16000.5; send it as a whole JSON number"),
+    ("channels", True, 'channels is true; send it as a whole JSON number, like {"channels": 1}.'),
+    ("channels", "1", 'channels is "1"; send it as a whole JSON number'),
+    ("sample_rate", 4000, "sample_rate 4000 is not supported; send 8000 to 96000 Hz."),
+    ("channels", 9, "channels 9 is not supported; send 1 to 8 interleaved channels."),
+])
+def test_live_start_values_of_the_wrong_kind_say_so(demo: GestureModel, field: str, value: object, detail: str) -> None:
+    start = {"sample_rate": 16000, "channels": 1} | {field: value}
+    with pytest.raises(InvalidAudio) as refused:
+        LiveGenerator(demo, 1, **start, encoding="pcm_s16le", max_seconds=60, max_words=50)  # type: ignore[arg-type]
+    assert str(refused.value.detail).startswith(detail)
+    assert LiveGenerator(demo, 1, sample_rate=16000.0, channels=1, encoding="pcm_s16le", max_seconds=60,  # type: ignore[arg-type]
+                         max_words=50).sample_rate == 16000  # what JS and Python audio APIs give
+
+
 def test_windows_reused_between_words_messages_change_no_pose(demo: GestureModel, monkeypatch: pytest.MonkeyPatch) -> None:
     """Words arriving one a message while the audio streams (10 s ahead, so earlier windows are asked for again
     after the plan changed): the poses are bit for bit those of the same session encoding every plan afresh."""

@@ -87,6 +87,29 @@ def test_whisper_cpp_one_word_segments_and_phrases_refused() -> None:
         parse_transcript(json.dumps(doc))
 
 
+def test_whisper_cpp_full_json_builds_words_from_its_timed_tokens() -> None:
+    """--output-json-full (-ojf): segments of phrases, each with tokens that carry times; sub-words are joined."""
+    def token(text: str, a: float, b: float) -> dict[str, object]:
+        return {"text": text, "timestamps": {"from": "", "to": ""}, "offsets": {"from": round(a * 1000),
+                                                                                 "to": round(b * 1000)}, "id": 1, "p": 0.9}
+
+    tokens = [token("[_BEG_]", 0, 0), token(" Hel", 0.1, 0.3), token("lo", 0.3, 0.45), token(" world", 0.5, 0.9),
+              token(",", 0.9, 0.9), token(" again", 1.2, 1.6), token("[_TT_80]", 1.6, 1.6)]
+    doc = {"systeminfo": "AVX = 1", "model": {"type": "base"}, "result": {"language": "en"},
+           "transcription": [{"timestamps": {"from": "00:00:00,000", "to": "00:00:01,600"},
+                              "offsets": {"from": 0, "to": 1600}, "text": " Hello world, again", "tokens": tokens}]}
+    transcript = parse_transcript(json.dumps(doc), duration=2.0)
+    assert transcript.format == "whisper-cpp-json"
+    assert spans(transcript) == [("Hello", 0.1, 0.45), ("world,", 0.5, 0.9), ("again", 1.2, 1.6)]
+
+
+@pytest.mark.parametrize("encoding", ["utf-32", "utf-32-be-with-mark", "utf-16"])
+def test_a_transcript_with_a_utf_32_or_16_mark_is_read(encoding: str) -> None:
+    text = json.dumps([{"word": "Grüße", "start": 0.1, "end": 0.4}], ensure_ascii=False)
+    data = b"\x00\x00\xfe\xff" + text.encode("utf-32-be") if encoding == "utf-32-be-with-mark" else text.encode(encoding)
+    assert spans(parse_transcript(data, duration=1.0)) == [("Grüße", 0.1, 0.4)]
+
+
 def test_azure_fast_transcription_reads_words_in_milliseconds() -> None:
     words = [{"text": w, "offsetMilliseconds": round(a * 1000), "durationMilliseconds": round((b - a) * 1000)}
              for w, a, b in EXPECTED]

@@ -216,6 +216,16 @@ def test_headers_that_contradict_their_samples_say_so() -> None:
         probe_wav(riff(alaw_16 + chunk(b"data", bytes(RATE))))
     with pytest.raises(InvalidAudio, match="samples but no 'fmt ' chunk"):
         probe_wav(riff(chunk(b"data", PCM)))
+    float_16 = chunk(b"fmt ", struct.pack("<HHIIHH", 3, 1, RATE, RATE * 2, 2, 16))  # libsndfile: "internal error"
+    with pytest.raises(InvalidAudio, match="float samples of 16 bits, but float WAVs hold 32- or 64-bit samples"):
+        probe_wav(riff(float_16 + chunk(b"data", PCM)))
+
+
+def test_64_bit_integer_samples_are_refused_with_how_to_convert() -> None:
+    """scipy.io.wavfile.write keeps numpy's int64: a valid WAV that no decoder here reads."""
+    int64 = chunk(b"fmt ", struct.pack("<HHIIHH", 1, 1, RATE, RATE * 8, 8, 64))
+    with pytest.raises(InvalidAudio, match=r"64-bit integer samples; PCM WAVs are read at 8 to 32 bits.*int16, int32"):
+        probe_wav(riff(int64 + chunk(b"data", bytes(RATE * 8))))
 
 
 def test_two_descriptions_or_two_runs_of_samples_are_refused() -> None:

@@ -21,6 +21,7 @@ from starlette.exceptions import HTTPException
 
 from app.api.multipart import FieldTooLarge, MultipartError, Part, parse_multipart, text_of
 from app.errors import JobsUnavailable, OverLimit, Unauthorized, shortened
+from app.speech.timed_words import DECIMAL
 from app.speech.transcripts import as_declared, transcript_too_large
 from app.inference.store import ModelStore
 from app.jobs import JobManager, JobRunner
@@ -143,7 +144,7 @@ def query_problems(query: QueryParams, allowed: Sequence[str] = OPTION_NAMES) ->
 
 # Numbers are digits alone: int() reads "1_000" and " 5" ("+5" in a query), pydantic "30.0" too, which are more
 # likely a client's formatting bug than the number meant. An empty model= is a client's empty variable, not "the
-# default". The range is the route's own check.
+# default". A duration is a plain decimal (float() also reads "1_0" as 10). The range is the route's own check.
 PLAIN_NUMBERS = ("seed", "fps", "limit", "offset")
 _DIGITS = re.compile(r"[0-9]+")
 
@@ -155,6 +156,10 @@ def _unplain_values(query: QueryParams, allowed: Sequence[str]) -> list[dict[str
         if key in allowed and value is not None and value != "" and not _DIGITS.fullmatch(value):
             problems.append({"loc": ("query", key), "type": "int_parsing", "input": shortened(value),
                              "msg": f"Give '{key}' in plain digits (like 42), not '{shortened(value)}'"})
+    value = query.get("duration")
+    if "duration" in allowed and value is not None and value != "" and not DECIMAL.fullmatch(value):
+        problems.append({"loc": ("query", "duration"), "type": "float_parsing", "input": shortened(value),
+                         "msg": f"Give 'duration' as a plain decimal number of seconds (like 12.5), not '{shortened(value)}'"})
     if "model" in allowed and query.get("model") == "":
         problems.append({"loc": ("query", "model"), "type": "string_too_short", "input": "",
                          "msg": "'model' is empty; name a bundle (GET /v1/models), or leave model out for the default"})

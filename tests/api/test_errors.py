@@ -65,6 +65,14 @@ def test_errors_query_numbers_are_plain_digits_and_names_not_empty(http: httpx.C
         assert "plain digits" in http.get("/v1/jobs", params={"limit": params["seed"]}).json()["detail"]
 
 
+@pytest.mark.parametrize("duration", ["1_0", " 10", "inf", "0x10"])
+def test_errors_transcript_duration_is_a_plain_decimal(http: httpx.Client, duration: str) -> None:
+    response = http.post("/v1/transcripts", params={"duration": duration}, content=b'[{"word": "a", "start": 0.1, "end": 0.2}]')
+    body = assert_problem(response, 422, "invalid-request")
+    assert f"Give 'duration' as a plain decimal number of seconds (like 12.5), not '{duration}'" in body["detail"]
+    assert http.post("/v1/transcripts", params={"duration": "1e1"}, content=b"[]").status_code == 200
+
+
 def test_errors_repeated_query_option_is_422_not_last_wins(http: httpx.Client, wav_2s: bytes) -> None:
     response = http.post("/v1/gestures", files={"audio": ("s.wav", wav_2s, "audio/wav")},
                          params=[("seed", "1"), ("format", "json"), ("seed", "2")])

@@ -19,6 +19,14 @@ _TIMEISH = re.compile(r"\d[.:,]\d")  # 1.25, 00:01, 1,25 anywhere: a table of so
 _COMMA_DECIMAL = re.compile(r"\d+,\d+")
 
 
+def _is_numbered(line: str) -> bool:
+    """``1 0.30 0.70 hello``: a line number, two times and a word (a numbered label list)."""
+    fields = line.split("\t") if "\t" in line else line.split()
+    fields = [f.strip() for f in fields]
+    return (len(fields) >= 4 and fields[0].isascii() and fields[0].isdigit()
+            and all(DECIMAL.fullmatch(f) for f in fields[1:3]) and not DECIMAL.fullmatch(fields[3]))
+
+
 def read_tsv(text: str) -> Read:
     """GENEA 2022/23 TSV: ``start<TAB>end<TAB>word`` per line; a header line and blank lines are tolerated.
 
@@ -37,6 +45,10 @@ def read_tsv(text: str) -> Read:
         return _read_mfa_csv(content)
     if content and _is_ctm(content[0]):
         return _read_ctm(lines)
+    if content and _is_numbered(content[0]):
+        raise InvalidTranscript(
+            f'Line 1 of the transcript ("{shortened(content[0].strip(), 60)}") numbers the word before its two times; '
+            "remove that first column, so each line is start<TAB>end<TAB>word with times in seconds.")
     if content and _is_elan(content[0]):
         raise InvalidTranscript(
             "This looks like ELAN's tab-delimited export, with a tier name before the times. Export the word tier "

@@ -228,3 +228,12 @@ def test_kaldi_outputs_that_are_not_word_ctms_say_what_to_run() -> None:
     assert [w.word for w in counted.words] == ["I", "2024"]
     read_out = parse_transcript("utt1 1 0.10 0.30 3\nutt1 1 0.50 0.30 2\nutt1 1 0.90 0.30 1\n")  # a countdown
     assert [w.word for w in read_out.words] == ["3", "2", "1"]
+
+
+@pytest.mark.parametrize("separator", [" ", "\t"])
+def test_numbered_label_lines_are_refused_naming_the_number_column(separator: str) -> None:
+    lines = "".join(separator.join([str(i + 1), str(a), str(b), w]) + "\n" for i, (w, a, b) in enumerate(EXPECTED))
+    with pytest.raises(InvalidTranscript, match=r'Line 1 of the transcript \("1.0\.1.0\.45.Hello"\) numbers the word '
+                                                "before its two times; remove that first column"):
+        parse_transcript(lines, duration=2.0)
+    assert spans(parse_transcript("".join(f"{a}\t{b}\t{w}\n" for w, a, b in EXPECTED), duration=2.0)) == EXPECTED

@@ -162,6 +162,9 @@ class GestureModel:
             raise InvalidBundle(f"not a usable skeleton template: {exc.detail}") from exc
         try:
             driven_joints(template.skeleton, manifest["joints"])  # checked here, or encoding fails per request
+            if template.n_frames < 1:  # its first frame gives every channel the model does not drive
+                raise InvalidMotion("it has no frame ('Frames: 0'); the first frame holds the rest values of the "
+                                    "channels the model does not drive: re-export the bundle")
         except InvalidMotion as exc:
             raise InvalidBundle(f"{folder / SKELETON}: not a usable skeleton template: {exc.detail}") from exc
         text_encoder = None

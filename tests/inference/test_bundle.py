@@ -131,3 +131,13 @@ def test_load_refuses_skeleton_without_a_driven_joint(tiny_bundle: Path) -> None
     _edit_manifest(tiny_bundle, lambda m: m["files"].__setitem__("skeleton.bvh", sha256_file(tiny_bundle / "skeleton.bvh")))
     with pytest.raises(InvalidBundle, match="LeftForeArm"):
         GestureModel.load(tiny_bundle)
+
+
+def test_load_refuses_skeleton_without_a_frame(tiny_bundle: Path) -> None:
+    """The first frame gives the channels the model does not drive; without it every BVH and robot reply failed."""
+    path = tiny_bundle / "skeleton.bvh"
+    head, _ = path.read_text().split("MOTION", 1)
+    path.write_text(head + "MOTION\nFrames: 0\nFrame Time: 0.05\n")
+    _edit_manifest(tiny_bundle, lambda m: m["files"].__setitem__("skeleton.bvh", sha256_file(path)))
+    with pytest.raises(InvalidBundle, match=r"skeleton.bvh: not a usable skeleton template: it has no frame \('Frames: 0'\)"):
+        GestureModel.load(tiny_bundle)

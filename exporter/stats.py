@@ -54,8 +54,9 @@ def corpus_statistics(data: Path) -> dict:
         for name, value in figures.items():
             values[name].append(value)
     if not values["speed"]:
-        if data.is_file():
-            raise ExporterError(f"{data}: {skipped[0]['reason']}")
+        if data.is_file():  # read_bvh's own messages name the file already
+            reason = skipped[0]["reason"]
+            raise ExporterError(reason if reason.startswith(str(data)) else f"{data}: {reason}")
         raise ExporterError(f"no usable motion under {data}: " + "; ".join(f"{s['file']}: {s['reason']}" for s in skipped[:3]))
     return ({name: summarise(v) for name, v in values.items()}
             | {"clips": len(values["speed"]), "skipped": skipped, "notes": notes})

@@ -13,6 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from app.errors import InvalidMotion
 from app.motion.bvh import Motion, Skeleton
 from app.motion.kinematics import local_translations
 
@@ -20,6 +21,7 @@ TO_CENTIMETRES = {"m": 100.0, "cm": 1.0, "mm": 0.1}
 NAMES = {"m": "metres", "cm": "centimetres", "mm": "millimetres"}
 METRES_BELOW = 5.0  # a rest pose this small in centimetres is no person: the file is in metres
 MILLIMETRES_ABOVE = 500.0  # and one this large is in millimetres
+SMALLEST_SPAN, LARGEST_SPAN = 0.1, 5000.0  # 10 cm in metres, 5 m in millimetres: beyond them, no person at all
 
 
 def rest_span(motion: Motion) -> float:
@@ -27,7 +29,8 @@ def rest_span(motion: Motion) -> float:
     offsets, or the first frame's position channels where a joint has them (exporters that write six
     channels on every joint put the offsets there), from the root at the origin, rotations left out."""
     skeleton = motion.skeleton
-    translations = local_translations(Motion(skeleton, motion.frame_time, motion.values[:1]))[0]
+    first = motion.values[:1] if motion.n_frames else np.zeros((1, motion.values.shape[1]))  # 'Frames: 0': offsets
+    translations = local_translations(Motion(skeleton, motion.frame_time, first))[0]
     points = np.zeros((len(skeleton.joints), 3))
     ends = []
     for i, joint in enumerate(skeleton.joints):
@@ -39,9 +42,16 @@ def rest_span(motion: Motion) -> float:
 
 
 def length_unit(motion: Motion) -> str:
-    """"m", "cm" or "mm": the unit the file's lengths are most likely in."""
+    """"m", "cm" or "mm": the unit the file's lengths are most likely in; InvalidMotion for a rest pose that is
+    no person in any of them (all offsets zero, or kilometres across), whose speeds would mean nothing."""
     span = rest_span(motion)
-    if 0.0 < span < METRES_BELOW:
+    if not SMALLEST_SPAN <= span <= LARGEST_SPAN:
+        raise InvalidMotion(
+            f"the skeleton's rest pose is {span:g} units across, no person in metres, centimetres or millimetres "
+            f"({SMALLEST_SPAN:g} m to {LARGEST_SPAN / 1000:g} m); "
+            + ("every OFFSET is zero: export the skeleton with its bone lengths" if span == 0 else
+               "check the OFFSET lines and the export's scale"))
+    if span < METRES_BELOW:
         return "m"
     return "mm" if span > MILLIMETRES_ABOVE else "cm"
 

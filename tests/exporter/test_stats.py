@@ -44,6 +44,14 @@ def test_a_motion_file_it_cannot_use_is_an_error_naming_the_file_not_a_traceback
     assert main(["stats", str(one_frame)]) == 2
     error = capsys.readouterr().err
     assert error.startswith(f"error: {one_frame}: ") and "Traceback" not in error
+    no_motion, no_frames = tmp_path / "no_motion.bvh", tmp_path / "no_frames.bvh"
+    hierarchy = one_frame.read_text().split("MOTION")[0].replace("OFFSET 0 0 0", "OFFSET 0 90 0")
+    no_motion.write_text(hierarchy)
+    no_frames.write_text(hierarchy + "MOTION\nFrames: 0\nFrame Time: 0.05\n")
+    for path in (no_motion, no_frames):
+        assert main(["stats", str(path)]) == 2
+        error = capsys.readouterr().err
+        assert error.startswith(f"error: {path}: ") and error.count(str(path)) == 1 and "Traceback" not in error
 
 
 def test_a_corpus_in_metres_or_millimetres_is_measured_in_centimetres(tmp_path: Path,

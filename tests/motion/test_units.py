@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from app.errors import InvalidMotion
 from app.motion.bvh import Joint, Motion, Skeleton
 from app.motion.kinematics import joint_positions
 from app.motion.units import in_centimetres, length_unit, rest_span
@@ -46,3 +47,23 @@ def test_offsets_written_as_position_channels_are_measured_too(genea_motion: Mot
     in_metres = Motion(Skeleton(joints), genea_motion.frame_time, np.hstack(columns))
     assert length_unit(in_metres) == "m"
     assert rest_span(in_centimetres(in_metres)[0]) == pytest.approx(rest_span(genea_motion), rel=0.05)
+
+
+@pytest.mark.parametrize(("scale", "fragment"), [
+    (0.0, "is 0 units across, no person in metres, centimetres or millimetres (0.1 m to 5 m); every OFFSET is zero"),
+    (1e-4, "no person in metres, centimetres or millimetres"),  # a 1.7-cm 'person' in metres
+    (1e5, "check the OFFSET lines and the export's scale"),  # kilometres in millimetres
+])
+def test_a_rest_pose_of_no_person_in_any_unit_is_refused(upper_body, make_smooth_motion, scale: float,  # noqa: ANN001
+                                                         fragment: str) -> None:
+    motion = make_smooth_motion(upper_body(), n_frames=10, fps=20)
+    assert length_unit(motion) == "cm"
+    with pytest.raises(InvalidMotion, match=fragment.replace("(", r"\(").replace(")", r"\)")):
+        length_unit(scaled(motion, scale))
+
+
+def test_a_motion_without_frames_is_measured_by_its_offsets(upper_body, make_smooth_motion) -> None:  # noqa: ANN001
+    motion = make_smooth_motion(upper_body(), n_frames=10, fps=20)
+    empty = Motion(motion.skeleton, motion.frame_time, motion.values[:0])
+    assert rest_span(empty) == pytest.approx(rest_span(Motion(motion.skeleton, motion.frame_time,
+                                                              np.zeros_like(motion.values[:1]))))

@@ -76,6 +76,15 @@ def main(argv: list[str] | None = None) -> int:
             name = "GESTURE_" + "_".join(str(part) for part in error["loc"][:1]).upper()
             print(f"{name}={str(error.get('input'))[:80]!r}: {error['msg']}", file=sys.stderr)
         return 2
+    from app.preflight import deployment_problems, misspelt_settings
+
+    for warning in misspelt_settings(os.environ):
+        print(f"warning: {warning}", file=sys.stderr)
+    problems = deployment_problems(settings, serving=args.command == "serve")
+    for problem in problems:
+        print(problem, file=sys.stderr)
+    if problems:
+        return 2
     log_config = configure_logging(settings.log_level)
     if args.command == "worker":
         from app.worker import run_worker

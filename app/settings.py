@@ -6,6 +6,7 @@ time, so tests can run several differently configured apps in one process.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -24,6 +25,8 @@ DEFAULT_MODEL_STORE = _beside_or_here("model_store")  # the committed store; the
 DEFAULT_EXAMPLES = _beside_or_here("examples")  # the viewer's "try the example"
 
 CommaList = Annotated[list[str], NoDecode]
+JOB_STORE_SCHEMES = ("sqlite:///", "redis://", "rediss://", "unix://")
+_ORIGIN = re.compile(r"[a-z][a-z0-9+.-]*://(\[[0-9a-f:.]+\]|[^/:?#\[\]@\s]+)(:\d{1,5})?", re.IGNORECASE)
 
 
 class Settings(BaseSettings):
@@ -93,6 +96,25 @@ class Settings(BaseSettings):
     allowed_hosts: CommaList = Field(
         default_factory=list, description="Host names requests may carry, comma-separated ('*.example.com' for a "
         "domain's); empty = any. Set it where the service is reachable by name, against DNS rebinding.")
+
+    @field_validator("jobs_url")
+    @classmethod
+    def _known_store(cls, value: str | None) -> str | None:
+        """Refused at start, not by a 503 on every job request once serving."""
+        if value and not value.startswith(JOB_STORE_SCHEMES):
+            raise ValueError(f"the job store is sqlite:///PATH or redis://HOST:PORT/DB (also rediss://, unix://), "
+                             f"not {value.split(':')[0][:20]}:")
+        return value or None
+
+    @field_validator("cors_origins")
+    @classmethod
+    def _origins(cls, value: list[str]) -> list[str]:
+        """An origin as browsers send it, scheme://host[:port]; "https://x.example/" would never match one."""
+        for origin in value:
+            if origin not in ("*", "null") and not _ORIGIN.fullmatch(origin):  # "null": pages opened from file://
+                raise ValueError(f"{origin[:80]!r} is not an origin: write scheme://host[:port] without a path or "
+                                 "trailing slash, like https://app.example.com, or '*' for any")
+        return value
 
     @field_validator("log_level", mode="before")
     @classmethod

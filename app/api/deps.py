@@ -283,6 +283,10 @@ def form_parts(body: bytes | bytearray, content_type: str, max_parts: int, max_t
         raise OverLimit(f"The transcript text field is over {max_transcript} bytes; send a shorter transcript "
                         "or raise GESTURE_MAX_TRANSCRIPT_BYTES.", limit=max_transcript) from exc
     except MultipartError as exc:
+        if str(exc).startswith("Too many"):  # as a job's 101st audio part is a limit, this is a request's shape
+            raise HTTPException(400, f"The request has more than {max_parts} parts; it takes one 'audio' file and at "
+                                     "most one 'transcript' (file or text). Send several recordings as a batch job "
+                                     "(POST /v1/jobs).") from exc
         raise HTTPException(400, multipart_problem(str(exc))) from exc
 
 

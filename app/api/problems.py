@@ -167,6 +167,8 @@ def _allowed_methods(request: Request, path: str | None = None) -> list[str]:
         regex = getattr(route, "path_regex", None)
         if regex is not None and regex.match(path or request.url.path):
             methods |= set(getattr(route, "methods", None) or ())
+    if "GET" in methods:
+        methods.add("HEAD")  # HeadAsGetMiddleware answers HEAD wherever GET is served
     return sorted(methods)
 
 

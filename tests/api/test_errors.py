@@ -153,7 +153,11 @@ def test_errors_too_many_words_is_413(http: httpx.Client) -> None:
 
 def test_errors_unknown_route_and_method_are_problems(http: httpx.Client) -> None:
     assert_problem(http.get("/v1/nothing"), 404, "not-found")
-    assert_problem(http.delete("/v1/models"), 405, "method-not-allowed")
+    wrong = http.delete("/v1/models")
+    assert_problem(wrong, 405, "method-not-allowed")
+    assert wrong.headers["Allow"] == "GET, HEAD" and "use GET, HEAD" in wrong.json()["detail"]  # HEAD is served too
+    assert http.head("/v1/models").status_code == 200
+    assert http.get("/v1/jobs/x/cancel").headers["Allow"] == "POST"
 
 
 def test_errors_request_id_echoed_or_made(http: httpx.Client) -> None:
@@ -188,3 +192,10 @@ def test_errors_two_audio_parts_are_refused(http: httpx.Client, wav_2s: bytes) -
     files = [("audio", ("a.wav", wav_2s, "audio/wav")), ("audio", ("b.wav", wav_2s, "audio/wav"))]
     problem = assert_problem(http.post("/v1/gestures", files=files), 422, "invalid-request")
     assert "one 'audio' part" in problem["detail"]
+
+
+def test_errors_many_parts_are_refused_pointing_to_jobs(http: httpx.Client, wav_2s: bytes) -> None:
+    files = [("audio", (f"{i}.wav", wav_2s[:64], "audio/wav")) for i in range(5)]
+    problem = assert_problem(http.post("/v1/gestures", files=files), 400, "bad-request")
+    assert problem["detail"] == ("The request has more than 4 parts; it takes one 'audio' file and at most one "
+                                 "'transcript' (file or text). Send several recordings as a batch job (POST /v1/jobs).")

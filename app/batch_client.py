@@ -35,7 +35,8 @@ class BatchError(Exception):
 
 
 def collect(folder: Path) -> list[tuple[str, Path, Path | None]]:
-    """(stem, wav, transcript or None) for every WAV under ``folder``; stems must be unique."""
+    """(stem, wav, transcript or None) for every WAV under ``folder``; stems must be unique, and every
+    transcript must have its WAV."""
     wavs: dict[str, Path] = {}
     transcripts: dict[str, Path] = {}
     for path in sorted(folder.rglob("*")):
@@ -52,6 +53,11 @@ def collect(folder: Path) -> list[tuple[str, Path, Path | None]]:
         target[path.stem] = path
     if not wavs:
         raise BatchError(f"no .wav files under {folder}")
+    orphans = sorted(set(transcripts) - set(wavs))
+    if orphans:  # the service refuses such a job; a name that does not pair is a mistake to fix before sending
+        listed = ", ".join(str(transcripts[stem]) for stem in orphans[:3]) + (" and more" if len(orphans) > 3 else "")
+        raise BatchError(f"{len(orphans)} transcript(s) with no WAV of the same name: {listed}; a transcript pairs with "
+                         f"the WAV of its name ({orphans[0]}.wav), so rename one of them or move the transcript away")
     return [(stem, wav, transcripts.get(stem)) for stem, wav in sorted(wavs.items())]
 
 

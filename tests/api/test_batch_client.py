@@ -34,6 +34,11 @@ def test_collect_pairs_by_stem_across_folders(genea_folder: Path) -> None:
     (genea_folder / "rec_0.wav").write_bytes(b"")
     with pytest.raises(BatchError, match="two WAVs named 'rec_0'.*keep one of them in the folder or rename the other"):
         collect(genea_folder)
+    (genea_folder / "rec_0.wav").unlink()
+    (genea_folder / "tsv" / "rec_9_words.tsv").write_text(words_tsv(3, 1.0))
+    with pytest.raises(BatchError, match=r"1 transcript\(s\) with no WAV of the same name: .*rec_9_words.tsv; a "
+                                         r"transcript pairs with the WAV of its name \(rec_9_words.wav\)"):
+        collect(genea_folder)
 
 
 def test_batch_downloads_every_result_and_resumes(server: Server, http: httpx.Client, genea_folder: Path,

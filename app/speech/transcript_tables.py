@@ -73,8 +73,8 @@ def read_tsv(text: str) -> Read:
             )
         if len(fields) < 2 or not all(DECIMAL.fullmatch(f) for f in fields[:2]):
             if (not seen_content and not any(c.isdigit() for c in line) and not _is_float(fields[0])
-                    and ("\t" in line or "start" in line.lower())):
-                seen_content = True  # a header such as "start\tend\tword" (not "nan\tinf\tword")
+                    and ("\t" in line or "start" in line.lower()) and sum(bool(f) for f in fields) >= 2):
+                seen_content = True  # a header such as "start\tend\tword" (not "nan\tinf\tword", nor tabs and a word)
                 continue
             if not seen_content and not ("\t" in line and (any(c.isdigit() for c in fields[0]) or _is_float(fields[0]))):
                 raise InvalidTranscript(f"The transcript is not in a known format; send {SUPPORTED}.")

@@ -237,3 +237,11 @@ def test_numbered_label_lines_are_refused_naming_the_number_column(separator: st
                                                 "before its two times; remove that first column"):
         parse_transcript(lines, duration=2.0)
     assert spans(parse_transcript("".join(f"{a}\t{b}\t{w}\n" for w, a, b in EXPECTED), duration=2.0)) == EXPECTED
+
+
+def test_a_line_of_tabs_and_a_word_is_no_header_to_skip() -> None:
+    """A header names its columns; tabs before one word are a file of no known format, not an empty table."""
+    with pytest.raises(InvalidTranscript, match="not in a known format"):
+        parse_transcript("\t" * 10_000 + "x\n", duration=2.0)
+    header_only = parse_transcript("start\tend\tword\n", duration=2.0)
+    assert (header_only.format, header_only.words) == ("genea-tsv", ())

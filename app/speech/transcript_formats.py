@@ -120,6 +120,11 @@ def _read_json_layout(document: object) -> Read:
                                     "REST: format=detailed&wordLevelTimestamps=true).")
         if isinstance(document.get("tiers"), dict):
             return read_mfa_json(document["tiers"])
+        tiers = document.get("tiers")
+        if isinstance(tiers, list) and tiers and all(isinstance(t, dict) and "name" in t and "entries" in t for t in tiers):
+            # praatio's textgrid_json: the same tiers as a list, each naming itself
+            _, words, notes = read_mfa_json({str(t["name"]): t for t in tiers})
+            return "textgrid-json", words, notes
         if isinstance(document.get("results"), dict):  # Google v2 batchRecognize: results by audio URI
             return _read_google(_google_v2_results(document["results"]))
         if "results" in document:

@@ -85,3 +85,12 @@ def test_mfa_json_of_two_speakers_reads_the_speaker_with_most_words() -> None:
     transcript = parse_transcript(json.dumps({"start": 0, "end": 2.0, "tiers": tiers}), duration=2.0)
     assert transcript.format == "mfa-json"
     assert [w for w, _, _ in spans(transcript)] == [w for _, _, w in AGENT]
+
+
+def test_praatio_textgrid_json_names_each_tier_in_a_list() -> None:
+    """praatio's textgrid_json: MFA JSON's tiers as a list of {class, name, xmin, xmax, entries}."""
+    tiers = [{"class": "IntervalTier", "name": "phones", "xmin": 0, "xmax": 2, "entries": [[0.1, 0.2, "HH"]]},
+             {"class": "IntervalTier", "name": "words", "xmin": 0, "xmax": 2, "entries": [[s, e, w] for s, e, w in AGENT]}]
+    transcript = parse_transcript(json.dumps({"xmin": 0, "xmax": 2, "tiers": tiers}), duration=2.0)
+    assert transcript.format == "textgrid-json"
+    assert [w for w, _, _ in spans(transcript)] == [w for _, _, w in AGENT]

@@ -1,6 +1,6 @@
 """What `python -m app` checks before it serves: the mistakes of a deployment that would otherwise start "ready"
-and fail later, request by request (a data folder it cannot write, a store that is not there, a bind address
-that does not resolve, a setting's name misspelt and so ignored). Each is a line naming its variable."""
+and fail later, request by request (a data folder it cannot write, a bind address that does not resolve, a
+setting's name misspelt and so ignored). Each is a line naming its variable."""
 
 from __future__ import annotations
 
@@ -34,10 +34,8 @@ def misspelt_settings(environ: Mapping[str, str]) -> list[str]:
 def deployment_problems(settings: Settings, *, serving: bool = True) -> list[str]:
     """Lines naming each setting that cannot work here; empty when the service can start."""
     problems = []
-    store = settings.model_store
-    if not store.is_dir():
-        problems.append(f"GESTURE_MODEL_STORE={str(store)!r}: {'is not a folder' if store.exists() else 'no such folder'};"
-                        " point it at a folder of bundles (the committed one is model_store/)")
+    # A model store that is not there is not one of them: the service serves "not ready" with the reason in its
+    # log, as for a store whose bundles fail their checks (readiness is the model's state).
     problem = _writable(settings.data_dir)
     if problem:
         problems.append(f"GESTURE_DATA_DIR={str(settings.data_dir)!r}: {problem}; jobs keep their state and results "

@@ -42,15 +42,14 @@ def test_a_deployment_that_cannot_work_stops_at_start_naming_each_variable(tmp_p
     blocked = tmp_path / "file"
     blocked.write_text("")
     env = {**os.environ, "PYTHONPATH": str(REPO), "GESTURE_DATA_DIR": str(blocked / "var"),
-           "GESTURE_MODEL_STORE": str(tmp_path / "missing"), "GESTURE_HOST": "999.1.1.1", "GESTURE_WROKERS": "3"}
+           "GESTURE_HOST": "999.1.1.1", "GESTURE_WROKERS": "3"}
     done = subprocess.run([sys.executable, "-m", "app"], cwd=tmp_path, env=env, capture_output=True, text=True,
                           timeout=60)
     assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
     lines = done.stderr.splitlines()
     assert lines[0] == "warning: GESTURE_WROKERS is not a setting and is ignored; did you mean GESTURE_WORKERS?"
-    assert lines[1].startswith(f"GESTURE_MODEL_STORE={str(tmp_path / 'missing')!r}: no such folder")
-    assert lines[2].startswith(f"GESTURE_DATA_DIR={str(blocked / 'var')!r}: cannot be written")
-    assert lines[3].startswith("GESTURE_HOST='999.1.1.1': cannot be bound") and len(lines) == 4
+    assert lines[1].startswith(f"GESTURE_DATA_DIR={str(blocked / 'var')!r}: cannot be written")
+    assert lines[2].startswith("GESTURE_HOST='999.1.1.1': cannot be bound") and len(lines) == 3
 
 
 @pytest.mark.parametrize(("name", "value", "fragment"), [

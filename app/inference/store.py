@@ -85,7 +85,9 @@ class ModelStore:
             else:
                 log.info("bundle loaded", extra={"bundle": status.name, "version": status.model.version})
         if not self.bundles:  # the open endpoints say so without the path; the log says where it looked
+            found = "no such folder" if not self.folder.exists() else "not a folder" if not self.folder.is_dir() else None
             log.warning("no bundle in the model store", extra={"model_store": str(self.folder.resolve()),
+                                                                **({"problem": found} if found else {}),
                                                                 "hint": "set GESTURE_MODEL_STORE or --model-store"})
         self.loaded = True
 

@@ -109,6 +109,9 @@ def test_a_corrupt_or_missing_store_is_not_ready_and_does_not_crash(tmp_path: Pa
         if folder == store:
             [failed] = [r for r in records if r.get("message") == "bundle not served"]
             assert failed["bundle"] == "only" and "pose_decoder.onnx" in failed["error"]
+        else:  # the log says the folder is not there, not only that it holds no bundle
+            [empty] = [r for r in records if r.get("message") == "no bundle in the model store"]
+            assert empty["problem"] == "no such folder" and empty["model_store"] == str(folder)
         assert any(r.get("message") == "readiness" and r.get("ready") is False for r in records)
 
 

@@ -190,6 +190,10 @@ class MultipartReader:
             why = str(exc)[:120]
             if "CR" in why or "LF" in why:  # "Did not find CR at end of boundary": a body written with LF alone
                 why += "; multipart lines end with CRLF (\\r\\n), not LF alone"
+            elif why.startswith("Maximum header size"):
+                why += f"; a part's header line may be {self._parser.max_header_size} bytes at most"
+            elif why.startswith("Maximum header count"):
+                why += f"; a part may have {self._parser.max_header_count} header lines at most"
             raise MultipartError(f"Invalid multipart data: {why}") from exc
         finally:
             self._fed, self._view = None, memoryview(b"")

@@ -82,6 +82,9 @@ def test_limits_on_files_fields_and_text_size() -> None:
     body, content_type = encoded({"audio": ("s.wav", b"x")}, {"t": "x" * 101})
     with pytest.raises(FieldTooLarge):
         parse_multipart(body, content_type, max_files=2, max_fields=4, max_field_bytes=100)
+    long_name = b'--xx\r\nContent-Disposition: form-data; name="audio"; filename="' + b"a" * 5000 + b'"\r\n\r\nx\r\n--xx--\r\n'
+    with pytest.raises(MultipartError, match="Maximum header size exceeded; a part's header line may be 4224 bytes at most"):
+        parse_multipart(long_name, "multipart/form-data; boundary=xx", max_files=2, max_fields=4, max_field_bytes=100)
     files_are_not_capped = encoded({"audio": ("s.wav", b"x" * 1000)})
     assert len(parse_multipart(*files_are_not_capped, max_files=2, max_fields=4, max_field_bytes=100)[0].data) == 1000
 

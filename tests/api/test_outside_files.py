@@ -43,7 +43,7 @@ def test_transcripts_endpoint_takes_the_gestures_form_too(http: httpx.Client, wa
     with_audio = http.post("/v1/transcripts", files={"transcript": ("t.tsv", words), "audio": ("s.wav", b"RIFF")})
     assert "?duration=" in assert_problem(with_audio, 422, "invalid-request")["errors"][0]["msg"]
     nan = http.post("/v1/transcripts", params={"duration": "nan"}, content=words)
-    assert "finite" in assert_problem(nan, 422, "invalid-request")["errors"][0]["msg"]
+    assert "plain decimal number of seconds" in assert_problem(nan, 422, "invalid-request")["errors"][0]["msg"]
 
 
 def test_options_a_bvh_cannot_hold_are_refused(http: httpx.Client, wav_2s: bytes) -> None:

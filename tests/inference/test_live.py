@@ -97,7 +97,7 @@ def test_bad_live_input_is_refused_clearly(demo: GestureModel) -> None:
         LiveGenerator(demo, 1, sample_rate=16000, channels=1, encoding="mp3", max_seconds=10, max_words=5)
     with pytest.raises(InvalidAudio, match="sample_rate"):
         LiveGenerator(demo, 1, sample_rate=4000, channels=1, encoding="pcm_s16le", max_seconds=10, max_words=5)
-    with pytest.raises(InvalidAudio, match="sample_rate 16000.5"):
+    with pytest.raises(InvalidAudio, match="sample_rate is 16000.5"):
         LiveGenerator(demo, 1, sample_rate=16000.5, channels=1, encoding="pcm_s16le", max_seconds=10, max_words=5)
     # 16000.0 and 1.0, as Python's audio libraries give them: whole numbers, taken as such
     assert LiveGenerator(demo, 1, sample_rate=16000.0, channels=1.0, encoding="pcm_s16le", max_seconds=10,

@@ -3,14 +3,14 @@
 The folder is a GENEA release (``Audio/`` + ``Transcripts/``, or ``wav/`` + ``tsv/``) or WAVs beside their
 transcripts; files pair by stem. The job's Idempotency-Key is a digest of the contents and options, so a
 second run (after a crash, a lost connection or Ctrl-C) finds the same job and downloads only what is
-missing instead of submitting again. Needs only httpx.
+missing instead of submitting again: the out folder's record (``.gesture-batch``) says which files that
+job wrote there, so files of other runs or options are replaced, not taken for results. Needs only httpx.
 """
 
 from __future__ import annotations
 
 import argparse
 import hashlib
-import glob
 import json
 import os
 import re
@@ -22,7 +22,7 @@ from typing import Any, TextIO
 
 import httpx
 
-from app.client import API_KEY_HELP, default_api_key, default_url
+from app.client import API_KEY_HELP, INTERRUPTED, default_api_key, default_url, url_problem
 
 TRANSCRIPT_SUFFIXES = (".json", ".tsv", ".textgrid", ".srt", ".vtt", ".txt")
 DONE = ("succeeded", "failed", "cancelled")
@@ -83,6 +83,8 @@ def progress(job: dict[str, Any], out: TextIO) -> None:
 def run_batch(url: str, folder: Path, out_dir: Path, params: dict[str, Any], api_key: str | None = None,
               poll: float = 1.0, stream: TextIO = sys.stderr) -> int:
     """Submit (or find) the job, wait with a progress bar, download every result; 0 when all succeeded."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise BatchError(f"--out {out_dir} is a file; give a folder for the results")
     items = collect(folder)
     key = content_key(items, params)
     headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
@@ -100,10 +102,11 @@ def run_batch(url: str, folder: Path, out_dir: Path, params: dict[str, Any], api
         job = response.json()
         resumed = response.headers.get("Idempotent-Replayed") == "true"
         stream.write(f"job {job['id']} ({len(items)} items){', resumed' if resumed else ''}\n")
+        downloads = Downloads(out_dir, job["id"])
         while True:
             progress(job, stream)
             for item in job["items"]:
-                _download(http, item, out_dir)
+                _download(http, item, downloads)
             if job["status"] in DONE:
                 break
             time.sleep(poll)
@@ -130,19 +133,58 @@ def _submit(http: httpx.Client, params: dict[str, Any], files: list[Any], key: s
     raise AssertionError("unreachable")
 
 
-def _download(http: httpx.Client, item: dict[str, Any], out_dir: Path) -> None:
-    if item["status"] != "succeeded" or not item["result"]:
+class Downloads:
+    """Which results the out folder holds, and of which job: a record beside them (RECORD), so a second run skips
+    exactly the files this job wrote and that are still as written. Any other file there, a result of other
+    options or seed, or one edited since, is no reason to skip: the item is downloaded over it."""
+
+    def __init__(self, out_dir: Path, job_id: str) -> None:
+        self.out_dir, self.path = out_dir, out_dir / RECORD
+        try:
+            record = json.loads(self.path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            record = {}
+        same = isinstance(record, dict) and record.get("job") == job_id and isinstance(record.get("files"), dict)
+        self.files: dict[str, dict[str, str]] = record["files"] if same else {}
+        self.job_id = job_id
+        self.checked: set[str] = set()  # verified or written by this run: not hashed again at each poll
+
+    def wanted(self, name: str) -> bool:
+        if name in self.checked:
+            return False
+        entry = self.files.get(name)
+        path = self.out_dir / entry["file"] if isinstance(entry, dict) and "file" in entry else None
+        if path is not None and path.is_file() and _sha256(path.read_bytes()) == entry.get("sha256"):
+            self.checked.add(name)
+            return False
+        return True
+
+    def save(self, name: str, filename: str, data: bytes) -> None:
+        target = self.out_dir / Path(filename).name
+        partial = target.with_name(f".{target.name}.partial")
+        partial.write_bytes(data)
+        os.replace(partial, target)
+        self.files[name] = {"file": target.name, "sha256": _sha256(data)}
+        self.checked.add(name)
+        record = self.path.with_name(f"{RECORD}.partial")
+        record.write_text(json.dumps({"job": self.job_id, "files": self.files}, indent=1), encoding="utf-8")
+        os.replace(record, self.path)
+
+
+RECORD = ".gesture-batch"  # no .json suffix: a glob for the results (*.json) does not take it
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _download(http: httpx.Client, item: dict[str, Any], downloads: Downloads) -> None:
+    if item["status"] != "succeeded" or not item["result"] or not downloads.wanted(item["name"]):
         return
-    name = item["name"]
-    existing = [p for p in out_dir.glob(f"{glob.escape(name)}.*") if p.stem == name]  # names may hold [ ]
-    if existing:
-        return  # downloaded by an earlier run
     response = http.get(item["result"])
     response.raise_for_status()
-    target = out_dir / Path(_attachment_name(response.headers.get("Content-Disposition", "")) or name).name
-    partial = target.with_name(f".{target.name}.partial")
-    partial.write_bytes(response.content)
-    os.replace(partial, target)
+    downloads.save(item["name"], _attachment_name(response.headers.get("Content-Disposition", "")) or item["name"],
+                   response.content)
 
 
 def _attachment_name(disposition: str) -> str | None:
@@ -180,6 +222,9 @@ def main(argv: list[str]) -> int:
     params: dict[str, Any] = {"format": args.format, "seed": args.seed, "fps": args.fps}
     params |= {"positions": "true"} if args.positions else {}
     params |= {k: v for k, v in (("model", args.model), ("robot", args.robot), ("rotation", args.rotation)) if v}
+    if (problem := url_problem(args.url)) is not None:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     try:
         return run_batch(args.url, args.folder, args.out, params, api_key=args.api_key)
     except BatchError as exc:
@@ -188,3 +233,9 @@ def main(argv: list[str]) -> int:
     except httpx.HTTPError as exc:
         print(f"\nerror: cannot reach {args.url}: {exc}; run the same command again to resume", file=sys.stderr)
         return 2
+    except OSError as exc:  # the out folder cannot be written (permissions, a full disk)
+        print(f"\nerror: {exc.filename or args.out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("\ninterrupted: run the same command again to resume (the job goes on in the service)", file=sys.stderr)
+        return INTERRUPTED

@@ -124,13 +124,21 @@ class GestureClient:
                model: str | None = None, fps: int = 20, rotation: str = "euler",
                positions: bool = False, robot: str | None = None) -> Iterator[dict[str, Any]]:
         """Yield the header, each frame as the server generates it, then the end object (NDJSON)."""
+        for line in self.stream_lines(audio, transcript, seed=seed, model=model, fps=fps, rotation=rotation,
+                                      positions=positions, robot=robot):
+            yield json.loads(line)
+
+    def stream_lines(self, audio: Path | bytes, transcript: Path | str | bytes | None = None, *,
+                     seed: int | None = None, model: str | None = None, fps: int = 20, rotation: str = "euler",
+                     positions: bool = False, robot: str | None = None) -> Iterator[str]:
+        """:meth:`stream`'s objects as the server wrote them, a JSON text a line (to store byte for byte)."""
         params = self._params("jsonl", seed, model, fps, rotation, positions, robot)
         with self._http.stream("POST", "/v1/gestures", files=self._files(audio, transcript),
                                params=params) as response:
             self._raise_for(response)
             for line in response.iter_lines():
                 if line:
-                    yield json.loads(line)
+                    yield line
 
     def models(self) -> dict[str, Any]:
         response = self._http.get("/v1/models")
@@ -182,8 +190,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--naoqi and --ros are written from the whole motion: use --format json")
     options = {"seed": args.seed, "model": args.model, "fps": args.fps, "rotation": args.rotation,
                "positions": args.positions, "robot": args.robot}
-    if (missing := missing_input(args.audio, args.transcript)) is not None:
-        print(f"error: {missing}", file=sys.stderr)
+    if (problem := url_problem(args.url) or missing_input(args.audio, args.transcript) or unwritable(args.output)):
+        print(f"error: {problem}", file=sys.stderr)
         return 2
     # Written beside the output and renamed over it once all is in: a failed request leaves a file as it was.
     partial = args.output.with_name(f".{args.output.name}.partial") if args.output else None
@@ -199,10 +207,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with GestureClient(args.url, api_key=args.api_key) as client:
             if fmt == "jsonl":
-                for event in client.stream(args.audio, args.transcript, **options):
-                    out.write(json.dumps(event) + "\n")
+                header: dict[str, Any] = {}
+                for line in client.stream_lines(args.audio, args.transcript, **options):
+                    out.write(line + "\n")  # the server's bytes
                     out.flush()
+                    header = header or json.loads(line)
                 done = True
+                print(f"seed {header.get('seed')}, model {header.get('model', {}).get('name')}", file=sys.stderr)
                 return 0
             response = client.gestures(args.audio, args.transcript, format=fmt, **options)
             if out is not None:
@@ -228,6 +239,9 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:  # a file that could not be read or written (permissions, a full disk)
         print(f"error: {exc.filename or 'a file'}: {exc.strerror or exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("interrupted: nothing was written", file=sys.stderr)
+        return INTERRUPTED
     finally:
         if partial is not None and args.output and out is not None:
             out.close()
@@ -238,6 +252,25 @@ def main(argv: list[str] | None = None) -> int:
 
 
 KEY_HINT = " (pass the key with --api-key KEY or in $GESTURE_API_KEY)"
+INTERRUPTED = 130  # what a shell reports for a command stopped by Ctrl-C
+
+
+def unwritable(output: Path | None) -> str | None:
+    """Why ``output`` cannot be written, said before any request, else None."""
+    if output is None:
+        return None
+    if output.is_dir():
+        return f"cannot write {output}: it is a folder; give a file name"
+    if not output.parent.is_dir():
+        return f"cannot write {output}: the folder {output.parent} does not exist"
+    return None
+
+
+def url_problem(url: str) -> str | None:
+    """Why ``url`` is no base URL of the service ("127.0.0.1:8000" lacks its scheme), else None."""
+    if not url.startswith(("http://", "https://")):
+        return f"the URL {url!r} needs its scheme: http://{url.split('://')[-1]} or https://…"
+    return None
 
 
 def missing_input(audio: Path, transcript: Path | None) -> str | None:

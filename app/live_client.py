@@ -2,14 +2,15 @@
 
 It plays the part of a TTS or a microphone: the audio goes out in chunks (100 ms by default) at the pace
 it would be spoken, each word 0.3 s after it ends (as an ASR would emit it), and every frame that comes
-back is timed against the moment of speech it belongs to. Prints the latency it measured; ``-o`` keeps
-the frames as JSON lines. From Python: :func:`stream_live`.
+back is timed against the moment of speech it belongs to. Prints the seed and the latency it measured;
+``-o`` keeps the session as JSON lines (header, frames, end). From Python: :func:`stream_live`.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import threading
@@ -20,10 +21,12 @@ from typing import Any
 from urllib.parse import urlencode
 
 import soundfile as sf
-from websockets.exceptions import ConnectionClosed
+from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidStatus, InvalidURI
 from websockets.sync.client import connect
 
-from app.client import API_KEY_HELP, default_api_key, default_url, missing_input
+from app.client import (
+    API_KEY_HELP, INTERRUPTED, KEY_HINT, default_api_key, default_url, missing_input, unwritable, url_problem,
+)
 from app.errors import GestureError
 
 
@@ -154,7 +157,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--words-first", action="store_true",
                         help="send every word before the audio, as a TTS that knows its text would")
     parser.add_argument("--fast", action="store_true", help="send as fast as possible (no latency figures)")
-    parser.add_argument("-o", "--output", type=Path, help="write the frames as JSON lines")
+    parser.add_argument("-o", "--output", type=Path,
+                        help="write the session as JSON lines: header, frames, end (when it ends well)")
     parser.add_argument("--seed", type=int)
     parser.add_argument("--model")
     parser.add_argument("--fps", type=int, choices=[20, 30, 60])
@@ -162,8 +166,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--positions", action="store_true", help="joint positions (cm) in each frame too")
     parser.add_argument("--robot", choices=["nao", "pepper"], help="the robot's joint angles instead of the skeleton")
     args = parser.parse_args(argv)
-    if (missing := missing_input(args.audio, args.transcript)) is not None:
-        print(f"error: {missing}", file=sys.stderr)
+    if (problem := url_problem(args.url) or missing_input(args.audio, args.transcript) or unwritable(args.output)):
+        print(f"error: {problem}", file=sys.stderr)
         return 2
     try:
         result = stream_live(args.url, args.audio, args.transcript, api_key=args.api_key,
@@ -171,9 +175,18 @@ def main(argv: list[str]) -> int:
                              words_first=args.words_first,
                              seed=args.seed, model=args.model, fps=args.fps, rotation=args.rotation,
                              positions=args.positions or None, robot=args.robot)
-    except (OSError, ConnectionClosed) as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    except InvalidStatus as exc:  # refused before the session: a wrong path, a proxy, a key
+        status = exc.response.status_code
+        hint = ("; give the service's base URL, like http://127.0.0.1:8000" if status in (403, 404) else
+                KEY_HINT if status == 401 else "")
+        print(f"error: the service refused the WebSocket at {args.url} (HTTP {status}){hint}", file=sys.stderr)
+        return 1
+    except (OSError, ConnectionClosed, InvalidURI, InvalidHandshake) as exc:
+        print(f"error: cannot reach {args.url}: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("interrupted: nothing was written", file=sys.stderr)
+        return INTERRUPTED
     except sf.SoundFileError as exc:  # read here, before sending: the service reads more WAV layouts
         print(f"error: cannot read {args.audio} as audio ({exc}); convert it, e.g. `ffmpeg -i {args.audio} "
               "-c:a pcm_s16le out.wav`", file=sys.stderr)
@@ -181,8 +194,11 @@ def main(argv: list[str]) -> int:
     except GestureError as exc:  # the transcript, read here to send its words as they are spoken
         print(f"error: {args.transcript}: {exc.detail}", file=sys.stderr)
         return 2
-    if args.output:
-        args.output.write_text("".join(json.dumps(f) + "\n" for f in result.frames), encoding="utf-8")
+    if args.output and result.last.get("type") == "end":  # a failed session leaves an existing file as it was
+        lines = [result.header, *result.frames, result.last]
+        partial = args.output.with_name(f".{args.output.name}.partial")
+        partial.write_text("".join(json.dumps(m) + "\n" for m in lines), encoding="utf-8")
+        os.replace(partial, args.output)
     if result.last.get("type") == "error":
         print(f"error: {result.last.get('status')} {result.last.get('detail')}", file=sys.stderr)
         return 1
@@ -190,8 +206,12 @@ def main(argv: list[str]) -> int:
         print(f"error: the session ended after {len(result.frames)} frames without its end message (close code "
               f"{result.close_code})", file=sys.stderr)
         return 1
-    print(result.summary(), file=sys.stderr)
+    print(f"seed {result.header.get('seed')}, model {result.header.get('model', {}).get('name')}; {result.summary()}",
+          file=sys.stderr)
     return 0
 
 
 __all__ = ["LiveResult", "stream_live"]
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

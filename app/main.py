@@ -121,6 +121,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(metrics.router)
     app.include_router(transcripts.router)
     app.include_router(viewer.router)
+    app.add_api_websocket_route("/{path:path}", problems.websocket_not_found)  # last: after every real route
     app.mount("/static", StaticFilesOrHead(directory=viewer.STATIC), name="static")
 
     # Last added = outermost: request context wraps the head's checks (Host, framing) wraps the allowed hosts

@@ -13,7 +13,7 @@ import logging
 from collections.abc import Iterator
 from typing import Any
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI, Request, WebSocket
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
@@ -170,6 +170,18 @@ def _allowed_methods(request: Request, path: str | None = None) -> list[str]:
     if "GET" in methods:
         methods.add("HEAD")  # HeadAsGetMiddleware answers HEAD wherever GET is served
     return sorted(methods)
+
+
+async def websocket_not_found(websocket: WebSocket) -> None:
+    """A WebSocket opened at a path that has none: 404 with a problem (as uvicorn can send before the handshake),
+    not Starlette's bare 403, which reads as a refused key."""
+    path = websocket.url.path
+    response = problem_response(websocket, 404, "not-found", "Not found",  # type: ignore[arg-type]
+                                f"There is no WebSocket at {path[:200]}; live input is at /v1/live.")
+    if "websocket.http.response" in websocket.scope.get("extensions", {}):
+        await websocket.send_denial_response(response)
+    else:
+        await websocket.close(code=1008, reason="no WebSocket at this path; live input is at /v1/live")
 
 
 def install(app: FastAPI) -> None:

@@ -15,6 +15,11 @@ from app.batch_client import BatchError, collect, run_batch
 from tests.api.conftest import REPO, Server, speech_wav, words_tsv
 
 
+def results(out: Path) -> list[str]:
+    """The result files, without the folder's record of which job wrote them (a hidden file)."""
+    return sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
+
+
 @pytest.fixture
 def genea_folder(tmp_path: Path) -> Path:
     """GENEA 2022 layout: wav/ and tsv/ with the same stems; one recording has no transcript."""
@@ -46,7 +51,7 @@ def test_batch_downloads_every_result_and_resumes(server: Server, http: httpx.Cl
     out = tmp_path / "motion"
     log = io.StringIO()
     assert run_batch(server.url, genea_folder, out, {"format": "bvh", "seed": 4}, poll=0.05, stream=log) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["rec_0.bvh", "rec_1.bvh", "rec_2.bvh"]
+    assert results(out) == ["rec_0.bvh", "rec_1.bvh", "rec_2.bvh"]
     sync = http.post("/v1/gestures", params={"seed": 4}, files={
         "audio": ("x.wav", speech_wav(1.0, seed=0), "audio/wav"), "transcript": ("x.tsv", words_tsv(3, 1.0))})
     assert (out / "rec_0.bvh").read_bytes() == sync.content
@@ -59,6 +64,29 @@ def test_batch_downloads_every_result_and_resumes(server: Server, http: httpx.Cl
     assert "resumed" in again.getvalue()
     assert http.get("/v1/jobs").json()["total"] == jobs_before  # nothing resubmitted
     assert (out / "rec_1.bvh").is_file()
+
+
+def test_batch_replaces_what_another_run_or_an_edit_left_and_keeps_what_this_job_wrote(
+        server: Server, genea_folder: Path, tmp_path: Path) -> None:
+    out = tmp_path / "motion"
+    assert run_batch(server.url, genea_folder, out, {"format": "bvh", "seed": 3}, poll=0.05, stream=io.StringIO()) == 0
+    seed_3 = (out / "rec_0.bvh").read_bytes()
+    assert run_batch(server.url, genea_folder, out, {"format": "bvh", "seed": 4, "fps": 60}, poll=0.05,
+                     stream=io.StringIO()) == 0
+    assert (out / "rec_0.bvh").read_bytes() != seed_3 and b"Frame Time: 0.01666" in (out / "rec_0.bvh").read_bytes()
+    (out / "rec_1.bvh").write_text("junk")  # edited since: not the job's file any more
+    kept = (out / "rec_2.bvh").stat().st_mtime_ns
+    assert run_batch(server.url, genea_folder, out, {"format": "bvh", "seed": 4, "fps": 60}, poll=0.05,
+                     stream=io.StringIO()) == 0
+    assert (out / "rec_1.bvh").read_text().startswith("HIERARCHY") and (out / "rec_2.bvh").stat().st_mtime_ns == kept
+    json_too = io.StringIO()  # another format beside the BVHs: written, not skipped for the stems already there
+    assert run_batch(server.url, genea_folder, out, {"format": "json", "seed": 4}, poll=0.05, stream=json_too) == 0
+    assert sorted(p.suffix for p in out.glob("rec_0.*")) == [".bvh", ".json"]
+    beside = genea_folder / "wav"  # the results written into the input folder, beside the WAVs of their names
+    assert run_batch(server.url, genea_folder, beside, {"format": "bvh", "seed": 4}, poll=0.05, stream=io.StringIO()) == 0
+    assert (beside / "rec_0.bvh").is_file() and (beside / "rec_0.wav").is_file()
+    with pytest.raises(BatchError, match="is a file; give a folder"):
+        run_batch(server.url, genea_folder, out / "rec_0.bvh", {"format": "bvh"}, stream=io.StringIO())
 
 
 def test_batch_command_line(server: Server, genea_folder: Path, tmp_path: Path) -> None:
@@ -89,7 +117,7 @@ def test_batch_keeps_names_in_any_script_and_with_brackets(server: Server, tmp_p
         (folder / f"{stem}.wav").write_bytes(speech_wav(1.0, seed=n))
     log = io.StringIO()
     assert run_batch(server.url, folder, out, {"format": "bvh", "seed": 1}, poll=0.05, stream=log) == 0, log.getvalue()
-    assert sorted(p.name for p in out.iterdir()) == sorted(["a[1].bvh", "école.bvh", "会議 (2).bvh"])
+    assert results(out) == sorted(["a[1].bvh", "école.bvh", "会議 (2).bvh"])
     before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
     assert run_batch(server.url, folder, out, {"format": "bvh", "seed": 1}, poll=0.05, stream=io.StringIO()) == 0
     assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before  # nothing downloaded again

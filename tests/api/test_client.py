@@ -76,8 +76,48 @@ def test_clients_say_what_is_wrong_with_local_files(server: Server, wav_2s: byte
         (live_main, [str(tmp_path / "nope.wav")], "cannot read the audio file"),
         (live_main, [str(wav), "--transcript", str(tmp_path / "bad.json")], "text without times"),
         (live_main, [str(tmp_path / "bad.json")], "as audio"),
+        (main, [str(wav), "-o", str(tmp_path)], "it is a folder; give a file name"),
+        (live_main, [str(wav), "-o", str(tmp_path)], "it is a folder; give a file name"),
+        (live_main, [str(wav), "-o", str(tmp_path / "no" / "a.jsonl")], "the folder"),
     ):
         assert run([*argv, "--url", server.url]) == 2, argv
         err = capsys.readouterr().err
         assert err.startswith("error: ") and said in err and "Traceback" not in err, err
     assert not (tmp_path / "no").exists()
+
+
+def test_clients_refuse_a_url_without_its_scheme_and_say_so(wav_2s: bytes, tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    from app.batch_client import main as batch_main
+    from app.live_client import main as live_main
+
+    wav = tmp_path / "a.wav"
+    wav.write_bytes(wav_2s)
+    for run, argv in ((main, [str(wav)]), (live_main, [str(wav)]), (batch_main, [str(tmp_path), "--out", str(tmp_path / "o")])):
+        assert run([*argv, "--url", "127.0.0.1:8000"]) == 2
+        assert capsys.readouterr().err == "error: the URL '127.0.0.1:8000' needs its scheme: http://127.0.0.1:8000 or https://…\n"
+
+
+def test_live_client_keeps_the_whole_session_and_a_file_a_failure_would_spoil(
+        server: Server, wav_2s: bytes, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+    import subprocess
+
+    from app.live_client import main as live_main
+    from tests.api.conftest import REPO
+
+    wav, out = tmp_path / "a.wav", tmp_path / "s.jsonl"
+    wav.write_bytes(wav_2s)
+    assert live_main([str(wav), "--fast", "--seed", "9", "-o", str(out), "--url", server.url]) == 0
+    lines = [json.loads(line) for line in out.read_text().splitlines()]
+    assert lines[0]["type"] == "header" and lines[0]["seed"] == 9 and lines[-1]["type"] == "end"
+    assert [m["type"] for m in lines[1:-1]] == ["frame"] * 40
+    assert capsys.readouterr().err.startswith("seed 9, model tiny; 40 frames")
+    kept = out.read_bytes()
+    assert live_main([str(wav), "--fast", "--model", "nope", "-o", str(out), "--url", server.url]) == 1
+    assert out.read_bytes() == kept  # a failed session leaves the file as it was
+    assert "error: 404" in capsys.readouterr().err
+    assert live_main([str(wav), "--url", server.url + "/elsewhere"]) == 1
+    assert "refused the WebSocket" in capsys.readouterr().err
+    helped = subprocess.run([sys.executable, "-m", "app.live_client", "--help"], cwd=REPO, capture_output=True, text=True)
+    assert helped.returncode == 0 and "--words-first" in helped.stdout

@@ -423,10 +423,12 @@ def test_live_command_line_client_writes_the_frames(demo_server: Server, speech:
     code = main(["live", str(wav), "--transcript", str(words), "--url", demo_server.url, "--fast", "--words-first",
                  "--seed", "2", "-o", str(out)])
     assert code == 0 and "120 frames" in capsys.readouterr().err
-    assert [json.loads(line)["index"] for line in out.read_text().splitlines()] == list(range(120))
+    session = [json.loads(line) for line in out.read_text().splitlines()]  # header, frames, end
+    assert session[0]["type"] == "header" and session[-1]["type"] == "end" and session[-1]["frame_count"] == 120
+    assert [m["index"] for m in session[1:-1]] == list(range(120))
     assert main(["live", str(wav), "--url", demo_server.url, "--fast", "--model", "nope"]) == 1  # error said
     assert main(["live", str(wav), "--url", demo_server.url, "--fast", "--positions", "-o", str(out)]) == 0
-    assert "positions" in json.loads(out.read_text().splitlines()[0])
+    assert "positions" in json.loads(out.read_text().splitlines()[1])
 
 
 def test_connections_that_never_start_take_no_place(make_client) -> None:  # noqa: ANN001
@@ -488,3 +490,17 @@ def test_a_session_with_less_than_one_frame_of_audio_is_refused_as_an_upload_is(
         ws.send_text(json.dumps({"type": "end"}))
         messages = [json.loads(ws.receive_text()) for _ in range(2)]
     assert messages[-1] == {"type": "end", "frame_count": 1, "words": 0}
+
+
+def test_a_websocket_at_a_path_without_one_is_a_404_problem(make_client) -> None:  # noqa: ANN001
+    from starlette.testclient import WebSocketDenialResponse
+
+    client: TestClient = make_client()
+    with pytest.raises(WebSocketDenialResponse) as denied:
+        with client.websocket_connect("/v1/lives"):
+            pass
+    assert denied.value.status_code == 404 and denied.value.headers["content-type"] == "application/problem+json"
+    assert denied.value.json()["detail"] == "There is no WebSocket at /v1/lives; live input is at /v1/live."
+    with client.websocket_connect("/v1/live") as ws:  # the real one is still found first
+        ws.send_text(json.dumps(START))
+        assert json.loads(ws.receive_text())["type"] == "header"

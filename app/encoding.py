@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -21,6 +22,7 @@ from app.motion.kinematics import FeatureKinematics
 from app.motion.resample import resample_count, slerp_quaternions
 from app.motion.robots import ROBOTS, RobotRetargeter
 from app.motion.rotations import continuous_expmap, expmap_to_euler, expmap_to_quaternion, quaternion_to_expmap
+from app.speech.audio import frame_count
 
 DECIMALS = 6  # 1e-6 rad / deg / cm: far below what a renderer shows, and halves the JSON size
 
@@ -67,12 +69,22 @@ def sse_event(obj: dict[str, Any]) -> bytes:
     return f"event: {obj['type']}\n{event_id}data: {event_json(obj)}\n\n".encode()
 
 
-def bvh_text(model: GestureModel, features: np.ndarray, fps: int) -> str:
-    """The bundle's full skeleton with the generated joints; frame time exactly 1/fps.
+def output_count(model_frames: int, model_fps: int, fps: int, duration: float) -> int:
+    """Output frames of an utterance at ``fps``: one every 1/fps s to the end of its audio (frame_count), as the
+    model's own frames run. Resampling alone stops at the last model frame, up to 1/model_fps before the end
+    (2 frames at 60 FPS); the frames after it hold its pose (never fewer than resampling gives)."""
+    return max(resample_count(model_frames, model_fps, fps), frame_count(duration, fps))
+
+
+def bvh_text(model: GestureModel, features: np.ndarray, fps: int, duration: float) -> str:
+    """The bundle's full skeleton with the generated joints; frame time exactly 1/fps, frames to the audio's end.
 
     features: (frames, 45) expmap radians at the model's rate.
     """
     motion = features_to_motion(features, model.template, joints=model.joints, fps=model.fps, out_fps=fps)
+    held = output_count(len(features), model.fps, fps, duration) - motion.n_frames
+    if held > 0 and motion.n_frames:
+        motion = replace(motion, values=np.concatenate([motion.values, np.repeat(motion.values[-1:], held, axis=0)]))
     return write_bvh(motion)
 
 
@@ -94,13 +106,13 @@ class FrameEncoder:
     in a few array operations, so pushing blocks costs little more per frame than the whole-body path.
     """
 
-    def __init__(self, model: GestureModel, source_frames: int, options: Any) -> None:
+    def __init__(self, model: GestureModel, source_frames: int, options: Any, duration: float | None = None) -> None:
         self.model = model
         self.fps: int = int(options.fps)
         self.rotation: str = options.rotation
         self.positions: bool = bool(options.positions)
         self.source_frames = source_frames
-        self.total = resample_count(source_frames, model.fps, self.fps)
+        self.total = self._count(source_frames, duration)
         skeleton = model.template.skeleton
         self._kinematics = FeatureKinematics(model.template, model.joints) if self.positions else None
         robot = getattr(options, "robot", None)
@@ -122,18 +134,27 @@ class FrameEncoder:
             return []
         return self._emit(self._complete(block))
 
-    def set_source_frames(self, source_frames: int) -> None:
-        """The model frames of the whole utterance, once known (a live session at its end)."""
+    def set_source_frames(self, source_frames: int, duration: float | None = None) -> None:
+        """The model frames of the whole utterance and its audio's length, once known (a live session at its end)."""
         self.source_frames = source_frames
-        self.total = resample_count(source_frames, self.model.fps, self.fps)
+        self.total = self._count(source_frames, duration)
+
+    def _count(self, source_frames: int, duration: float | None) -> int:
+        if duration is None:  # not known yet (live) or not asked: the frames resampling gives
+            return resample_count(source_frames, self.model.fps, self.fps)
+        return output_count(source_frames, self.model.fps, self.fps, duration)
 
     def finish(self) -> list[dict[str, Any]]:
-        """Nothing is normally left (no output frame lies after the last model frame); kept for safety."""
-        return []
+        """The output frames after the last model frame, up to the end of the audio: its pose, held."""
+        held = self.total - self._next
+        if held <= 0 or self._last_expmap is None:
+            return []
+        self._resampled += held
+        return self._emit(np.repeat(self._last_expmap[None], held, axis=0))
 
     def encode_all(self, features: np.ndarray) -> list[dict[str, Any]]:
         """Every output frame of a whole (frames, pose_dim) rollout: exactly the frames a stream sends."""
-        return self.push(features)
+        return self.push(features) + self.finish()
 
     def _complete(self, block: np.ndarray) -> np.ndarray:
         """Output expmaps (n, joints, 3) that the frames received so far determine, in order.
@@ -153,6 +174,7 @@ class FrameEncoder:
             return np.empty((0,) + block.shape[1:])
         a, rest = np.divmod(j * src, dst)
         if src == dst:
+            self._last_expmap = source[a[-1] - base]
             return source[a - base]
         w = rest / dst
         b = a + (rest > 0)

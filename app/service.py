@@ -16,12 +16,11 @@ from typing import Any, Literal
 
 import numpy as np
 
-from app.encoding import FrameEncoder, bvh_text, dumps, ndjson_line, output_fields, sse_event
+from app.encoding import FrameEncoder, bvh_text, dumps, ndjson_line, output_count, output_fields, sse_event
 from app.errors import Cancelled, GestureError, InvalidOptions
 from app.inference.generator import GestureModel
 from app.inference.store import ModelStore
 from app.pool import InferencePool, Ticket
-from app.motion.resample import resample_count
 from app.speech.audio import decode_wav
 from app.speech.transcripts import Transcript, parse_transcript
 
@@ -93,7 +92,7 @@ class Prepared:
 
     @property
     def out_frames(self) -> int:
-        return resample_count(self.speech.frames, self.model.fps, self.options.fps)
+        return output_count(self.speech.frames, self.model.fps, self.options.fps, self.speech.duration)
 
     def headers(self) -> dict[str, str]:
         """Response headers that report what the service chose (seed, model, transcript)."""
@@ -185,7 +184,7 @@ class GestureService:
         block of the rollout completes them, then ``[end]``."""
         prepared = self.prepare(audio, transcript, options)
         yield {"type": "header", **prepared.describe(), "headers": prepared.headers()}
-        encoder = FrameEncoder(prepared.model, prepared.speech.frames, options)
+        encoder = FrameEncoder(prepared.model, prepared.speech.frames, options, prepared.speech.duration)
         sent = 0
         for block in self.frames(prepared, should_stop):
             objs = encoder.push(block)
@@ -222,10 +221,10 @@ class GestureService:
         features = np.concatenate(blocks) if blocks else np.empty((0, prepared.model.pose_dim))
         headers, described = prepared.headers(), prepared.describe()
         if options.format == "bvh":
-            body = bvh_text(prepared.model, features, options.fps).encode()
+            body = bvh_text(prepared.model, features, options.fps, prepared.speech.duration).encode()
             headers["Content-Disposition"] = 'attachment; filename="gestures.bvh"'
         else:
-            encoder = FrameEncoder(prepared.model, prepared.speech.frames, options)
+            encoder = FrameEncoder(prepared.model, prepared.speech.frames, options, prepared.speech.duration)
             encoded = encoder.encode_all(features)
             values = "angles" if options.robot else "rotations"
             doc = described | {"frames": [f[values] for f in encoded]}

@@ -249,8 +249,11 @@ class LiveSession:
                                        f"the model can use is one frame, {MIN_DURATION * 1000:g} ms. Send the audio "
                                        "before the end message.", reason="too-short")
                 poses = await run_in_threadpool(live.finish)
-                frames.set_source_frames(live.total_frames or 0)
+                frames.set_source_frames(live.total_frames or 0, live.seconds)
                 await self.send(frames, poses)
+                for obj in frames.finish():  # the last pose held to the end of the audio, as offline
+                    await self.send_text(event_json(obj))
+                    self.sent += 1
                 await self.send_text(event_json({"type": "end", "frame_count": self.sent, "words": len(live.words)}))
                 try:
                     await asyncio.wait_for(self.ws.close(1000), FAIL_TIMEOUT_SECONDS)

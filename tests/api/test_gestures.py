@@ -44,7 +44,12 @@ def test_gestures_bvh_resampled_frame_time(http: httpx.Client, wav_2s: bytes, fp
     assert response.status_code == 200, response.text
     motion = read_bvh(response.content)
     assert math.isclose(motion.frame_time, 1 / fps, rel_tol=1e-12)
-    assert motion.n_frames == int(response.headers["X-Gesture-Frames"]) == (40 - 1) * fps // 20 + 1
+    # A frame every 1/fps s to the end of the 2-s audio, as at 20 FPS: the frames after the last model frame
+    # (at 1.95 s) hold its pose, so the motion does not stop before the speech.
+    assert motion.n_frames == int(response.headers["X-Gesture-Frames"]) == 2 * fps
+    resampled = (40 - 1) * fps // 20 + 1
+    assert (motion.values[resampled - 1:] == motion.values[resampled - 1]).all()
+    assert not (motion.values[resampled - 2] == motion.values[resampled - 1]).all()
 
 
 def test_gestures_json_body_matches_design(http: httpx.Client, wav_2s: bytes) -> None:
@@ -137,7 +142,9 @@ def test_gestures_sse_names_events(http: httpx.Client, wav_2s: bytes) -> None:
     assert names[0] == "header" and names[-1] == "end" and set(names[1:-1]) == {"frame"}
     assert [int(e["id"]) for e in events[1:-1]] == [d["index"] for d in data[1:-1]]  # frames carry their id
     assert "id" not in events[0] and "id" not in events[-1]
-    assert [d["index"] for d in data[1:-1]] == list(range(118))  # (40 - 1) · 3 + 1: no frame after the last model frame
+    assert [d["index"] for d in data[1:-1]] == list(range(120))  # 2 s at 60 FPS: the last two hold the last pose
+    assert data[-2]["rotations"] == data[-3]["rotations"] == data[-4]["rotations"] != data[-5]["rotations"]
+    assert data[-1] == {"type": "end", "frame_count": 120}
     assert math.isclose(data[2]["time"], 1 / 60, abs_tol=1e-6)
     assert len(data[1]["positions"]) == JOINTS
 

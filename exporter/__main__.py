@@ -40,6 +40,14 @@ def main(argv: list[str] | None = None) -> int:
     except (ExporterError, GestureError) as exc:  # the one place errors become exit codes; bad input is no traceback
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a path that cannot be read or written: a file where a folder goes, permissions, space
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"error: {where}{exc.strerror or exc}; check the paths given (--out, the input folder) and that they "
+              "can be written", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:  # each command writes through temporary names: nothing half-written is left
+        print("interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -13,9 +13,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import random
 import re
+import shutil
 import sys
+import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -154,8 +157,34 @@ def stream_statistics(clips: dict[str, dict[str, np.ndarray]], stems: list[str])
 
 
 def build_dataset(root: Path, out: Path, encoder_dir: Path, seed: int = 0, progress: bool = True) -> dict:
-    """Build FEATURES from a GENEA-layout folder; returns the dataset.json document."""
+    """Build FEATURES from a GENEA-layout folder; returns the dataset.json document.
+
+    Written beside ``out`` and put in its place only when whole: a build that fails or is interrupted leaves an
+    earlier features folder as it was, never its dataset.json beside another corpus's clips.
+    """
+    out = Path(out)
+    if out.exists() and not (out.is_dir() and ((out / "dataset.json").is_file() or not any(out.iterdir()))):
+        raise ExporterError(f"--out {out} exists and is no features folder (it has no dataset.json); give a new "
+                            "folder, or an earlier features folder to rebuild")
     encoder = TextEncoder.load(encoder_dir)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    umask = os.umask(0)  # mkdtemp's folder is private (0700); a features folder is as any other the user makes
+    os.umask(umask)
+    staging.chmod(0o777 & ~umask)
+    try:
+        document = _build(root, staging, encoder, encoder_dir, seed, progress)
+        if out.exists():
+            shutil.rmtree(out)
+        staging.rename(out)
+    finally:
+        if staging.exists():
+            shutil.rmtree(staging, ignore_errors=True)
+    return document
+
+
+def _build(root: Path, out: Path, encoder: TextEncoder, encoder_dir: Path, seed: int, progress: bool) -> dict:
+    """build_dataset's work, into the folder ``out`` (a staging folder)."""
     files, skipped, notes = find_clips(root)
     (out / "clips").mkdir(parents=True, exist_ok=True)
     features: dict[str, dict[str, np.ndarray]] = {}

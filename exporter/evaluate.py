@@ -28,6 +28,7 @@ from app.motion.features import motion_features
 from app.motion.kinematics import feature_positions
 from app.speech.audio import decode_wav
 from app.speech.transcripts import parse_transcript
+from exporter.arguments import at_least_one, positive
 from exporter.dataset import audio_stream, find_clips
 from exporter.errors import ExporterError
 from exporter.metrics import acceleration, hands_apart, jerk, rmse, speed, summarise
@@ -177,8 +178,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("data", type=Path, help="features folder (its test split) or GENEA-layout folder")
     parser.add_argument("--model", type=Path, action="append", required=True,
                         help="bundle folder; repeat to compare several bundles (the first is the 'model' row)")
-    parser.add_argument("--samples", type=int, default=50, help="number of segments to evaluate (default 50)")
-    parser.add_argument("--segment-seconds", type=float, default=10.0, help="length of a segment (default 10 s)")
+    parser.add_argument("--samples", type=at_least_one, default=50, help="number of segments to evaluate (default 50)")
+    parser.add_argument("--segment-seconds", type=positive, default=10.0, help="length of a segment (default 10 s)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the segment choice and the noise")
     parser.add_argument("--fgd-epochs", type=int, default=30,
                         help="training epochs of FGD's motion autoencoder (0: no FGD)")

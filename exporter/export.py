@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shutil
 import sys
@@ -30,6 +31,8 @@ from torch import nn
 from app.errors import GestureError
 from app.inference.bundle import (
     BUNDLE_FILES,
+    MANIFEST,
+    MAX_SMOOTHING_SIGMA,
     OPTIONAL_FILES,
     POSE_DECODER,
     POSE_ROLLOUT,
@@ -346,6 +349,19 @@ def check_parity(generator: GestureGenerator, bundle: Path, frames: int = PARITY
 # -- command ----------------------------------------------------------------------------------------
 
 
+def check_replaceable(out: Path) -> None:
+    """--force replaces a bundle (a folder with a manifest) or an empty folder, never a model store, its shared
+    text encoders or any other folder, whose files it would delete."""
+    if not out.is_dir():
+        raise ExporterError(f"--out {out} is a file, not a bundle folder; choose another --out.")
+    if (out / MANIFEST).is_file() or not any(out.iterdir()):
+        return
+    what = ("a model store (it holds bundles)" if any((child / MANIFEST).is_file() for child in out.iterdir())
+            else "the store's shared text encoders" if out.name == "text-encoders" else "a folder that is no bundle")
+    raise ExporterError(f"--out {out} is {what}; --force replaces only a bundle: give the bundle's own folder, "
+                        f"such as {out / 'mybundle'}.")
+
+
 def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, version: str = "1.0.0", force: bool = False,
                   smoothing: float = 0.0, average: tuple[int, int] | None = None) -> float:
     """Export RUN to the bundle `out`; returns the parity figure. Raises ExporterError on any failure (nothing written).
@@ -356,6 +372,11 @@ def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, versi
     out = Path(out)
     if out.exists() and not force:
         raise ExporterError(f"{out} exists; pass --force to replace it or choose another --out.")
+    if out.exists():
+        check_replaceable(out)
+    if not math.isfinite(smoothing) or not 0 <= smoothing <= MAX_SMOOTHING_SIGMA:
+        raise ExporterError(f"--smoothing-sigma {smoothing:g} is not a σ in frames from 0 to {MAX_SMOOTHING_SIGMA:g}; "
+                            "0 sends the poses as the model makes them.")
     run = read_run(run_folder, average)
     generator = GestureGenerator(run.config)
     generator.load_state_dict(run.state_dict)

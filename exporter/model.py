@@ -97,6 +97,8 @@ class ModelConfig:
     def from_dict(cls, data: dict[str, Any]) -> ModelConfig:
         """From JSON; unknown keys are an error so a typo is not silently ignored."""
         check_known_keys(cls, data)
+        if "audio_kind" in data and data["audio_kind"] not in audio_dims():
+            raise ValueError(f"audio_kind {data['audio_kind']!r} unknown; choose one of {sorted(audio_dims())}")
         if "audio_kind" in data and "audio_dim" not in data:
             data = {**data, "audio_dim": audio_dims()[data["audio_kind"]]}
         return cls(**data)

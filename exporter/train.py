@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import os
 import shutil
 import time
@@ -100,11 +101,33 @@ class TrainConfig:
         if "betas" in data:
             data["betas"] = tuple(data["betas"])
         config = cls(**data)
-        if config.encoder not in ("shared", "naive"):
-            raise ValueError(f"encoder must be 'shared' or 'naive', not {config.encoder!r}")
-        if config.critic not in CRITICS:
-            raise ValueError(f"critic must be one of {', '.join(CRITICS)}, not {config.critic!r}")
+        config.check()
         return config
+
+    def check(self) -> None:
+        """ValueError naming the first setting that cannot train (a JSON config holds any value, of any type)."""
+        if self.encoder not in ("shared", "naive"):
+            raise ValueError(f"encoder must be 'shared' or 'naive', not {self.encoder!r}")
+        if self.critic not in CRITICS:
+            raise ValueError(f"critic must be one of {', '.join(CRITICS)}, not {self.critic!r}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"device must be auto, cpu or cuda, not {self.device!r}")
+        for name, low in (("epochs", 1), ("batch_size", 1), ("segment_hop", 1), ("critic_steps", 1),
+                          ("feedback_ramp_epochs", 0), ("keep_checkpoints", 0), ("seed", 0),
+                          ("segment_frames", GestureDiscriminator.min_frames())):
+            value = getattr(self, name)
+            if type(value) is not int or value < low:
+                raise ValueError(f"{name} must be a whole number of at least {low}, not {value!r}")
+        for name in ("max_batches", "val_max_clips"):
+            value = getattr(self, name)
+            if value is not None and (type(value) is not int or value < 1):
+                raise ValueError(f"{name} must be a whole number of at least 1, or null for all, not {value!r}")
+        for name in ("lr", "w_mse", "w_velocity", "w_wgan", "gp_weight", "feedback_start", "feedback_end"):
+            value = getattr(self, name)
+            if type(value) not in (int, float) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a number of at least 0, not {value!r}")
+        if self.lr <= 0 or not all(type(b) in (int, float) and 0 <= b < 1 for b in self.betas) or len(self.betas) != 2:
+            raise ValueError(f"lr must be above 0 and betas two numbers in [0, 1), not {self.lr!r} and {self.betas!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -135,6 +158,9 @@ def feedback_probability(config: TrainConfig, epoch: int) -> float:
 def pick_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ExporterError('the training settings ask for device "cuda", but this machine has no CUDA GPU that torch '
+                            'can use; set "device": "auto" (or "cpu")')
     return torch.device(name)
 
 
@@ -288,8 +314,18 @@ def train(
         saved = dict(state["train_config"])
         saved["model"] = ModelConfig.from_saved(saved["model"]).to_dict()  # runs from before the noise setting
         config = TrainConfig.from_dict(saved)
+    elif (checkpoints / "last.pt").is_file():  # starting over would mix this run's checkpoints with the old one's
+        raise ExporterError(f"{out} already holds a run ({checkpoints / 'last.pt'}); pass --resume to continue it, "
+                            "or give a new --out for a new run.")
     if epochs is not None:
+        if resume and epochs <= int(state["epoch"]):
+            raise ExporterError(f"--resume --epochs {epochs}: the run has trained {state['epoch']} epochs already; "
+                                f"give the total to reach, more than {state['epoch']}.")
         config = replace(config, epochs=epochs)
+    try:
+        config.check()
+    except ValueError as exc:
+        raise ExporterError(f"{'--epochs' if 'epochs must' in str(exc) else 'the training settings'}: {exc}") from exc
     dataset = read_dataset_json(features)
     config = replace(config, model=fit_model_config(config.model, dataset))
     device = pick_device(config.device)
@@ -376,6 +412,9 @@ def read_config(given: str) -> TrainConfig:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.resume and (args.config or args.seed is not None):  # the checkpoint's own settings continue
+        raise ExporterError("--resume continues the run with its own settings; --config and --seed cannot change "
+                            "them (start a new run with a new --out for that).")
     config = read_config(args.config) if args.config else TrainConfig()
     if args.seed is not None:
         config = replace(config, seed=args.seed)

@@ -24,6 +24,7 @@ import soundfile as sf
 
 from app.motion.bvh import write_bvh
 from exporter.synth.gestures import gesture_motion
+from exporter.arguments import positive
 from exporter.synth.sentences import SentenceVoice
 from exporter.synth.sentences import load as load_sentence_voice
 from exporter.synth.speech import (
@@ -104,9 +105,9 @@ def synth_corpus(
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("out", type=Path, help="folder to write Audio/, Motion/ and Transcripts/ into")
-    parser.add_argument("--minutes", type=float, default=10.0, help="total length of speech (default 10)")
+    parser.add_argument("--minutes", type=positive, default=10.0, help="total length of speech (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="random seed; the same seed writes the same bytes")
-    parser.add_argument("--clip-seconds", type=float, default=60.0, help="length of each clip (default 60)")
+    parser.add_argument("--clip-seconds", type=positive, default=60.0, help="length of each clip (default 60)")
     parser.add_argument("--speech", choices=ENGINES, default="auto",
                         help="voice: espeak-ng if installed (auto), espeak (required) or the builtin synthesiser")
 

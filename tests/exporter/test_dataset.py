@@ -200,3 +200,26 @@ def test_a_clip_in_metres_joins_a_corpus_in_centimetres_converted(tmp_path: Path
     assert "左つま先" in template.skeleton.names
     height = template.skeleton.channel_index(0, "Yposition")
     assert template.values[0, height] == pytest.approx(first.values[:, height].mean(), rel=0.1)  # not half of it
+
+
+def test_a_rebuild_that_fails_leaves_the_earlier_features_as_they_were(corpus: Path, features: Path,
+                                                                       tmp_path: Path) -> None:
+    """Clips were written in place: an interrupted rebuild left the old dataset.json beside the new corpus's clips."""
+    import shutil
+
+    earlier = tmp_path / "features"
+    shutil.copytree(features, earlier)
+    before = {p.relative_to(earlier): p.read_bytes() for p in earlier.rglob("*") if p.is_file()}
+    broken = tmp_path / "broken"
+    shutil.copytree(corpus, broken)
+    for path in (broken / "Motion").iterdir():  # no clip is usable: the build fails after reading them all
+        path.write_text(path.read_text().replace("Spine1", "Chest"))
+    with pytest.raises(ExporterError, match="no usable clips"):
+        build_dataset(broken, earlier, ENCODER, progress=False)
+    assert {p.relative_to(earlier): p.read_bytes() for p in earlier.rglob("*") if p.is_file()} == before
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".partial")]
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("keep")
+    with pytest.raises(ExporterError, match="exists and is no features folder"):
+        build_dataset(corpus, tmp_path / "mine", ENCODER, progress=False)
+    assert (tmp_path / "mine" / "notes.txt").read_text() == "keep"

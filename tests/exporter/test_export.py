@@ -13,6 +13,7 @@ import torch
 from app.inference import GestureModel
 from app.motion.joints import UPPER_BODY_JOINTS
 from exporter import export
+from exporter.errors import ExporterError
 from exporter.model import GestureGenerator, ModelConfig
 from exporter.train import TrainConfig, write_run_files
 from tests.fixtures.tiny_bundle import _skeleton_bvh, build_tiny_text_encoder
@@ -194,3 +195,21 @@ def test_export_can_average_the_weights_of_several_epochs(tmp_path: Path) -> Non
     assert export.epoch_range("18-22") == (18, 22) and export.epoch_range("7") == (7, 7)
     with pytest.raises(argparse.ArgumentTypeError):
         export.epoch_range("last")
+
+
+def test_export_force_replaces_only_a_bundle(exported: tuple[Path, GestureGenerator, float], tmp_path: Path) -> None:
+    """--force once deleted whatever --out named: a whole model store, or its shared text encoders."""
+    bundle, _, _ = exported
+    store = bundle.parent
+    run = bundle.parent.parent / "run"
+    for out, what in ((store, "is a model store"), (store / "text-encoders", "the store's shared text encoders")):
+        with pytest.raises(ExporterError, match=f"{what}.*--force replaces only a bundle"):
+            export.export_bundle(run, out, force=True)
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "todo.txt").write_text("mine")
+    with pytest.raises(ExporterError, match="is a folder that is no bundle"):
+        export.export_bundle(run, tmp_path / "notes", force=True)
+    assert (tmp_path / "notes" / "todo.txt").read_text() == "mine" and (store / "text-encoders").is_dir()
+    with pytest.raises(ExporterError, match="--smoothing-sigma -1 is not a σ in frames from 0 to 5"):
+        export.export_bundle(run, tmp_path / "new", smoothing=-1.0)
+    assert not (tmp_path / "new").exists()

@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from exporter import train as train_module
+from exporter.errors import ExporterError
 from exporter.model import ModelConfig
 from exporter.train import LOG_COLUMNS, TrainConfig, feedback_probability, load_checkpoint, train
 
@@ -194,3 +195,44 @@ def test_config_is_json_inline_or_a_file_and_a_bad_one_says_why(tmp_path: Path) 
                         ('{"critic": "best"}', "critic must be one of")):
         with pytest.raises(ExporterError, match=re.escape(said)):
             read_config(given)
+
+
+def test_a_second_run_into_a_run_folder_is_refused_and_resume_must_go_further(features: Path, tmp_path: Path) -> None:
+    """Starting over in place once overwrote last.pt and the log but kept the old epoch checkpoints, which an
+    averaged export then mixed with the new run's."""
+    run = tmp_path / "run"
+    train(features, run, tiny_config(epochs=1))
+    with pytest.raises(ExporterError, match=r"already holds a run .*pass --resume to continue it, or give a new --out"):
+        train(features, run, tiny_config(epochs=1))
+    with pytest.raises(ExporterError, match="the run has trained 1 epochs already; give the total to reach, more than 1"):
+        train(features, run, tiny_config(), resume=True, epochs=1)
+    assert len(read_log(run)) == 1
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"batch_size": 0}, "batch_size must be a whole number of at least 1, not 0"),
+    ({"segment_hop": 0}, "segment_hop must be a whole number of at least 1"),
+    ({"segment_frames": 16}, "segment_frames must be a whole number of at least 36"),
+    ({"lr": "fast"}, "lr must be a number of at least 0, not 'fast'"),
+    ({"max_batches": 0}, "max_batches must be a whole number of at least 1, or null for all"),
+    ({"device": "tpu"}, "device must be auto, cpu or cuda"),
+    ({"model": {"audio_kind": "wav2vec"}}, "audio_kind 'wav2vec' unknown"),
+])
+def test_training_settings_that_cannot_train_are_refused_by_name(change: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        TrainConfig.from_dict(change)
+
+
+def test_train_command_refuses_nothing_to_train_and_settings_resume_would_ignore(
+        features: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from exporter.__main__ import main
+
+    assert main(["train", str(features), "--out", str(tmp_path / "r"), "--epochs", "0"]) == 2
+    assert "--epochs: epochs must be a whole number of at least 1, not 0" in capsys.readouterr().err
+    assert main(["train", str(features), "--out", str(tmp_path / "r"), "--resume", "--seed", "3"]) == 2
+    assert "--config and --seed cannot change them" in capsys.readouterr().err
+    (tmp_path / "file").write_text("")
+    assert main(["train", str(features), "--out", str(tmp_path / "file" / "run"), "--config",
+                 json.dumps({"max_batches": 1, "epochs": 1})]) == 2
+    error = capsys.readouterr().err
+    assert error.startswith("error: ") and "Traceback" not in error and "check the paths given" in error

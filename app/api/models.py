@@ -38,7 +38,10 @@ async def get_model(name: str, store: StoreDep) -> ModelDetail:
                 **problem_responses(401, 404, 503)})
 async def get_model_skeleton(name: str, store: StoreDep) -> PlainTextResponse:
     """The skeleton the bundle's motion is written on (hierarchy, offsets, channel orders) as a one-frame BVH:
-    what a client needs to apply the rotations of format=json, jsonl, sse or a live session to bones."""
-    template = store.get(name).template  # 404 for an unknown bundle, 503 while it loads
-    one = Motion(skeleton=template.skeleton, frame_time=template.frame_time, values=template.values[:1])
+    what a client needs to apply the rotations of format=json, jsonl, sse or a live session to bones. Its frame
+    is the template's: the values every BVH of the bundle gives the channels the model does not drive (its
+    driven joints hold the training data's mean pose, not zeros); its frame time is the model's."""
+    model = store.get(name)  # 404 for an unknown bundle, 503 while it loads
+    template = model.template
+    one = Motion(skeleton=template.skeleton, frame_time=1.0 / model.fps, values=template.values[:1])
     return PlainTextResponse(write_bvh(one))

@@ -7,7 +7,7 @@ import json
 import httpx
 
 from app.motion.bvh import read_bvh
-from tests.api.conftest import REPO, words_tsv
+from tests.api.conftest import REPO, speech_wav, words_tsv
 from tests.api.test_errors import assert_problem
 
 
@@ -16,6 +16,15 @@ def test_a_bundles_skeleton_is_a_one_frame_bvh_with_its_joints(http: httpx.Clien
     assert response.status_code == 200 and response.headers["content-type"].startswith("text/plain")
     skeleton = read_bvh(response.text)
     assert skeleton.n_frames == 1 and {"Spine3", "LeftHand", "Head"} <= set(skeleton.skeleton.names)
+    assert skeleton.frame_time == 0.05  # the model's 20 FPS, not the template's own spacing
+    motion = read_bvh(http.post("/v1/gestures", params={"seed": 1}, files={"audio": ("a.wav", speech_wav(1.0))}).content)
+    assert motion.skeleton.names == skeleton.skeleton.names
+    driven = {motion.skeleton.channel_index(motion.skeleton.index(j), c)
+              for j in ("Spine", "Spine1", "Spine2", "Spine3", "Neck", "Neck1", "Head", "RightShoulder", "RightArm",
+                        "RightForeArm", "RightHand", "LeftShoulder", "LeftArm", "LeftForeArm", "LeftHand")
+              for c in motion.skeleton.joints[motion.skeleton.index(j)].channels if c.endswith("rotation")}
+    rest = [c for c in range(motion.values.shape[1]) if c not in driven]
+    assert (motion.values[:, rest] == skeleton.values[0, rest]).all()  # the channels the model leaves as the frame
     assert_problem(http.get("/v1/models/nope/skeleton.bvh"), 404, "model-not-found")
 
 

@@ -34,7 +34,7 @@ from app.motion.joints import UPPER_BODY_JOINTS, driven_joints
 from app.speech.acoustic import all_audio_frames
 from app.speech.audio import FPS, decode_wav, frame_count
 from app.speech.text import TextEncoder, text_frames
-from app.speech.transcripts import parse_transcript
+from app.speech.transcripts import Word, parse_transcript
 from exporter.errors import ExporterError
 
 DEFAULT_TEXT_ENCODER = Path("model_store/text-encoders/all-minilm-l6-v2")
@@ -91,9 +91,21 @@ def find_clips(root: Path) -> tuple[list[ClipFiles], list[dict[str, str]], list[
     return clips, skipped, notes
 
 
+def training_words(path: Path, duration: float) -> tuple[tuple[Word, ...], str | None]:
+    """A take's words, checked as uploads are except against its audio's end: aligners put a last word at or
+    past the end of a recording (the GENEA 2020 transcripts have one at exactly 20.000 s), and such a word has no
+    frame to condition; it is left out with a note instead of the take being lost."""
+    transcript = parse_transcript(path.read_bytes())
+    inside = tuple(Word(w.word, w.start, min(w.end, duration)) for w in transcript.words if w.start < duration)
+    left_out = len(transcript.words) - len(inside)
+    return inside, (f"{left_out} word(s) at or after the end of its audio ({duration:.2f} s) were left out"
+                    if left_out else None)
+
+
 def clip_features(clip: ClipFiles, encoder: TextEncoder) -> tuple[dict[str, np.ndarray], Motion, float, str | None]:
     """All streams of one clip at 20 FPS, cut to a common length, its motion in centimetres, and a note when
-    the file was in another unit; raises ValueError when lengths disagree."""
+    the file was in another unit or words past the end of its audio were left out; raises ValueError when
+    lengths disagree."""
     audio = decode_wav(clip.audio)
     read = read_bvh(clip.motion)
     motion, unit = in_centimetres(read)
@@ -107,7 +119,9 @@ def clip_features(clip: ClipFiles, encoder: TextEncoder) -> tuple[dict[str, np.n
             f"({mismatch:.2f} s apart, more than {MAX_LENGTH_MISMATCH_S:.0f} s)"
         )
     n_audio = frame_count(audio.duration)
-    words = parse_transcript(clip.transcript.read_bytes(), duration=audio.duration).words if clip.transcript else ()
+    words, word_note = training_words(clip.transcript, audio.duration) if clip.transcript else ((), None)
+    if word_note is not None:
+        note = word_note if note is None else f"{note}; {word_note}"
     streams = {
         "text": text_frames(words, n_audio, encoder),
         **all_audio_frames(audio),  # mfcc, mel, prosody from one spectrum
@@ -217,6 +231,9 @@ def _build(root: Path, out: Path, encoder: TextEncoder, encoder_dir: Path, seed:
         if progress:
             print(f"[{i}/{len(files)}] {clip.stem}: {duration:.1f} s, {len(streams['motion'])} frames", file=sys.stderr)
     if not features:
+        if not skipped:
+            raise ExporterError(f"no clips in {root}: its Audio/ and Motion/ folders hold no .wav and .bvh files "
+                                "of the same name (Audio/take1.wav with Motion/take1.bvh)")
         raise ExporterError(f"no usable clips in {root}: {grouped_reasons(skipped)}")
     notes = [n for n in notes if n["stem"] in features]  # a skipped clip has its reason, not notes besides
     splits = split_by_duration(durations, seed)

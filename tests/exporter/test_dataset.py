@@ -223,3 +223,18 @@ def test_a_rebuild_that_fails_leaves_the_earlier_features_as_they_were(corpus: P
     with pytest.raises(ExporterError, match="exists and is no features folder"):
         build_dataset(corpus, tmp_path / "mine", ENCODER, progress=False)
     assert (tmp_path / "mine" / "notes.txt").read_text() == "keep"
+
+
+def test_a_word_at_the_end_of_a_takes_audio_is_left_out_not_the_take(tmp_path: Path) -> None:
+    """Aligners and the GENEA 2020 transcripts put a last word at exactly the recording's end."""
+    import json
+
+    from exporter.dataset import training_words
+
+    path = tmp_path / "take.json"
+    path.write_text(json.dumps([{"word": "so", "start": 0.2, "end": 0.5}, {"word": "then", "start": 1.5, "end": 2.3},
+                                {"word": "bye", "start": 2.3, "end": 2.5}]))
+    words, note = training_words(path, 2.0)
+    assert [(w.word, w.start, w.end) for w in words] == [("so", 0.2, 0.5), ("then", 1.5, 2.0)]
+    assert note == "1 word(s) at or after the end of its audio (2.00 s) were left out"
+    assert training_words(path, 3.0)[1] is None

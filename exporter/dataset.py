@@ -42,7 +42,7 @@ DEFAULT_TEXT_ENCODER = Path("model_store/text-encoders/all-minilm-l6-v2")
 SPLIT_FRACTIONS = {"train": 0.84, "validation": 0.074, "test": 0.086}
 MAX_LENGTH_MISMATCH_S = 1.0
 STREAMS = ("text", "mfcc", "mel", "prosody", "motion")
-TRANSCRIPT_SUFFIXES = (".json", ".tsv", ".TextGrid", ".textgrid", ".txt")
+TRANSCRIPT_SUFFIXES = (".json", ".tsv", ".textgrid", ".txt", ".srt", ".vtt", ".ctm", ".csv")  # compared in lower case
 
 
 @dataclass(frozen=True)
@@ -75,19 +75,29 @@ def find_clips(root: Path) -> tuple[list[ClipFiles], list[dict[str, str]], list[
     audio = {p.stem: p for p in _listed(root / audio_dir) if p.suffix.lower() == ".wav"}
     motion = {p.stem: p for p in _listed(root / motion_dir) if p.suffix.lower() == ".bvh"}
     texts: dict[str, Path] = {}
+    notes: list[dict[str, str]] = []
     if (root / text_dir).is_dir():
         for p in _listed(root / text_dir):
-            if p.suffix in TRANSCRIPT_SUFFIXES:
+            if p.suffix.lower() in TRANSCRIPT_SUFFIXES:  # take1.JSON as take1.json, as .WAV and .BVH are
+                if p.stem in texts:
+                    notes.append({"stem": p.stem, "note": f"two transcripts: {texts[p.stem].name} was read, "
+                                                          f"{p.name} was not"})
                 texts.setdefault(p.stem, p)
-    clips, skipped, notes = [], [], []
+    clips, skipped = [], []
     for stem in sorted(audio.keys() | motion.keys()):
         if stem not in audio or stem not in motion:
             missing = "audio" if stem not in audio else "motion"
-            skipped.append({"stem": stem, "reason": f"no {missing} file"})
+            other = (audio if missing == "audio" else motion).keys()  # where its file would be
+            twin = next((s for s in other if s != stem and s.casefold() == stem.casefold()), None)
+            hint = f" ({twin!r} differs only in case: names are matched exactly)" if twin else ""
+            skipped.append({"stem": stem, "reason": f"no {missing} file{hint}"})
             continue
         if stem not in texts:
             notes.append({"stem": stem, "note": "no transcript: its text features are the silence vector"})
         clips.append(ClipFiles(stem, audio[stem], motion[stem], texts.get(stem)))
+    for stem in sorted(texts.keys() - audio.keys() - motion.keys()):  # a transcript named for no take: a typo?
+        skipped.append({"stem": stem, "reason": f"only a transcript ({texts[stem].name}): no audio or motion file "
+                                                "of this name"})
     return clips, skipped, notes
 
 

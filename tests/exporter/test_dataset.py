@@ -238,3 +238,22 @@ def test_a_word_at_the_end_of_a_takes_audio_is_left_out_not_the_take(tmp_path: P
     assert [(w.word, w.start, w.end) for w in words] == [("so", 0.2, 0.5), ("then", 1.5, 2.0)]
     assert note == "1 word(s) at or after the end of its audio (2.00 s) were left out"
     assert training_words(path, 3.0)[1] is None
+
+
+def test_find_clips_says_what_it_did_not_pair(tmp_path: Path) -> None:
+    """A transcript's suffix in capitals, two transcripts of a take, a transcript of no take and names that
+    differ only in case: each said, none silently ignored."""
+    from exporter.dataset import find_clips
+
+    for folder, names in (("Audio", ["a.wav", "Take01.wav", "c.WAV"]), ("Motion", ["a.bvh", "take01.bvh", "c.BVH"]),
+                          ("Transcripts", ["a.JSON", "c.json", "c.tsv", "typo.json"])):
+        (tmp_path / folder).mkdir()
+        for name in names:
+            (tmp_path / folder / name).write_text("")
+    clips, skipped, notes = find_clips(tmp_path)
+    assert [(c.stem, c.transcript.name if c.transcript else None) for c in clips] == [("a", "a.JSON"), ("c", "c.json")]
+    assert {s["stem"]: s["reason"] for s in skipped} == {
+        "Take01": "no motion file ('take01' differs only in case: names are matched exactly)",
+        "take01": "no audio file ('Take01' differs only in case: names are matched exactly)",
+        "typo": "only a transcript (typo.json): no audio or motion file of this name"}
+    assert {"stem": "c", "note": "two transcripts: c.json was read, c.tsv was not"} in notes

@@ -15,6 +15,7 @@ import argparse
 import json
 import math
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -349,6 +350,9 @@ def check_parity(generator: GestureGenerator, bundle: Path, frames: int = PARITY
 # -- command ----------------------------------------------------------------------------------------
 
 
+_LABEL = re.compile(r"(?!\.)[\w.+-]{1,100}")
+
+
 def check_replaceable(out: Path) -> None:
     """--force replaces a bundle (a folder with a manifest) or an empty folder, never a model store, its shared
     text encoders or any other folder, whose files it would delete."""
@@ -374,6 +378,10 @@ def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, versi
         raise ExporterError(f"{out} exists; pass --force to replace it or choose another --out.")
     if out.exists():
         check_replaceable(out)
+    for what, value in (("--name", name if name is not None else out.name), ("--version", version)):
+        if not _LABEL.fullmatch(value):  # it comes back in headers and in GET /v1/models
+            raise ExporterError(f"{what} {value!r} is not a name the service can report: use 1 to 100 letters, "
+                                "digits and . _ + - (not starting with a dot), like mymodel or 1.2.0")
     if not math.isfinite(smoothing) or not 0 <= smoothing <= MAX_SMOOTHING_SIGMA:
         raise ExporterError(f"--smoothing-sigma {smoothing:g} is not a σ in frames from 0 to {MAX_SMOOTHING_SIGMA:g}; "
                             "0 sends the poses as the model makes them.")

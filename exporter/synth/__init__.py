@@ -25,6 +25,7 @@ import soundfile as sf
 from app.motion.bvh import write_bvh
 from exporter.synth.gestures import gesture_motion
 from exporter.arguments import positive
+from exporter.errors import ExporterError
 from exporter.synth.sentences import SentenceVoice
 from exporter.synth.sentences import load as load_sentence_voice
 from exporter.synth.speech import (
@@ -84,6 +85,10 @@ def synth_corpus(
     transcript share the stem). Each clip has its own random stream, derived from (seed, clip index)."""
     engine = resolve_engine(speech)
     out = Path(out)
+    held = [p for folder in ("Audio", "Motion", "Transcripts") if (out / folder).is_dir() for p in (out / folder).iterdir()]
+    if held:  # `dataset` would read the earlier clips with these as one corpus
+        raise ExporterError(f"{out} already holds a corpus ({len(held)} files in Audio/, Motion/, Transcripts/); "
+                            "give a new folder, or remove that one first.")
     for folder in ("Audio", "Motion", "Transcripts"):
         (out / folder).mkdir(parents=True, exist_ok=True)
     durations = clip_durations(minutes, clip_seconds)

@@ -212,4 +212,7 @@ def test_export_force_replaces_only_a_bundle(exported: tuple[Path, GestureGenera
     assert (tmp_path / "notes" / "todo.txt").read_text() == "mine" and (store / "text-encoders").is_dir()
     with pytest.raises(ExporterError, match="--smoothing-sigma -1 is not a σ in frames from 0 to 5"):
         export.export_bundle(run, tmp_path / "new", smoothing=-1.0)
+    for name, version in (("my model/../x", "1"), ("ok", "")):
+        with pytest.raises(ExporterError, match="is not a name the service can report"):
+            export.export_bundle(run, tmp_path / "new", name=name, version=version)
     assert not (tmp_path / "new").exists()

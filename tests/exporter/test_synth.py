@@ -307,3 +307,14 @@ def test_motion_follows_from_the_speech(long_clip: tuple[Speech, Motion]) -> Non
     # Expected error of the best possible predictor (the mean of the two draws' distribution) vs the mean pose.
     assert rmse(first, second) / np.sqrt(2) < 0.6 * spread
     assert rmse(first, second) > 0.1 * spread  # and still not the same motion twice
+
+
+def test_synth_into_a_folder_that_holds_a_corpus_is_refused(tmp_path: Path) -> None:
+    """It once added its clips beside the earlier ones, and `dataset` read both as one corpus."""
+    from exporter.errors import ExporterError
+
+    synth_corpus(tmp_path / "corpus", minutes=0.1, seed=3, speech="builtin")
+    before = sorted(p.name for p in (tmp_path / "corpus" / "Audio").iterdir())
+    with pytest.raises(ExporterError, match="already holds a corpus"):
+        synth_corpus(tmp_path / "corpus", minutes=0.1, seed=4, speech="builtin")
+    assert sorted(p.name for p in (tmp_path / "corpus" / "Audio").iterdir()) == before

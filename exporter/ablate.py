@@ -83,10 +83,11 @@ def run(args: argparse.Namespace) -> int:
     base = read_config(args.config) if args.config else TrainConfig()
     if args.epochs is not None:
         base = replace(base, epochs=args.epochs)
-    names = [n.strip() for n in args.variants.split(",") if n.strip()]
+    names = list(dict.fromkeys(n.strip() for n in args.variants.split(",") if n.strip()))  # each once, in order
     unknown = [n for n in names if n not in VARIANTS]
     if unknown or not names:
-        raise ExporterError(f"unknown variants {unknown}; choose from {', '.join(VARIANTS)}")
+        said = f"unknown variants {', '.join(unknown)}" if unknown else "no variant named"
+        raise ExporterError(f"--variants: {said}; choose from {', '.join(VARIANTS)}")
     table = ablate(args.features, args.out, base, names, samples=args.samples,
                    segment_seconds=args.segment_seconds, seed=args.seed)
     print(markdown(table, names))

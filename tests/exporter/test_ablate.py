@@ -49,3 +49,11 @@ def test_ablate_command_trains_exports_and_tabulates(tmp_path: Path) -> None:
     markdown = (out / "ablations.md").read_text()
     assert markdown.count("\n| ") == 6 and "| prosody |" in markdown  # the rule and five rows
     assert main(["ablate", str(tmp_path / "features"), "--out", str(out), "--variants", "bogus"]) == 2
+
+
+@pytest.mark.parametrize(("variants", "said"), [(",,", "--variants: no variant named"),
+                                                ("full,nope", "--variants: unknown variants nope")])
+def test_ablate_variants_that_name_nothing_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                        variants: str, said: str) -> None:
+    assert main(["ablate", str(tmp_path), "--out", str(tmp_path / "a"), "--variants", variants]) == 2
+    assert said in capsys.readouterr().err

@@ -145,7 +145,7 @@ def _last_time(result: LiveResult) -> float:
     return result.frames[-1]["time"] if result.frames else 0.0
 
 
-def main(argv: list[str]) -> int:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m app.client live", description=__doc__.splitlines()[0])
     parser.add_argument("audio", type=Path, help="WAV file, sent as pcm_s16le at its own rate and channels")
     parser.add_argument("--transcript", type=Path, help="words with times, any format the service reads")
@@ -214,4 +214,4 @@ def main(argv: list[str]) -> int:
 __all__ = ["LiveResult", "stream_live"]
 
 if __name__ == "__main__":
-    raise SystemExit(main(sys.argv[1:]))
+    raise SystemExit(main())

@@ -13,12 +13,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import random
 import re
-import shutil
 import sys
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +33,7 @@ from app.speech.audio import FPS, decode_wav, frame_count
 from app.speech.text import TextEncoder, text_frames
 from app.speech.transcripts import Word, parse_transcript
 from exporter.errors import ExporterError
+from exporter.staging import replaced_when_done
 
 DEFAULT_TEXT_ENCODER = Path("model_store/text-encoders/all-minilm-l6-v2")
 # Paper, Section III.F: 84 % train (205 min), 7.4 % validation (18 min), 8.6 % test (21 min), by duration.
@@ -191,20 +189,8 @@ def build_dataset(root: Path, out: Path, encoder_dir: Path, seed: int = 0, progr
         raise ExporterError(f"--out {out} exists and is no features folder (it has no dataset.json); give a new "
                             "folder, or an earlier features folder to rebuild")
     encoder = TextEncoder.load(encoder_dir)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
-    umask = os.umask(0)  # mkdtemp's folder is private (0700); a features folder is as any other the user makes
-    os.umask(umask)
-    staging.chmod(0o777 & ~umask)
-    try:
-        document = _build(root, staging, encoder, encoder_dir, seed, progress)
-        if out.exists():
-            shutil.rmtree(out)
-        staging.rename(out)
-    finally:
-        if staging.exists():
-            shutil.rmtree(staging, ignore_errors=True)
-    return document
+    with replaced_when_done(out) as staging:
+        return _build(root, staging, encoder, encoder_dir, seed, progress)
 
 
 def _build(root: Path, out: Path, encoder: TextEncoder, encoder_dir: Path, seed: int, progress: bool) -> dict:

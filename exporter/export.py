@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import re
 import shutil
 import sys
@@ -52,6 +51,7 @@ from exporter.dataset import audio_statistics
 from exporter.errors import ExporterError
 from exporter.model import SPEECH_DIM, GestureGenerator, ModelConfig
 from exporter.rollout import write_pose_rollout
+from exporter.staging import replaced_when_done
 
 PARITY_FRAMES = 600  # 30 s at 20 FPS
 PARITY_TOLERANCE = 1e-4  # radians, max abs over all frames and features
@@ -390,14 +390,7 @@ def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, versi
     generator.load_state_dict(run.state_dict)
     generator.eval()
     text_encoder = text_encoder_reference(out, run)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    # Beside the destination, so the final rename is atomic and "../text-encoders" resolves the same.
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
-    # mkdtemp makes the folder private (0700); a bundle is read by the service's own user (the container's).
-    umask = os.umask(0)
-    os.umask(umask)
-    staging.chmod(0o777 & ~umask)
-    try:
+    with replaced_when_done(out) as staging:
         export_graphs(generator, staging)
         shutil.copyfile(run.skeleton, staging / SKELETON)
         manifest = build_manifest(run, name or out.name, version, text_encoder, hash_files(staging, GRAPH_FILES),
@@ -409,12 +402,6 @@ def export_bundle(run_folder: Path, out: Path, *, name: str | None = None, versi
             raise ExporterError(f"parity check failed: {parity:.3e} rad > {PARITY_TOLERANCE:g}; no bundle written.")
         manifest["parity"] = {"max_abs_rad": parity, "frames": PARITY_FRAMES, "tolerance": PARITY_TOLERANCE}
         write_manifest(staging, manifest)
-        if out.exists():
-            shutil.rmtree(out)
-        staging.rename(out)
-    finally:
-        if staging.exists():
-            shutil.rmtree(staging, ignore_errors=True)
     return parity
 
 

@@ -83,3 +83,20 @@ def test_event_json_writes_frames_exactly_as_json_dumps() -> None:
     for other in ({"type": "end", "frame_count": 3}, {"type": "frame", "index": 1, "time": 0.0, "rotations": [],
                                                        "extra": 1}):
         assert event_json(other) == dumps(other)
+
+
+def test_bvh_and_frames_hold_the_same_last_pose_to_the_end_of_the_audio(model: GestureModel) -> None:
+    """At 60 FPS, 41 model frames of 2.05 s resample to 121 frames; the audio needs 123, the last two held, alike
+    in the BVH (bvh_text) and the frames of JSON, streams and live (FrameEncoder.finish)."""
+    from app.encoding import bvh_text
+    from app.motion.bvh import read_bvh
+
+    x = _features()
+    frames = FrameEncoder(model, len(x), GestureOptions(fps=60, rotation="euler"), duration=2.05).encode_all(x)
+    motion = read_bvh(bvh_text(model, x, 60, 2.05))
+    assert len(frames) == motion.n_frames == 123
+    skeleton = motion.skeleton
+    columns = [skeleton.channel_index(skeleton.index(j), c) for j in model.joints
+               for c in skeleton.joints[skeleton.index(j)].channels if c.endswith("rotation")]
+    np.testing.assert_allclose(motion.values[:, columns], np.array([f["rotations"] for f in frames]), atol=1e-4)
+    assert frames[-1]["rotations"] == frames[-2]["rotations"] == frames[-3]["rotations"] != frames[-4]["rotations"]
